@@ -1,0 +1,53 @@
+"""Fold an emission likelihood into a full conditional: P(x_i | x_-i) * P(e_i | x_i).
+
+A Gibbs chain over P(X) reweighted by P(e | x) and a chain whose conditionals are folded with
+the emission target the same posterior P(X | e); the folded chain needs no weights. ``fold``
+builds the folded conditional for the two cases that have a closed form:
+
+- a Categorical (or OneHotCategorical) conditional and a log-likelihood table (..., V) giving
+  log P(e_i | x_i = v) for each of the V values;
+- a Normal conditional and a Normal emission e_i ~ N(x_i, r), passed as ``Normal(e_i, r)``
+  (conjugate: the product is Normal).
+
+>>> import torch
+>>> from torch.distributions import Categorical
+>>> from rimppl import fold
+>>> prior = Categorical(probs=torch.tensor([[0.5, 0.5]]))
+>>> eps = 0.1   # e = 1 was observed through a channel that flips with probability eps
+>>> fold(prior, torch.tensor([[eps, 1 - eps]]).log()).probs
+tensor([[0.1000, 0.9000]])
+"""
+
+from __future__ import annotations
+
+import torch
+from torch.distributions import Categorical, Distribution, Normal, OneHotCategorical
+
+from rimppl.errors import SiteShapeError, UnsupportedSiteError
+
+
+def fold(conditional: Distribution, likelihood: torch.Tensor | Normal) -> Distribution:
+    """The normalised product of a conditional and an emission likelihood (see module doc)."""
+    if isinstance(conditional, (Categorical, OneHotCategorical)):
+        if not isinstance(likelihood, torch.Tensor):
+            raise UnsupportedSiteError(
+                "fold: a Categorical conditional needs a log-likelihood table tensor (..., V)"
+            )
+        logits = conditional.logits
+        if likelihood.shape[-1] != logits.shape[-1]:
+            raise SiteShapeError(
+                f"fold: the log-likelihood table has {likelihood.shape[-1]} values per row but "
+                f"the conditional has {logits.shape[-1]} categories"
+            )
+        return type(conditional)(logits=logits + likelihood)
+    if isinstance(conditional, Normal) and isinstance(likelihood, Normal):
+        prec = conditional.scale.pow(-2) + likelihood.scale.pow(-2)
+        loc = (
+            conditional.loc * conditional.scale.pow(-2) + likelihood.loc * likelihood.scale.pow(-2)
+        ) / prec
+        return Normal(loc, prec.rsqrt())
+    raise UnsupportedSiteError(
+        f"fold has no closed form for a {type(conditional).__name__} conditional with a "
+        f"{type(likelihood).__name__} likelihood; supported: Categorical/OneHotCategorical with "
+        "a log-likelihood table, Normal with a Normal emission"
+    )

@@ -1,0 +1,133 @@
+"""A Machine binds handlers to a program's sites and runs it under an interpreter.
+
+For each primitive kind the Machine takes one handler (used at every site of that kind) or a
+mapping from site name to handler. Handlers are ``nn.Module``s or plain callables; the Machine
+is an ``nn.Module`` itself, so the handlers' parameters train, move with ``.to(device)`` and
+save with ``state_dict``. A reweight site with no handler is the identity Reweighter.
+
+>>> import torch, rimppl as rim
+>>> @rim.program
+... def step(x, z):
+...     return rim.reweight("z", rim.solve("z", x, z), z)
+>>> machine = rim.Machine(step, solve=torch.nn.Bilinear(2, 2, 2))   # solve(x, z)
+>>> out = machine(torch.ones(3, 2), torch.zeros(3, 2))          # Unroll by default
+>>> out.shape
+torch.Size([3, 2])
+>>> res = machine.run(rim.SMC(particles=4), torch.ones(3, 2), torch.zeros(3, 2))
+>>> res.values.shape                                            # (batch, particles, ...)
+torch.Size([3, 4, 2])
+"""
+
+from __future__ import annotations
+
+from collections.abc import Callable, Mapping
+from typing import Any
+
+from torch import nn
+
+from rimppl import _runtime
+from rimppl.errors import MissingHandlerError
+from rimppl.program import Program, program
+
+
+def _identity(candidate: Any, previous: Any, *context: Any) -> Any:
+    return candidate
+
+
+class Machine(nn.Module):
+    """A program with handlers bound to its ``solve``, ``generate`` and ``reweight`` sites.
+
+    Args:
+        program: a ``@rim.program`` (a plain function is wrapped).
+        solve, generate, reweight: a handler, or a mapping ``{site name: handler}``.
+        interpreter: what ``machine(...)`` runs under: a name or an Interpreter object.
+    """
+
+    def __init__(
+        self,
+        program_: Callable[..., Any],
+        *,
+        solve: Callable | Mapping[str, Callable] | None = None,
+        generate: Callable | Mapping[str, Callable] | None = None,
+        reweight: Callable | Mapping[str, Callable] | None = None,
+        interpreter: Any = "unroll",
+    ):
+        super().__init__()
+        self.program: Program = program(program_)
+        self._plain: dict[str, Any] = {}  # non-Module handlers, per kind
+        for kind, spec in (("solve", solve), ("generate", generate), ("reweight", reweight)):
+            self._bind_kind(kind, spec)
+        from rimppl.interpreters import as_interpreter  # machine sits above interpreters
+
+        self.interpreter = as_interpreter(interpreter)
+        self._cache: dict[tuple[str, str], Callable] = {}
+
+    def _bind_kind(self, kind: str, spec: Any) -> None:
+        if spec is None:
+            self._plain[kind] = None
+        elif isinstance(spec, Mapping):
+            modules, plain = nn.ModuleDict(), {}
+            for name, handler in spec.items():
+                if not isinstance(name, str):
+                    raise TypeError(f"{kind} handler names must be str, got {name!r}")
+                if not callable(handler):
+                    raise TypeError(f"{kind} handler for {name!r} is not callable: {handler!r}")
+                if isinstance(handler, nn.Module):
+                    modules[name] = handler
+                else:
+                    plain[name] = handler
+            setattr(self, f"{kind}_handlers", modules)
+            self._plain[kind] = plain
+        elif callable(spec):
+            if isinstance(spec, nn.Module):
+                setattr(self, f"{kind}_handler", spec)
+                self._plain[kind] = spec
+            else:
+                self._plain[kind] = spec
+        else:
+            raise TypeError(f"{kind}= must be a callable or a mapping of callables, got {spec!r}")
+
+    def handler(self, type_: str, name: str) -> Callable:
+        """The handler bound to site ``name`` of kind ``type_`` (identity for reweight)."""
+        key = (type_, name)
+        found = self._cache.get(key)
+        if found is not None:
+            return found
+        spec = self._plain.get(type_)
+        if isinstance(spec, dict):
+            modules = getattr(self, f"{type_}_handlers")
+            found = modules[name] if name in modules else spec.get(name)
+        else:
+            found = spec
+        if found is None:
+            if type_ == "reweight":
+                found = _identity
+            else:
+                known = sorted(spec) + sorted(getattr(self, f"{type_}_handlers", {}))
+                hint = f" (bound {type_} sites: {known})" if isinstance(spec, dict) else ""
+                raise MissingHandlerError(
+                    f"{type_} site {name!r} has no handler{hint}: pass "
+                    f"rim.Machine(program, {type_}=handler) or {type_}={{{name!r}: handler}}"
+                )
+        self._cache[key] = found
+        return found
+
+    def execute(self, *args: Any, **kwargs: Any) -> Any:
+        """Run the program once with this machine's handlers bound (no interpreter pushed)."""
+        _runtime.BINDINGS.append(self.handler)
+        try:
+            return self.program(*args, **kwargs)
+        finally:
+            _runtime.BINDINGS.pop()
+
+    def run(self, interpreter: Any, *args: Any, **kwargs: Any) -> Any:
+        """Run the program under ``interpreter`` (a name such as ``"smc"`` or an object)."""
+        from rimppl.interpreters import as_interpreter
+
+        return as_interpreter(interpreter).run(self.execute, *args, **kwargs)
+
+    def forward(self, *args: Any, **kwargs: Any) -> Any:
+        return self.interpreter.run(self.execute, *args, **kwargs)
+
+    def extra_repr(self) -> str:
+        return f"program={self.program!r}, interpreter={self.interpreter!r}"
