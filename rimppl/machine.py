@@ -103,8 +103,10 @@ class Machine(nn.Module):
             if type_ == "reweight":
                 found = _identity
             else:
-                known = sorted(spec) + sorted(getattr(self, f"{type_}_handlers", {}))
-                hint = f" (bound {type_} sites: {known})" if isinstance(spec, dict) else ""
+                hint = ""
+                if isinstance(spec, dict):
+                    known = sorted(set(spec) | set(getattr(self, f"{type_}_handlers")))
+                    hint = f" (bound {type_} sites: {known})"
                 raise MissingHandlerError(
                     f"{type_} site {name!r} has no handler{hint}: pass "
                     f"rim.Machine(program, {type_}=handler) or {type_}={{{name!r}: handler}}"

@@ -1,0 +1,40 @@
+"""fold: the product of a conditional and an emission likelihood, against direct formulas."""
+
+from __future__ import annotations
+
+import pytest
+import torch
+from torch.distributions import Categorical, Normal, OneHotCategorical
+
+import rimppl as rim
+
+
+def test_categorical_fold_is_the_normalised_product():
+    prior = torch.softmax(torch.randn(4, 5), -1)
+    lik = torch.rand(4, 5)
+    got = rim.fold(Categorical(probs=prior), lik.log()).probs
+    expect = prior * lik / (prior * lik).sum(-1, keepdim=True)
+    assert torch.allclose(got, expect, atol=1e-6)
+    one_hot = rim.fold(OneHotCategorical(probs=prior), lik.log())
+    assert isinstance(one_hot, OneHotCategorical)
+    assert torch.allclose(one_hot.probs, expect, atol=1e-6)
+
+
+def test_normal_fold_is_the_conjugate_posterior():
+    prior, e, r = Normal(torch.tensor([1.0]), torch.tensor([2.0])), 3.0, 0.5
+    post = rim.fold(prior, Normal(torch.tensor([e]), torch.tensor([r])))
+    grid = torch.linspace(-10, 10, 200001)
+    dens = (prior.log_prob(grid) + Normal(grid, r).log_prob(torch.tensor(e))).exp()
+    mean = (grid * dens).sum() / dens.sum()
+    var = ((grid - mean) ** 2 * dens).sum() / dens.sum()
+    assert torch.allclose(post.loc, mean, atol=1e-4)
+    assert torch.allclose(post.scale**2, var, atol=1e-4)
+
+
+def test_fold_rejects_what_it_cannot_do():
+    with pytest.raises(rim.SiteShapeError, match="3 values per row.*2 categories"):
+        rim.fold(Categorical(logits=torch.zeros(1, 2)), torch.zeros(1, 3))
+    with pytest.raises(rim.UnsupportedSiteError, match="no closed form"):
+        rim.fold(Normal(0.0, 1.0), torch.zeros(1))
+    with pytest.raises(rim.UnsupportedSiteError, match="log-likelihood table"):
+        rim.fold(Categorical(logits=torch.zeros(1, 2)), Normal(0.0, 1.0))
