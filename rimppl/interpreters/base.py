@@ -68,11 +68,15 @@ def batch_size(args: tuple, kwargs: dict, who: str) -> tuple[int, torch.device]:
 
 
 def expand_inputs(args: Any, copies: int) -> Any:
-    """Repeat every batched tensor ``copies`` times along dim 0, problem-major (b*copies + k)."""
+    """Repeat every batched tensor ``copies`` times along dim 0, problem-major (b*copies + k).
+
+    With one problem the repeat is a stride-0 view (no copy); treat inputs as read-only.
+    """
 
     def rep(t: Any) -> Any:
         if isinstance(t, torch.Tensor) and t.dim() > 0:
-            return t.repeat_interleave(copies, dim=0)
+            b, rest = t.shape[0], t.shape[1:]
+            return t.unsqueeze(1).expand(b, copies, *rest).reshape(b * copies, *rest)
         return t
 
     return tree_map(rep, args)

@@ -33,7 +33,7 @@ from typing import Any
 
 import torch
 from torch.distributions import Distribution
-from torch.utils._pytree import tree_flatten
+from torch.utils._pytree import tree_flatten, tree_map
 
 from rimppl.errors import RimError, SiteShapeError
 from rimppl.interpreters.base import (
@@ -179,6 +179,8 @@ class Gibbs(Interpreter):
         c = self.chains
         n = batch * c
         state, args, kwargs = expand_inputs((state, args, kwargs), c)
+        # The chain state is the program's to update: give it memory of its own.
+        state = tree_map(lambda t: t.clone() if isinstance(t, torch.Tensor) else t, state)
         spec = [
             tuple(t.shape) if isinstance(t, torch.Tensor) else t for t in tree_flatten(state)[0]
         ]

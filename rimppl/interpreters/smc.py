@@ -101,26 +101,33 @@ class _ParticleState:
         self.log_w = torch.full(
             (batch, particles), -math.log(particles), device=device, dtype=dtype
         )
-        self.log_z = torch.zeros(batch, device=device, dtype=dtype)
+        self.log_z = torch.zeros(batch, 1, device=device, dtype=dtype)
         self.ancestors = torch.arange(particles, device=device).expand(batch, particles)
         self.offsets = (torch.arange(batch, device=device) * particles)[:, None]
         self.identity = torch.arange(particles, device=device).expand(batch, particles)
-        self.live: weakref.WeakValueDictionary[int, torch.Tensor] = weakref.WeakValueDictionary()
-        self.constant: set[int] = set()
-        self.ess: list[torch.Tensor] = []
+        # id -> weak reference of every tracked particle tensor; a tensor leaves when it dies.
+        self.live: dict[int, weakref.ref] = {}
+        self.seen: set[int] = set()  # ids that are tracked or constant: the fast path
+        self.sum_sq: list[torch.Tensor] = []  # sum_k W_k^2 = 1 / ESS per weighted step, (B,)
         self.resampled: list[torch.Tensor] = []
         self.ancestry: list[torch.Tensor] = []
 
+    def constant(self, t: torch.Tensor) -> None:
+        """Mark an input: identical across a problem's particles, so never re-indexed."""
+        self.seen.add(id(t))
+
     def track(self, t: Any) -> None:
-        if (
-            isinstance(t, torch.Tensor)
-            and t.dim() > 0
-            and t.shape[0] == self.N
-            and t._base is None  # views follow their base; tracking both would double-index
-            and id(t) not in self.constant
-            and id(t) not in self.live
-        ):
-            self.live[id(t)] = t
+        key = id(t)
+        if key in self.seen or not isinstance(t, torch.Tensor):
+            return
+        # Views follow their base; tracking both would re-index the same memory twice.
+        if t.dim() > 0 and t.shape[0] == self.N and t._base is None:
+            self.seen.add(key)
+            self.live[key] = weakref.ref(t, lambda _, key=key: self._forget(key))
+
+    def _forget(self, key: int) -> None:
+        self.live.pop(key, None)
+        self.seen.discard(key)
 
 
 class SMCMessenger(InterpreterMessenger):
@@ -130,6 +137,10 @@ class SMCMessenger(InterpreterMessenger):
         self.state = state
         self.resample_fn = get_resampler(interp.resampler)
         self.sync_free = state.log_w.device.type != "cpu"
+        # Adaptive rule ESS < thr * K, written on sum_k W_k^2 = 1 / ESS.
+        thr = interp.ess_threshold * state.K
+        self.inv_threshold = 1.0 / thr if thr > 0 else math.inf
+        self.log_uniform = -math.log(state.K)
 
     # -- values -------------------------------------------------------------------------
     def _own(self, msg: dict, value: Any) -> Any:
@@ -150,7 +161,9 @@ class SMCMessenger(InterpreterMessenger):
     def _pyro_solve(self, msg: dict) -> None:
         value = self._call(msg)
         if not isinstance(value, torch.Tensor) and isinstance(value, Distribution):
-            value = value.sample()
+            # Same law either way; rsample is cheaper and lets gradients reach the proposal
+            # parameters when grad=True.
+            value = value.rsample() if value.has_rsample else value.sample()
         msg["value"] = self._own(msg, value)
         msg["done"] = True
 
@@ -191,44 +204,57 @@ class SMCMessenger(InterpreterMessenger):
             lw = torch.where(torch.as_tensor(msg["mask"], device=lw.device), lw, 0.0)
         if not (isinstance(msg["scale"], float) and msg["scale"] == 1.0):
             lw = lw * msg["scale"]
-        self.step(lw.reshape(st.B, st.K).to(st.log_w.dtype))
+        if lw.dtype != st.log_w.dtype:
+            lw = lw.to(st.log_w.dtype)
+        self.step(lw.view(st.B, st.K))
 
     def step(self, inc: torch.Tensor) -> None:
         """Add log-weight increments (B, K); update log Z; resample where the ESS is low."""
-        st, interp = self.state, self.interp
+        st, mode = self.state, self.interp.resample
         w = st.log_w + inc
         lse = torch.logsumexp(w, -1, keepdim=True)  # log sum_k W_k exp(inc_k)
-        st.log_z = st.log_z + lse.squeeze(-1)
+        st.log_z = st.log_z + lse
         log_w = w - lse
-        ess = torch.exp(-torch.logsumexp(2 * log_w, -1))
-        st.ess.append(ess)
-        mode = interp.resample
-        if mode == "never":
+        weights = log_w.exp()  # (B, K), normalised: in [0, 1], so squaring cannot overflow
+        sum_sq = torch.linalg.vecdot(weights, weights)  # (B,) ESS = 1 / sum_k W_k^2
+        st.sum_sq.append(sum_sq)
+        if mode == "never":  # the resampled history is filled in once, at the end
             st.log_w = log_w
-            st.resampled.append(torch.zeros_like(ess, dtype=torch.bool))
             return
-        anc = self.resample_fn(log_w.exp())
         if mode == "always":
-            need = torch.ones_like(ess, dtype=torch.bool)
-            st.log_w = torch.full_like(log_w, -math.log(st.K))
-        else:
-            need = ess < interp.ess_threshold * st.K
-            # On the CPU a tensor -> bool test costs nothing (no device queue to drain), so
-            # skip the gathers when no problem needs them; on accelerators stay sync-free.
-            if not self.sync_free and not bool(need.any()):
-                st.log_w = log_w
-                st.resampled.append(need)
-                return
-            anc = torch.where(need[:, None], anc, st.identity)
-            st.log_w = torch.where(need[:, None], -math.log(st.K), log_w)
+            st.log_w = torch.full_like(log_w, self.log_uniform)
+            self.reindex(self.resample_fn(weights))
+            return
+        need = sum_sq > self.inv_threshold  # ESS < ess_threshold * K
         st.resampled.append(need)
+        if not self.sync_free:
+            # On the CPU a tensor -> bool test costs nothing (there is no device queue to
+            # drain), so skip the work no problem needs; on accelerators stay sync-free.
+            if st.B == 1:
+                every = bool(need)
+                if not every:
+                    st.log_w = log_w
+                    return
+            else:
+                if not bool(need.any()):
+                    st.log_w = log_w
+                    return
+                every = bool(need.all())
+            if every:
+                st.log_w = torch.full_like(log_w, self.log_uniform)
+                self.reindex(self.resample_fn(weights))
+                return
+        anc = torch.where(need[:, None], self.resample_fn(weights), st.identity)
+        st.log_w = torch.where(need[:, None], self.log_uniform, log_w)
         self.reindex(anc)
 
     def reindex(self, anc: torch.Tensor) -> None:
         st = self.state
-        flat = (anc + st.offsets).reshape(-1)
-        for t in list(st.live.values()):
-            t.copy_(t.index_select(0, flat))
+        flat = (anc + st.offsets).view(-1) if st.B > 1 else anc.view(-1)
+        for ref in list(st.live.values()):
+            t = ref()
+            if t is not None:
+                t.copy_(t.index_select(0, flat))
         st.ancestors = st.ancestors.gather(1, anc)
         if self.interp.record_ancestry:
             st.ancestry.append(anc)
@@ -282,20 +308,19 @@ class SMC(Interpreter):
         # Inputs are identical across a problem's particles: resampling cannot change them.
         for t in tree_flatten((args, kwargs))[0]:
             if isinstance(t, torch.Tensor):
-                state.constant.add(id(t))
+                state.constant(t)
         with torch.set_grad_enabled(self.grad), SMCMessenger(self, state):
             out = execute(*args, **kwargs)
-        s = len(state.ess)
-        ess = torch.stack(state.ess) if s else torch.full((0, batch), float(k), device=device)
-        resampled = (
-            torch.stack(state.resampled)
-            if s
-            else torch.zeros(0, batch, dtype=torch.bool, device=device)
-        )
+        s = len(state.sum_sq)
+        ess = torch.stack(state.sum_sq).reciprocal_() if s else torch.zeros(0, batch, device=device)
+        if self.resample == "adaptive" and s:
+            resampled = torch.stack(state.resampled)
+        else:
+            resampled = torch.full((s, batch), self.resample == "always", device=device)
         return SMCResult(
             values=unflatten(out, batch, k),
             log_weights=state.log_w,
-            log_evidence=state.log_z,
+            log_evidence=state.log_z.squeeze(-1),
             ess=ess,
             resampled=resampled,
             ancestors=state.ancestors,

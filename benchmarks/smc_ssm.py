@@ -1,0 +1,156 @@
+"""SMC on a linear-Gaussian state-space model: rimppl vs pyro.infer.SMCFilter vs a minimal
+hand-written vectorised bootstrap filter, side by side in one run.
+
+x_0 ~ N(0, 1), x_t = 0.9 x_{t-1} + N(0, 0.5), y_t = x_t + N(0, 1), 100 steps. All three use
+the transition as proposal, resample when ESS < K/2; rimppl and the hand-written filter use
+systematic resampling (SMCFilter has its own). rimppl and the hand-written filter also report
+log Z, checked here against the Kalman filter; SMCFilter exposes no log-evidence.
+
+    python benchmarks/smc_ssm.py            # prints median seconds per run and ratios
+"""
+
+from __future__ import annotations
+
+import argparse
+import math
+import sys
+from pathlib import Path
+
+import pyro
+import pyro.distributions as pdist
+import torch
+from torch.distributions import Normal
+
+sys.path.insert(0, str(Path(__file__).parent))
+from _timing import median_times  # noqa: E402
+
+import rimppl as rim  # noqa: E402
+from rimppl.interpreters.resampling import systematic  # noqa: E402
+
+A, Q, R = 0.9, 0.5, 1.0
+SQ, SR = math.sqrt(Q), math.sqrt(R)
+
+
+# -- rimppl: the model as a program plus handlers ----------------------------------------------
+@rim.program
+def lgssm(x0, ys):
+    x = rim.solve("init", x0)
+    for t in range(ys.shape[1]):
+        x = rim.reweight("x", rim.solve("x", x), x, ys[:, t])
+    return x
+
+
+def observe(c, p, o):
+    return rim.Weighted(c, -0.5 * (o - c) ** 2 / R - 0.5 * math.log(2 * math.pi * R))
+
+
+MACHINE = rim.Machine(
+    lgssm,
+    solve={
+        "init": lambda x0: Normal(x0, 1.0, validate_args=False),
+        "x": lambda x: Normal(A * x, SQ, validate_args=False),
+    },
+    reweight=observe,
+)
+
+
+def run_rimppl(ys: torch.Tensor, k: int) -> torch.Tensor:
+    return MACHINE.run(rim.SMC(particles=k), torch.zeros(1), ys[None]).log_evidence[0]
+
+
+# -- the hand-written bootstrap filter ----------------------------------------------------------
+def run_hand(ys: torch.Tensor, k: int) -> torch.Tensor:
+    x = torch.randn(k)
+    log_w = torch.full((k,), -math.log(k))
+    log_z = torch.zeros(())
+    for t in range(ys.shape[0]):
+        x = A * x + SQ * torch.randn(k)
+        w = log_w - 0.5 * (ys[t] - x) ** 2 / R - 0.5 * math.log(2 * math.pi * R)
+        lse = torch.logsumexp(w, 0)
+        log_z = log_z + lse
+        log_w = w - lse
+        if torch.exp(-torch.logsumexp(2 * log_w, 0)) < 0.5 * k:
+            x = x[systematic(log_w.exp()[None])[0]]
+            log_w = torch.full((k,), -math.log(k))
+    return log_z
+
+
+# -- pyro.infer.SMCFilter -----------------------------------------------------------------------
+class Model:
+    def init(self, state, initial):
+        state["x"] = pyro.sample("x_init", pdist.Normal(initial, 1.0))
+
+    def step(self, state, y):
+        state["x"] = pyro.sample("x", pdist.Normal(A * state["x"], SQ))
+        pyro.sample("obs", pdist.Normal(state["x"], SR), obs=y)
+
+
+class Guide:
+    def init(self, state, initial):
+        pyro.sample("x_init", pdist.Normal(initial, 1.0))
+
+    def step(self, state, y):
+        pyro.sample("x", pdist.Normal(A * state["x"], SQ))
+
+
+def run_pyro(ys: torch.Tensor, k: int) -> None:
+    smc = pyro.infer.SMCFilter(Model(), Guide(), num_particles=k, max_plate_nesting=0)
+    smc.init(initial=torch.tensor(0.0))
+    for y in ys:
+        smc.step(y)
+
+
+def kalman_log_z(ys: torch.Tensor) -> float:
+    m, p, log_z = 0.0, 1.0, 0.0
+    for y in ys.double().tolist():
+        m, p = A * m, A * A * p + Q
+        s = p + R
+        log_z += -0.5 * (math.log(2 * math.pi * s) + (y - m) ** 2 / s)
+        g = p / s
+        m, p = m + g * (y - m), (1 - g) * p
+    return log_z
+
+
+def main() -> None:
+    ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
+    ap.add_argument("--steps", type=int, default=100)
+    ap.add_argument("--particles", type=int, nargs="+", default=[1000, 10000])
+    ap.add_argument("--repeats", type=int, default=7)
+    ap.add_argument(
+        "--threads",
+        type=int,
+        default=1,
+        help="torch threads (1: robust to other load on a shared machine)",
+    )
+    args = ap.parse_args()
+    torch.set_num_threads(args.threads)
+    torch.manual_seed(0)
+    xs = [torch.randn(())]
+    for _ in range(args.steps):
+        xs.append(A * xs[-1] + SQ * torch.randn(()))
+    ys = torch.stack(xs[1:]) + SR * torch.randn(args.steps)
+    exact = kalman_log_z(ys)
+    print(f"LGSSM, {args.steps} steps; exact log Z (Kalman) = {exact:.3f}")
+    print(
+        f"{'particles':>9} {'rimppl s':>9} {'hand s':>9} {'SMCFilter s':>11} "
+        f"{'rim/hand':>8} {'SMCF/rim':>8} {'logZ rim':>9} {'logZ hand':>9}"
+    )
+    for k in args.particles:
+        t = median_times(
+            {
+                "rim": lambda k=k: run_rimppl(ys, k),
+                "hand": lambda k=k: run_hand(ys, k),
+                "pyro": lambda k=k: run_pyro(ys, k),
+            },
+            repeats=args.repeats,
+        )
+        lz_rim, lz_hand = run_rimppl(ys, k).item(), run_hand(ys, k).item()
+        print(
+            f"{k:>9} {t['rim']:>9.4f} {t['hand']:>9.4f} {t['pyro']:>11.4f} "
+            f"{t['rim'] / t['hand']:>8.2f} {t['pyro'] / t['rim']:>8.2f} "
+            f"{lz_rim:>9.3f} {lz_hand:>9.3f}"
+        )
+
+
+if __name__ == "__main__":
+    main()
