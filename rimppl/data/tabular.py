@@ -1,0 +1,333 @@
+"""Tables of categorical and numeric features, the paper's noise protocol, stratified splits.
+
+A :class:`Table` is an encoded feature matrix plus the schema needed to read it: feature names,
+each feature's kind, and the ordered category labels of each categorical feature. Categoricals
+are stored as codes 0..V-1 (the index into their labels), numerics as floats, missing as NaN, so
+one float matrix feeds both TabPFN-style models and torch code.
+
+TabRIM's test rows are noisy: a fraction of all test feature values is replaced by random
+values from each feature's domain (:func:`corrupt`), where the domain of a numeric feature is
+read from the *training* table (:meth:`Table.domain`).
+
+>>> import numpy as np
+>>> t = Table(features=("colour", "size"), kinds=("categorical", "numeric"),
+...           categories=(("red", "green", "blue"), None),
+...           x=np.array([[0, 1.5], [2, 3.0], [1, np.nan], [0, 2.5]]),
+...           y=np.array([0, 1, 1, 0]), target="label", classes=("no", "yes"))
+>>> train, test = stratified_split(t, test_size=0.5, seed=0)
+>>> noisy, mask = corrupt(test, fraction=0.5, rng=0, domain=train.domain())
+>>> test.x.shape, int(mask.sum())   # 2 rows x 2 features, half of them chosen
+((2, 2), 2)
+"""
+
+from __future__ import annotations
+
+import math
+import numbers
+from collections.abc import Sequence
+from dataclasses import dataclass
+
+import numpy as np
+import torch
+
+CATEGORICAL = "categorical"
+NUMERIC = "numeric"
+
+# Anything corrupt() accepts as randomness: a seed, a numpy Generator or a torch Generator.
+RNG = int | np.random.Generator | torch.Generator | None
+
+
+@dataclass(eq=False)  # eq=False: comparing ndarrays elementwise has no single truth value
+class Table:
+    """An encoded table: features ``x`` (N, D), binary or multiclass target ``y`` (N,).
+
+    features: the D feature names. kinds: ``"categorical"`` or ``"numeric"`` per feature.
+    categories: per feature, the ordered category labels (None for numerics); code k in ``x``
+    means ``categories[j][k]``. x: float64 (N, D), NaN = missing. y: int64 (N,), index into
+    ``classes``. target: the target's name.
+
+    >>> import numpy as np
+    >>> t = Table(("a", "b"), ("categorical", "numeric"), (("lo", "hi"), None),
+    ...           np.array([[0, 2.0], [1, np.nan]]), np.array([0, 1]), "y", ("neg", "pos"))
+    >>> len(t), t.cardinalities().tolist(), t.categorical_indices()
+    (2, [2, 0], [0])
+    """
+
+    features: tuple[str, ...]
+    kinds: tuple[str, ...]
+    categories: tuple[tuple[str, ...] | None, ...]
+    x: np.ndarray
+    y: np.ndarray
+    target: str
+    classes: tuple[str, ...]
+
+    def __post_init__(self) -> None:
+        self.features, self.kinds = tuple(self.features), tuple(self.kinds)
+        self.categories = tuple(None if c is None else tuple(c) for c in self.categories)
+        self.classes = tuple(self.classes)
+        self.x = np.asarray(self.x, dtype=np.float64)
+        self.y = np.asarray(self.y, dtype=np.int64)
+        _check_table(self)
+
+    def __len__(self) -> int:
+        return self.x.shape[0]
+
+    @property
+    def n_features(self) -> int:
+        return len(self.features)
+
+    def categorical_indices(self) -> list[int]:
+        """Indices of the categorical columns (TabPFN's ``categorical_features_indices``)."""
+        return [j for j, kind in enumerate(self.kinds) if kind == CATEGORICAL]
+
+    def cardinalities(self) -> np.ndarray:
+        """(D,) number of categories per feature; 0 for numerics."""
+        return np.array([0 if c is None else len(c) for c in self.categories], dtype=np.int64)
+
+    def numeric_ranges(self) -> np.ndarray:
+        """(D, 2) observed [min, max] of each numeric feature (NaN rows for categoricals).
+
+        >>> import numpy as np
+        >>> t = Table(("a",), ("numeric",), (None,), np.array([[3.0], [np.nan], [-1.0]]),
+        ...           np.array([0, 1, 0]), "y", ("n", "p"))
+        >>> t.numeric_ranges().tolist()
+        [[-1.0, 3.0]]
+        """
+        ranges = np.full((self.n_features, 2), np.nan)
+        for j in self._numeric_columns():
+            ranges[j] = _observed_range(self.x[:, j], self.features[j])
+        return ranges
+
+    def domain(self, *, grid: bool = True) -> Domain:
+        """Each feature's domain as seen in this table: categories, or numeric [min, max].
+
+        With ``grid=True`` a numeric feature whose observed values all have at most k decimals
+        (ages in years, ``oldpeak`` to 0.1) keeps that resolution, so random values drawn from
+        the domain look like real ones; ``grid=False`` draws from the continuous interval.
+
+        >>> import numpy as np
+        >>> t = Table(("a",), ("numeric",), (None,), np.array([[29.0], [77.0]]),
+        ...           np.array([0, 1]), "y", ("n", "p"))
+        >>> d = t.domain()
+        >>> d.low.tolist(), d.high.tolist(), d.decimals.tolist()
+        ([29.0], [77.0], [0])
+        """
+        ranges = self.numeric_ranges()
+        decimals = np.full(self.n_features, -1, dtype=np.int64)
+        if grid:
+            for j in self._numeric_columns():
+                decimals[j] = _decimals(self.x[:, j])
+        return Domain(self.cardinalities(), ranges[:, 0], ranges[:, 1], decimals)
+
+    def take(self, rows: np.ndarray | Sequence[int]) -> Table:
+        """The sub-table of the given row indices (same schema)."""
+        rows = np.asarray(rows, dtype=np.int64)
+        x, y = self.x[rows], self.y[rows]
+        return Table(self.features, self.kinds, self.categories, x, y, self.target, self.classes)
+
+    def missing_counts(self) -> dict[str, int]:
+        """Number of missing (NaN) values per feature."""
+        return dict(zip(self.features, np.isnan(self.x).sum(axis=0).tolist(), strict=True))
+
+    def class_counts(self) -> dict[str, int]:
+        """Number of rows per class label."""
+        counts = np.bincount(self.y, minlength=len(self.classes))
+        return dict(zip(self.classes, counts.tolist(), strict=True))
+
+    def _numeric_columns(self) -> list[int]:
+        return [j for j, kind in enumerate(self.kinds) if kind == NUMERIC]
+
+
+@dataclass(frozen=True, eq=False)
+class Domain:
+    """Where random feature values are drawn from, one entry per feature (arrays of shape (D,)).
+
+    cardinality: number of categories (0 marks a numeric feature). low, high: the numeric
+    interval (ignored for categoricals). decimals: numeric resolution, values are multiples of
+    10**-decimals; -1 means continuous.
+
+    >>> import numpy as np
+    >>> d = Domain(np.array([3, 0]), np.array([np.nan, 0.0]), np.array([np.nan, 1.0]),
+    ...            np.array([-1, 1]))
+    >>> d.sample(np.array([0, 1, 1]), np.array([0.99, 0.0, 0.99])).tolist()
+    [2.0, 0.0, 1.0]
+    """
+
+    cardinality: np.ndarray
+    low: np.ndarray
+    high: np.ndarray
+    decimals: np.ndarray
+
+    def sample(self, columns: np.ndarray, u: np.ndarray) -> np.ndarray:
+        """Values of features ``columns`` (K,) from uniforms ``u`` in [0, 1) (K,), batched.
+
+        One uniform per cell, mapped through each feature's inverse CDF: uniform over the
+        categories, over the decimal grid in [low, high], or over the interval itself.
+        """
+        card = self.cardinality[columns]
+        low, high, dec = self.low[columns], self.high[columns], self.decimals[columns]
+        continuous = low + u * (high - low)
+        scale = 10.0 ** np.maximum(dec, 0)
+        # Integer grid points lo..hi at this resolution, each equally likely; dividing the
+        # integer by a power of ten gives the same float as parsing the decimal text.
+        lo, hi = np.rint(low * scale), np.rint(high * scale)
+        # The clips guard against u * n rounding up to n in floating point.
+        on_grid = (lo + np.minimum(np.floor(u * (hi - lo + 1)), hi - lo)) / scale
+        numeric = np.where(dec >= 0, on_grid, continuous)
+        return np.where(card > 0, np.minimum(np.floor(u * card), card - 1), numeric)
+
+
+def corrupt(
+    data: Table | np.ndarray | torch.Tensor,
+    fraction: float = 0.25,
+    rng: RNG = None,
+    *,
+    domain: Domain | None = None,
+) -> tuple[np.ndarray | torch.Tensor, np.ndarray | torch.Tensor]:
+    """Replace ``fraction`` of the observed feature values by random values from the domain.
+
+    The paper's noise protocol. Cells are chosen uniformly without replacement among the
+    *observed* (non-NaN) cells of the whole matrix, round(fraction * n_observed) of them:
+    a missing value has nothing to corrupt, and filling it would add information. Each chosen
+    cell gets a value drawn uniformly from its feature's ``domain``, so it may keep its value
+    by chance (probability 1/V for a V-category feature), as in an eps-noise channel.
+
+    Pass the *training* table's ``domain()`` when corrupting test rows; it defaults to the
+    table's own domain for a Table and is required for a bare matrix. Returns the noisy matrix
+    and the (N, D) boolean mask of chosen cells, as numpy arrays for a Table or ndarray and as
+    tensors (input dtype and device) for a tensor. Draws come from numpy either way, so a seed
+    gives the same noise for all three input types.
+
+    >>> import numpy as np
+    >>> x = np.zeros((4, 5))
+    >>> d = Domain(np.full(5, 2), np.full(5, np.nan), np.full(5, np.nan), np.full(5, -1))
+    >>> noisy, mask = corrupt(x, 0.25, rng=0, domain=d)
+    >>> int(mask.sum()), bool(np.all(noisy[~mask] == 0)), set(noisy.ravel()) <= {0.0, 1.0}
+    (5, True, True)
+    """
+    if not 0.0 <= fraction <= 1.0:
+        raise ValueError(f"fraction must be in [0, 1], got {fraction}")
+    x, domain = _matrix_and_domain(data, domain)
+    gen = _numpy_rng(rng)
+    observed = np.flatnonzero(~np.isnan(x))
+    k = math.floor(fraction * observed.size + 0.5)  # round half up, unlike Python's round
+    cells = gen.choice(observed, size=k, replace=False)
+    noisy = x.copy()
+    noisy.flat[cells] = domain.sample(cells % x.shape[1], gen.random(k))
+    mask = np.zeros(x.shape, dtype=bool)
+    mask.flat[cells] = True
+    if isinstance(data, torch.Tensor):
+        return torch.as_tensor(noisy, dtype=data.dtype, device=data.device), torch.as_tensor(
+            mask, device=data.device
+        )
+    return noisy, mask
+
+
+def stratified_split(
+    table: Table, test_size: float | int = 0.25, seed: int = 0
+) -> tuple[Table, Table]:
+    """Split rows into (train, test) keeping each class's share in both.
+
+    ``test_size`` is a fraction of the rows or a row count. The test set has exactly
+    round(test_size * N) rows, shared among classes in proportion to their sizes (largest
+    remainders get the leftover rows), each class's rows chosen uniformly with ``seed``.
+
+    >>> import numpy as np
+    >>> t = Table(("a",), ("numeric",), (None,), np.arange(10.0)[:, None],
+    ...           np.array([0] * 6 + [1] * 4), "y", ("n", "p"))
+    >>> train, test = stratified_split(t, test_size=0.5, seed=1)
+    >>> train.class_counts(), test.class_counts()
+    ({'n': 3, 'p': 2}, {'n': 3, 'p': 2})
+    """
+    n = len(table)
+    if isinstance(test_size, numbers.Integral):
+        n_test = int(test_size)
+    else:
+        n_test = math.floor(test_size * n + 0.5)
+    if not 0 < n_test < n:
+        raise ValueError(f"test_size={test_size} leaves no rows in train or test (N={n})")
+    gen = np.random.default_rng(seed)
+    sizes = np.bincount(table.y, minlength=len(table.classes))
+    test_rows = []
+    for c, take in enumerate(_allocate(n_test, sizes)):  # a loop over classes, not rows
+        rows = np.flatnonzero(table.y == c)
+        test_rows.append(gen.permutation(rows)[:take])
+    test_idx = np.sort(np.concatenate(test_rows))
+    train_idx = np.setdiff1d(np.arange(n), test_idx)
+    return table.take(train_idx), table.take(test_idx)
+
+
+def _allocate(total: int, sizes: np.ndarray) -> np.ndarray:
+    """Share ``total`` among groups in proportion to ``sizes`` (largest remainder method)."""
+    quota = total * sizes / sizes.sum()
+    counts = np.floor(quota).astype(np.int64)
+    leftover = total - counts.sum()
+    counts[np.argsort(-(quota - counts), kind="stable")[:leftover]] += 1
+    return counts
+
+
+def _matrix_and_domain(
+    data: Table | np.ndarray | torch.Tensor, domain: Domain | None
+) -> tuple[np.ndarray, Domain]:
+    if isinstance(data, Table):
+        return data.x, data.domain() if domain is None else domain
+    if domain is None:
+        raise ValueError(
+            "corrupt() needs domain= for a bare matrix: pass train_table.domain() (or corrupt "
+            "a Table, whose own domain is the default)"
+        )
+    x = data.detach().cpu().numpy() if isinstance(data, torch.Tensor) else np.asarray(data)
+    x = x.astype(np.float64)
+    if x.ndim != 2 or x.shape[1] != domain.cardinality.shape[0]:
+        raise ValueError(
+            f"corrupt() expects an (N, D) matrix with D = {domain.cardinality.shape[0]} "
+            f"features of the domain, got shape {tuple(x.shape)}"
+        )
+    return x, domain
+
+
+def _numpy_rng(rng: RNG) -> np.random.Generator:
+    if isinstance(rng, torch.Generator):
+        # Derive a numpy seed from the torch stream, so torch users can seed as usual.
+        return np.random.default_rng(int(torch.randint(2**62, (1,), generator=rng)))
+    return np.random.default_rng(rng)
+
+
+def _observed_range(column: np.ndarray, name: str) -> tuple[float, float]:
+    values = column[~np.isnan(column)]
+    if values.size == 0:
+        raise ValueError(f"numeric feature {name!r} has no observed values, so no range")
+    return float(values.min()), float(values.max())
+
+
+def _decimals(column: np.ndarray, most: int = 6) -> int:
+    """Fewest decimals (0..most) that write every observed value exactly; -1 if none do."""
+    values = column[~np.isnan(column)]
+    for k in range(most + 1):
+        scaled = values * 10.0**k
+        if np.allclose(scaled, np.rint(scaled), rtol=0.0, atol=1e-6):
+            return k
+    return -1
+
+
+def _check_table(t: Table) -> None:
+    d = len(t.features)
+    if len(t.kinds) != d or len(t.categories) != d:
+        raise ValueError(
+            f"Table has {d} features but {len(t.kinds)} kinds and {len(t.categories)} "
+            "category lists; give one of each per feature"
+        )
+    if t.x.ndim != 2 or t.x.shape[1] != d or t.y.shape != (t.x.shape[0],):
+        raise ValueError(
+            f"Table needs x of shape (N, {d}) and y of shape (N,), got {t.x.shape} and {t.y.shape}"
+        )
+    for j, (name, kind, cats) in enumerate(zip(t.features, t.kinds, t.categories, strict=True)):
+        if kind not in (CATEGORICAL, NUMERIC):
+            raise ValueError(f"feature {name!r}: kind must be 'categorical' or 'numeric'")
+        if (kind == CATEGORICAL) != (cats is not None):
+            raise ValueError(f"feature {name!r}: categories are given iff it is categorical")
+        codes = t.x[:, j][~np.isnan(t.x[:, j])]
+        if cats is not None and not np.all(np.isin(codes, np.arange(len(cats)))):
+            raise ValueError(f"feature {name!r}: codes must be integers 0..{len(cats) - 1}")
+    if t.y.size and (t.y.min() < 0 or t.y.max() >= len(t.classes)):
+        raise ValueError(f"y must hold class indices 0..{len(t.classes) - 1}")
