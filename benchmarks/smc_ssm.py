@@ -4,7 +4,9 @@ hand-written vectorised bootstrap filter, side by side in one run.
 x_0 ~ N(0, 1), x_t = 0.9 x_{t-1} + N(0, 0.5), y_t = x_t + N(0, 1), 100 steps. All three use
 the transition as proposal, resample when ESS < K/2; rimppl and the hand-written filter use
 systematic resampling (SMCFilter has its own). rimppl and the hand-written filter also report
-log Z, checked here against the Kalman filter; SMCFilter exposes no log-evidence.
+log Z, printed beside the Kalman filter's exact value; SMCFilter exposes no log-evidence.
+rimppl runs twice: with handlers returning torch.distributions Normal proposals (the natural
+style), and with handlers that sample their proposals themselves (the interpreter's own cost).
 
     python benchmarks/smc_ssm.py            # prints median seconds per run and ratios
 """
@@ -54,8 +56,20 @@ MACHINE = rim.Machine(
 )
 
 
-def run_rimppl(ys: torch.Tensor, k: int) -> torch.Tensor:
-    return MACHINE.run(rim.SMC(particles=k), torch.zeros(1), ys[None]).log_evidence[0]
+# The same program with handlers that sample their own proposals (returning tensors): this
+# isolates the interpreter's cost from torch.distributions' object construction.
+SAMPLING = rim.Machine(
+    lgssm,
+    solve={
+        "init": lambda x0: x0 + torch.randn_like(x0),
+        "x": lambda x: A * x + SQ * torch.randn_like(x),
+    },
+    reweight=observe,
+)
+
+
+def run_rimppl(ys: torch.Tensor, k: int, machine: rim.Machine = MACHINE) -> torch.Tensor:
+    return machine.run(rim.SMC(particles=k), torch.zeros(1), ys[None]).log_evidence[0]
 
 
 # -- the hand-written bootstrap filter ----------------------------------------------------------
@@ -131,24 +145,28 @@ def main() -> None:
     ys = torch.stack(xs[1:]) + SR * torch.randn(args.steps)
     exact = kalman_log_z(ys)
     print(f"LGSSM, {args.steps} steps; exact log Z (Kalman) = {exact:.3f}")
+    print("median seconds per run; ratios against the hand-written filter")
     print(
-        f"{'particles':>9} {'rimppl s':>9} {'hand s':>9} {'SMCFilter s':>11} "
-        f"{'rim/hand':>8} {'SMCF/rim':>8} {'logZ rim':>9} {'logZ hand':>9}"
+        f"{'particles':>9} {'hand':>8} {'rim(Normal)':>11} {'rim(tensor)':>11} "
+        f"{'SMCFilter':>9} | {'Normal/hand':>11} {'tensor/hand':>11} {'SMCF/Normal':>11} | "
+        f"{'logZ rim':>8} {'logZ hand':>9}"
     )
     for k in args.particles:
         t = median_times(
             {
-                "rim": lambda k=k: run_rimppl(ys, k),
                 "hand": lambda k=k: run_hand(ys, k),
+                "rim": lambda k=k: run_rimppl(ys, k),
+                "rim_tensor": lambda k=k: run_rimppl(ys, k, SAMPLING),
                 "pyro": lambda k=k: run_pyro(ys, k),
             },
             repeats=args.repeats,
         )
         lz_rim, lz_hand = run_rimppl(ys, k).item(), run_hand(ys, k).item()
         print(
-            f"{k:>9} {t['rim']:>9.4f} {t['hand']:>9.4f} {t['pyro']:>11.4f} "
-            f"{t['rim'] / t['hand']:>8.2f} {t['pyro'] / t['rim']:>8.2f} "
-            f"{lz_rim:>9.3f} {lz_hand:>9.3f}"
+            f"{k:>9} {t['hand']:>8.4f} {t['rim']:>11.4f} {t['rim_tensor']:>11.4f} "
+            f"{t['pyro']:>9.4f} | {t['rim'] / t['hand']:>11.2f} "
+            f"{t['rim_tensor'] / t['hand']:>11.2f} {t['pyro'] / t['rim']:>11.2f} | "
+            f"{lz_rim:>8.2f} {lz_hand:>9.2f}"
         )
 
 

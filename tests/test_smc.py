@@ -275,3 +275,33 @@ def test_smc_rejects_bad_options_and_inputs():
     )
     with pytest.raises(rim.SiteShapeError, match="one log-weight per particle"):
         bad.run(rim.SMC(particles=3), torch.zeros(2), torch.zeros(2, 4))
+
+
+@pytest.mark.parametrize("mode", ["adaptive", "always"])
+def test_accelerator_path_has_no_host_sync_and_agrees_with_kalman(monkeypatch, mode):
+    """On accelerators the step runs without tensor -> Python reads; force that path here and
+    make every such read fail while a step runs."""
+    real_init, real_step = smc_module.SMCMessenger.__init__, smc_module.SMCMessenger.step
+
+    def init(self, *args):
+        real_init(self, *args)
+        self.sync_free = True
+
+    def no_sync(*_):
+        raise AssertionError("host synchronisation inside an SMC step")
+
+    def step(self, inc):
+        with monkeypatch.context() as m:
+            for name in ("__bool__", "item", "tolist", "__int__", "__float__"):
+                m.setattr(torch.Tensor, name, no_sync)
+            real_step(self, inc)
+
+    monkeypatch.setattr(smc_module.SMCMessenger, "__init__", init)
+    monkeypatch.setattr(smc_module.SMCMessenger, "step", step)
+    ys, batch = replicated_problems(2, 16, steps=10)
+    log_z, _, _ = kalman_1d(ys, A, Q, R, M0, P0)
+    res = LGSSM.run(rim.SMC(particles=1000, resample=mode), torch.zeros(32), batch)
+    est = res.log_evidence.double().view(2, 16)
+    assert ((est.mean(1) - log_z).abs() < 4 * est.std(1) / 4 + est.var(1) / 2 + 1e-3).all()
+    if mode == "adaptive":
+        assert torch.equal(res.resampled, res.ess < 500)

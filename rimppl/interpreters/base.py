@@ -36,7 +36,29 @@ class InterpreterMessenger(Messenger):
     """Computes a site's value in the pre-step (so outer traces see it) and marks it done.
 
     The pre-step never sets ``msg["stop"]``: sites stay visible to every handler outside.
+    Dispatch goes through a table of bound methods built once, rather than Pyro's per-message
+    ``getattr``: interpreters sit on the hot path of every site.
     """
+
+    def __init__(self) -> None:
+        super().__init__()
+        self._pre = {}
+        self._post = {}
+        for kind in ("solve", "generate", "reweight", "sample"):
+            if (method := getattr(self, f"_pyro_{kind}", None)) is not None:
+                self._pre[kind] = method
+            if (method := getattr(self, f"_pyro_post_{kind}", None)) is not None:
+                self._post[kind] = method
+
+    def _process_message(self, msg: dict) -> None:
+        method = self._pre.get(msg["type"])
+        if method is not None:
+            method(msg)
+
+    def _postprocess_message(self, msg: dict) -> None:
+        method = self._post.get(msg["type"])
+        if method is not None:
+            method(msg)
 
     def _call(self, msg: dict) -> Any:
         return msg["fn"](*msg["args"], **msg["kwargs"])

@@ -153,9 +153,12 @@ class SMCMessenger(InterpreterMessenger):
             and value.shape[0] == st.N
         ):
             value = value.clone()  # a view would share storage with another tracked tensor
+        seen = st.seen
         for a in msg["args"]:
-            st.track(a)
-        st.track(value)
+            if id(a) not in seen:
+                st.track(a)
+        if id(value) not in seen:
+            st.track(value)
         return value
 
     def _pyro_solve(self, msg: dict) -> None:
