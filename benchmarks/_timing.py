@@ -2,9 +2,24 @@
 
 from __future__ import annotations
 
+import argparse
 import statistics
 import time
 from collections.abc import Callable
+
+import torch
+
+
+def parse_with_threads(parser: argparse.ArgumentParser) -> argparse.Namespace:
+    """Add ``--threads`` (default 1), parse, and set torch's thread count.
+
+    One thread by default: with two cores shared with other work, torch's spinning worker
+    threads make multi-threaded timings hostage to the load; ratios stay fair either way.
+    """
+    parser.add_argument("--threads", type=int, default=1, help="torch threads (default 1)")
+    args = parser.parse_args()
+    torch.set_num_threads(args.threads)
+    return args
 
 
 def median_times(contenders: dict[str, Callable[[], object]], repeats: int, warmup: int = 1):

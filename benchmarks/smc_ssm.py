@@ -24,22 +24,16 @@ import torch
 from torch.distributions import Normal
 
 sys.path.insert(0, str(Path(__file__).parent))
-from _timing import median_times  # noqa: E402
+from _timing import median_times, parse_with_threads  # noqa: E402
 
 import rimppl as rim  # noqa: E402
+from rimppl.demo import A, Q, R, kalman, lgssm  # noqa: E402  (the model and its exact filter)
 from rimppl.interpreters.resampling import systematic  # noqa: E402
 
-A, Q, R = 0.9, 0.5, 1.0
 SQ, SR = math.sqrt(Q), math.sqrt(R)
 
 
-# -- rimppl: the model as a program plus handlers ----------------------------------------------
-@rim.program
-def lgssm(x0, ys):
-    x = rim.solve("init", x0)
-    for t in range(ys.shape[1]):
-        x = rim.reweight("x", rim.solve("x", x), x, ys[:, t])
-    return x
+# -- rimppl: the demo's program, with handlers written for speed ---------------------------------
 
 
 def observe(c, p, o):
@@ -114,36 +108,18 @@ def run_pyro(ys: torch.Tensor, k: int) -> None:
         smc.step(y)
 
 
-def kalman_log_z(ys: torch.Tensor) -> float:
-    m, p, log_z = 0.0, 1.0, 0.0
-    for y in ys.double().tolist():
-        m, p = A * m, A * A * p + Q
-        s = p + R
-        log_z += -0.5 * (math.log(2 * math.pi * s) + (y - m) ** 2 / s)
-        g = p / s
-        m, p = m + g * (y - m), (1 - g) * p
-    return log_z
-
-
 def main() -> None:
     ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     ap.add_argument("--steps", type=int, default=100)
     ap.add_argument("--particles", type=int, nargs="+", default=[1000, 10000])
     ap.add_argument("--repeats", type=int, default=7)
-    ap.add_argument(
-        "--threads",
-        type=int,
-        default=1,
-        help="torch threads (1: robust to other load on a shared machine)",
-    )
-    args = ap.parse_args()
-    torch.set_num_threads(args.threads)
+    args = parse_with_threads(ap)
     torch.manual_seed(0)
     xs = [torch.randn(())]
     for _ in range(args.steps):
         xs.append(A * xs[-1] + SQ * torch.randn(()))
     ys = torch.stack(xs[1:]) + SR * torch.randn(args.steps)
-    exact = kalman_log_z(ys)
+    exact, _ = kalman(ys)
     print(f"LGSSM, {args.steps} steps; exact log Z (Kalman) = {exact:.3f}")
     print("median seconds per run; ratios against the hand-written filter")
     print(

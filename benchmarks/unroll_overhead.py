@@ -17,7 +17,7 @@ import torch
 from torch import nn
 
 sys.path.insert(0, str(Path(__file__).parent))
-from _timing import median_times  # noqa: E402
+from _timing import median_times, parse_with_threads  # noqa: E402
 
 import rimppl as rim  # noqa: E402
 
@@ -91,14 +91,7 @@ def main() -> None:
     ap.add_argument("--length", type=int, default=81)
     ap.add_argument("--dims", type=int, nargs="+", default=[32, 128])
     ap.add_argument("--repeats", type=int, default=15)
-    ap.add_argument(
-        "--threads",
-        type=int,
-        default=1,
-        help="torch threads (1: robust to other load on a shared machine)",
-    )
-    args = ap.parse_args()
-    torch.set_num_threads(args.threads)
+    args = parse_with_threads(ap)
     torch.manual_seed(0)
     print(
         f"batch {args.batch}, length {args.length}, 3 cycles x 6 steps (21 net calls), "
