@@ -266,6 +266,8 @@ def test_smc_rejects_bad_options_and_inputs():
         rim.SMC(resampler="bogus")
     with pytest.raises(rim.RimError, match="resample="):
         rim.SMC(resample="sometimes")
+    with pytest.raises(rim.RimError, match=r"grad=True\) needs resample=.never."):
+        rim.SMC(grad=True)
     with pytest.raises(rim.SiteShapeError, match="disagree"):
         LGSSM.run(rim.SMC(particles=3), torch.zeros(2), torch.zeros(3, 4))
     bad = rim.Machine(
@@ -305,3 +307,19 @@ def test_accelerator_path_has_no_host_sync_and_agrees_with_kalman(monkeypatch, m
     assert ((est.mean(1) - log_z).abs() < 4 * est.std(1) / 4 + est.var(1) / 2 + 1e-3).all()
     if mode == "adaptive":
         assert torch.equal(res.resampled, res.ess < 500)
+
+
+def test_gradients_of_the_importance_sampling_evidence_reach_handler_parameters():
+    loc = torch.nn.Parameter(torch.tensor(0.5))
+
+    @rim.program
+    def one(x, o):
+        return rim.reweight("x", rim.solve("x", x), x, o)
+
+    m = rim.Machine(one, solve=lambda x: Normal(x + loc, 1.0), reweight=gaussian_obs)
+    res = m.run(
+        rim.SMC(particles=20000, grad=True, resample="never"), torch.zeros(1), torch.tensor([2.0])
+    )
+    res.log_evidence.sum().backward()
+    # log Z = log N(2; loc, 2): d/dloc = (2 - loc) / 2 = 0.75, up to Monte Carlo error
+    assert abs(loc.grad.item() - 0.75) < 0.05

@@ -274,7 +274,8 @@ class SMC(Interpreter):
         ess_threshold: the adaptive threshold as a fraction of K.
         record_ancestry: keep the (B, K) ancestors of every resampling step (memory grows
             with the number of steps; off by default).
-        grad: run with autograd on. Resampling is not differentiated.
+        grad: run with autograd on (needs resample="never": in-place resampling cannot be
+            differentiated); proposals are reparameterised where the distribution allows.
     """
 
     name = "smc"
@@ -295,6 +296,13 @@ class SMC(Interpreter):
         if not 0.0 <= ess_threshold <= 1.0:
             raise RimError(f"SMC(ess_threshold={ess_threshold}) must lie in [0, 1]")
         get_resampler(resampler)
+        if grad and resample != "never":
+            raise RimError(
+                "SMC(grad=True) needs resample='never': resampling re-indexes particle state "
+                "in place, which autograd cannot differentiate; with resample='never' the "
+                "log-evidence is an importance-sampling estimate whose gradient flows to the "
+                "handlers' parameters"
+            )
         self.particles = particles
         self.resampler = resampler
         self.resample = resample
