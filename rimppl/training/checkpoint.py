@@ -1,0 +1,297 @@
+"""Checkpoints as one safetensors file: no pickle, atomic on disk.
+
+A training state is a nested dict (module and optimizer state dicts, counters, RNG states). It
+is split in two: every tensor goes into the safetensors body under a readable path key
+(``model/0.weight``, ``optim/state/0/exp_avg``), and the rest of the tree (its structure,
+python scalars and the references to the tensors) goes as JSON into the safetensors metadata
+header under ``rimppl.state``; ``meta`` (anything JSON-able) goes under ``rimppl.meta``.
+
+Loading reads safetensors and JSON only, so a checkpoint from a stranger cannot execute code
+(``torch.load`` unpickles). The tree comes back with its exact types: tuples stay tuples, the
+int keys of optimizer state dicts stay ints, OrderedDicts keep their ``_metadata``. Tensors
+keep their dtype and shape; one tensor object saved twice comes back as one object (tied
+weights stay tied); other tensors sharing memory are saved as separate copies.
+
+Writing is atomic: a temporary file in the same directory is written, flushed and fsynced,
+then ``os.replace``-d onto ``path`` and the directory is fsynced. A crash at any point leaves
+either the old or the new checkpoint at ``path``, never a torn one (a killed writer may leave
+its ``.<name>.*.tmp`` file behind; it is never read).
+
+>>> import os, tempfile, torch
+>>> path = os.path.join(tempfile.mkdtemp(), "ckpt.safetensors")
+>>> net = torch.nn.Linear(2, 1)
+>>> save_checkpoint(path, {"model": net.state_dict(), "step": 7}, meta={"task": "toy"})
+>>> state, meta = load_checkpoint(path)
+>>> state["step"], meta, torch.equal(state["model"]["weight"], net.weight)
+(7, {'task': 'toy'}, True)
+"""
+
+from __future__ import annotations
+
+import json
+import os
+import random
+import tempfile
+from collections import OrderedDict
+from typing import Any
+
+import numpy as np
+import safetensors
+import safetensors.torch
+import torch
+
+__all__ = ["save_checkpoint", "load_checkpoint", "rng_state", "set_rng_state"]
+
+FORMAT = "rimppl.checkpoint/1"
+_STATE_KEY, _META_KEY, _FORMAT_KEY = "rimppl.state", "rimppl.meta", "rimppl.format"
+_CHUNK = 64 << 20  # bytes per write call: large writes in pieces, so no giant syscall
+
+
+# --- the tree <-> (JSON skeleton, flat tensors) ---------------------------------------------
+# A node of the skeleton is a JSON scalar (str, int, float, bool, null), a JSON list (a python
+# list) or a one-key object tagging everything else: {"dict": [[key, value], ...]} (pairs, so
+# keys keep their type), {"odict": ..., "metadata": ...}, {"tuple": [...]}, {"size": [...]},
+# {"tensor": name}. Plain dicts are always tagged, so a JSON object is never ambiguous.
+
+
+class _Flattener:
+    """Walks a state tree once, collecting tensors under unique path names."""
+
+    def __init__(self):
+        self.tensors: dict[str, torch.Tensor] = {}
+        self._names: dict[int, str] = {}  # id(tensor) -> name: one object, one entry
+        self._keep: list[torch.Tensor] = []  # keeps ids valid while we walk
+        self._storages: set[int] = set()
+
+    def encode(self, x: Any, path: str) -> Any:
+        if x is None or type(x) in (bool, int, float, str):
+            return x
+        if isinstance(x, torch.Tensor):
+            return {"tensor": self._tensor(x, path)}
+        if type(x) is list:
+            return [self.encode(v, f"{path}/{i}") for i, v in enumerate(x)]
+        if type(x) is tuple:
+            return {"tuple": [self.encode(v, f"{path}/{i}") for i, v in enumerate(x)]}
+        if type(x) is torch.Size:
+            return {"size": list(x)}
+        if type(x) in (dict, OrderedDict):
+            return self._dict(x, path)
+        raise TypeError(
+            f"cannot checkpoint {type(x).__name__} at {path or '/'}: use tensors, dicts, lists, "
+            "tuples, str, int, float, bool or None (convert numpy values with torch.as_tensor "
+            "or float())"
+        )
+
+    def _dict(self, x: dict, path: str) -> dict:
+        items = [[self._key(k, path), self.encode(v, _join(path, k))] for k, v in x.items()]
+        if type(x) is dict:
+            return {"dict": items}
+        node = {"odict": items}
+        if getattr(x, "_metadata", None) is not None:  # module versions for load_state_dict
+            node["metadata"] = self.encode(x._metadata, f"{path}/_metadata")
+        return node
+
+    def _key(self, k: Any, path: str) -> Any:
+        if isinstance(k, torch.Tensor):
+            raise TypeError(f"cannot checkpoint a tensor used as a dict key at {path or '/'}")
+        return self.encode(k, path)
+
+    def _tensor(self, t: torch.Tensor, path: str) -> str:
+        if id(t) in self._names:
+            return self._names[id(t)]
+        if t.layout != torch.strided:
+            raise TypeError(f"cannot checkpoint a {t.layout} tensor at {path}: use .to_dense()")
+        self._keep.append(t)
+        flat = t.detach().cpu().contiguous()
+        storage = flat.untyped_storage().data_ptr()
+        if storage in self._storages:
+            flat = flat.clone()  # safetensors refuses tensors that share memory
+        self._storages.add(storage)
+        name = _unique(path or "tensor", self.tensors)
+        self.tensors[name] = flat
+        self._names[id(t)] = name
+        return name
+
+
+def _join(path: str, key: Any) -> str:
+    return f"{path}/{key}" if path else str(key)
+
+
+def _unique(name: str, taken: dict) -> str:
+    # Two different paths may print alike (key "a/b" vs keys "a" then "b"): suffix the later.
+    candidate, n = name, 1
+    while candidate in taken:
+        candidate, n = f"{name}#{n}", n + 1
+    return candidate
+
+
+def _decode(node: Any, tensors: dict[str, torch.Tensor]) -> Any:
+    if node is None or isinstance(node, (bool, int, float, str)):
+        return node
+    if isinstance(node, list):
+        return [_decode(v, tensors) for v in node]
+    (tag,) = node.keys() - {"metadata"}
+    if tag == "tensor":
+        return tensors[node["tensor"]]
+    if tag == "tuple":
+        return tuple(_decode(v, tensors) for v in node["tuple"])
+    if tag == "size":
+        return torch.Size(node["size"])
+    out = dict() if tag == "dict" else OrderedDict()
+    for k, v in node[tag]:
+        out[_decode(k, tensors)] = _decode(v, tensors)
+    if "metadata" in node:
+        out._metadata = _decode(node["metadata"], tensors)
+    return out
+
+
+# --- durable, atomic file replacement --------------------------------------------------------
+
+
+def _write_all(f, data: bytes) -> None:
+    """Write ``data`` to the open file ``f`` in chunks (a separate function so tests can crash
+    it halfway)."""
+    view = memoryview(data)
+    for start in range(0, len(view), _CHUNK):
+        f.write(view[start : start + _CHUNK])
+
+
+def _fsync_dir(directory: str) -> None:
+    # The rename lives in the directory entry: without this a power cut may forget it.
+    if not hasattr(os, "O_DIRECTORY"):
+        return  # Windows: directories cannot be opened for fsync
+    fd = os.open(directory, os.O_RDONLY | os.O_DIRECTORY)
+    try:
+        os.fsync(fd)
+    finally:
+        os.close(fd)
+
+
+def _atomic_write(path: str, data: bytes) -> None:
+    directory, name = os.path.split(os.path.abspath(path))
+    fd, tmp = tempfile.mkstemp(prefix=f".{name}.", suffix=".tmp", dir=directory)
+    try:
+        with os.fdopen(fd, "wb") as f:
+            _write_all(f, data)
+            f.flush()
+            os.fsync(f.fileno())
+        _umask_permissions(tmp)
+        os.replace(tmp, path)
+    except BaseException:
+        # Ctrl-C or a full disk: drop the partial temporary; the old checkpoint is untouched.
+        if os.path.exists(tmp):
+            os.unlink(tmp)
+        raise
+    _fsync_dir(directory)
+
+
+def _umask_permissions(tmp: str) -> None:
+    # mkstemp creates 0600; give the checkpoint the mode a plain open() would.
+    umask = os.umask(0)
+    os.umask(umask)
+    os.chmod(tmp, 0o666 & ~umask)
+
+
+# --- public API ------------------------------------------------------------------------------
+
+
+def save_checkpoint(path, state: dict, meta: dict | None = None) -> None:
+    """Write ``state`` (a nested dict) and ``meta`` (JSON-able) atomically to ``path``.
+
+    Raises ``TypeError`` (before touching the disk) for values that are not tensors, dicts,
+    lists, tuples, str, int, float, bool or None, naming where they sit in the tree.
+
+    >>> import os, tempfile, torch
+    >>> path = os.path.join(tempfile.mkdtemp(), "ckpt.safetensors")
+    >>> save_checkpoint(path, {"w": torch.ones(2, dtype=torch.bfloat16), "betas": (0.9, 0.95)})
+    >>> sorted(safetensors.torch.load_file(path))     # a plain safetensors file
+    ['w']
+    """
+    if not isinstance(state, dict):
+        raise TypeError(f"state must be a dict, got {type(state).__name__}")
+    flattener = _Flattener()
+    skeleton = flattener.encode(state, "")
+    try:
+        meta_json = json.dumps({} if meta is None else meta)
+    except (TypeError, ValueError) as e:
+        raise TypeError(f"meta must be JSON-serialisable: {e}") from None
+    header = {_FORMAT_KEY: FORMAT, _STATE_KEY: json.dumps(skeleton), _META_KEY: meta_json}
+    data = safetensors.torch.save(flattener.tensors, metadata=header)
+    _atomic_write(os.fspath(path), data)
+
+
+def load_checkpoint(path, map_location="cpu") -> tuple[dict, dict]:
+    """Read ``(state, meta)`` written by :func:`save_checkpoint`, tensors on ``map_location``.
+
+    Only safetensors and JSON are parsed: nothing is unpickled. A plain safetensors file
+    (without rimppl's header) loads as its flat ``{name: tensor}`` dict with ``meta == {}``.
+
+    >>> import os, tempfile, torch
+    >>> path = os.path.join(tempfile.mkdtemp(), "ckpt.safetensors")
+    >>> save_checkpoint(path, {"state": {0: {"step": torch.tensor(3.0)}}, "groups": [None]})
+    >>> load_checkpoint(path)[0]
+    {'state': {0: {'step': tensor(3.)}}, 'groups': [None]}
+    """
+    device = str(torch.device(map_location))
+    with safetensors.safe_open(os.fspath(path), framework="pt", device=device) as f:
+        header = f.metadata() or {}
+        tensors = {name: f.get_tensor(name) for name in f.keys()}
+    if _STATE_KEY not in header:
+        return tensors, {}
+    if header.get(_FORMAT_KEY) != FORMAT:
+        raise ValueError(
+            f"{path}: checkpoint format {header.get(_FORMAT_KEY)!r}, this rimppl reads {FORMAT!r}"
+        )
+    state = _decode(json.loads(header[_STATE_KEY]), tensors)
+    return state, json.loads(header.get(_META_KEY, "{}"))
+
+
+def rng_state() -> dict:
+    """The global random states: torch CPU, every CUDA device, numpy, python ``random``.
+
+    Tensors and JSON scalars only, so it fits in :func:`save_checkpoint`.
+
+    >>> import random
+    >>> s = rng_state()
+    >>> a = (torch.rand(1).item(), np.random.rand(), random.random())
+    >>> set_rng_state(s)
+    >>> a == (torch.rand(1).item(), np.random.rand(), random.random())
+    True
+    """
+    # The legacy global generator is the state to save: it is what np.random.* calls draw from.
+    _, key, pos, has_gauss, gauss = np.random.get_state(legacy=True)  # noqa: NPY002
+    version, internal, gauss_next = random.getstate()
+    state = {
+        "torch": torch.get_rng_state(),
+        "numpy": {
+            "key": torch.from_numpy(key.astype(np.int64)),  # uint32 words, stored widened
+            "pos": int(pos),
+            "has_gauss": int(has_gauss),
+            "gauss": float(gauss),
+        },
+        "python": {
+            "version": version,
+            "state": torch.tensor(internal, dtype=torch.int64),
+            "gauss_next": gauss_next,
+        },
+    }
+    if torch.cuda.is_available():
+        state["cuda"] = [s.cpu() for s in torch.cuda.get_rng_state_all()]
+    return state
+
+
+def set_rng_state(state: dict) -> None:
+    """Restore the random states from :func:`rng_state` (see its example).
+
+    CUDA states are restored for the devices both the state and this machine have, so a
+    checkpoint from a GPU machine still restores its CPU, numpy and python streams elsewhere.
+    """
+    torch.set_rng_state(state["torch"].cpu())
+    n = state["numpy"]
+    key = n["key"].cpu().numpy().astype(np.uint32)
+    np.random.set_state(("MT19937", key, n["pos"], n["has_gauss"], n["gauss"]))  # noqa: NPY002
+    p = state["python"]
+    random.setstate((p["version"], tuple(p["state"].tolist()), p["gauss_next"]))
+    if "cuda" in state and torch.cuda.is_available():
+        for device, s in zip(range(torch.cuda.device_count()), state["cuda"], strict=False):
+            torch.cuda.set_rng_state(s.cpu(), device)

@@ -1,0 +1,260 @@
+"""Checkpoints: exact round trips, optimizer resumption, no pickle, atomic writes, RNG states."""
+
+from __future__ import annotations
+
+import os
+import pickle
+import random
+import signal
+import subprocess
+import sys
+import textwrap
+import time
+from collections import OrderedDict
+
+import numpy as np
+import pytest
+import safetensors
+import safetensors.torch
+import torch
+
+from rimppl.optim import AdamATan2
+from rimppl.training import checkpoint
+from rimppl.training.checkpoint import load_checkpoint, rng_state, save_checkpoint, set_rng_state
+
+
+def assert_same(a, b, where="/"):
+    """Equal values AND equal types all the way down (tensors: dtype, shape, bits)."""
+    assert type(a) is type(b), f"{where}: {type(a).__name__} != {type(b).__name__}"
+    if isinstance(a, torch.Tensor):
+        assert a.dtype == b.dtype and a.shape == b.shape, where
+        assert torch.equal(a, b) or (a.is_floating_point() and torch.equal(a.isnan(), b.isnan()))
+    elif isinstance(a, dict):
+        assert list(a.keys()) == list(b.keys()), where
+        for k in a:
+            assert type(k) is type(list(b.keys())[list(a.keys()).index(k)]), f"{where}{k!r}"
+            assert_same(a[k], b[k], f"{where}{k!r}/")
+    elif isinstance(a, (list, tuple)):
+        assert len(a) == len(b), where
+        for i, (x, y) in enumerate(zip(a, b, strict=True)):
+            assert_same(x, y, f"{where}{i}/")
+    else:
+        assert a == b, where
+
+
+def small_net():
+    return torch.nn.Sequential(
+        torch.nn.Linear(4, 8), torch.nn.BatchNorm1d(8), torch.nn.ReLU(), torch.nn.Linear(8, 2)
+    )
+
+
+def train(net, opt, steps, seed):
+    gen = torch.Generator().manual_seed(seed)
+    for _ in range(steps):
+        x, y = torch.randn(16, 4, generator=gen), torch.randn(16, 2, generator=gen)
+        opt.zero_grad()
+        torch.nn.functional.mse_loss(net(x), y).backward()
+        opt.step()
+
+
+@pytest.fixture
+def path(tmp_path):
+    return tmp_path / "ckpt.safetensors"
+
+
+def test_nested_state_round_trips_with_exact_types(path):
+    net = small_net()
+    adamw = torch.optim.AdamW(net.parameters(), lr=1e-2)
+    train(net, adamw, 3, seed=1)
+    base = torch.arange(12.0).reshape(3, 4)
+    tied = torch.randn(3)
+    state = {
+        "model": net.state_dict(),  # an OrderedDict with _metadata; int64 num_batches_tracked
+        "optim": adamw.state_dict(),  # int keys, tuples (betas), None, bools
+        "bf16": torch.randn(5, dtype=torch.bfloat16),
+        "ints": torch.tensor([-(2**40), 3], dtype=torch.int64),
+        "mask": torch.tensor([True, False]),
+        "bytes": torch.tensor([0, 255], dtype=torch.uint8),
+        "scalar": torch.tensor(2.5, dtype=torch.float64),
+        "empty": torch.zeros(0, 3),
+        "transposed": base.t(),  # non-contiguous
+        "row": base[1],  # shares memory with `transposed`
+        "tied": [tied, tied],  # one object twice
+        "nan": torch.tensor([float("nan"), 1.0]),
+        "tuple": (1, 2.0, "three", None, (True,)),
+        "int_keys": {0: "a", 7: [None, False], "7": "a string key"},
+        "nested": [{"x": [1, [2, [3]]]}, ()],
+        "size": torch.Size([2, 3]),
+        "float": 0.1,
+        "big": 2**70,
+        "unicode": "ß∑",
+    }
+    save_checkpoint(path, state, meta={"step": 3, "config": {"lr": 1e-2}})
+    loaded, meta = load_checkpoint(path)
+    assert_same(state, loaded)
+    assert meta == {"step": 3, "config": {"lr": 1e-2}}
+    assert loaded["model"]._metadata == state["model"]._metadata
+    assert loaded["tied"][0] is loaded["tied"][1]  # tied weights stay tied
+    assert loaded["transposed"].is_contiguous()
+    net2 = small_net()
+    net2.load_state_dict(loaded["model"])
+
+
+@pytest.mark.parametrize(
+    "make_opt",
+    [
+        lambda ps: torch.optim.AdamW(ps, lr=1e-2, weight_decay=0.1),
+        lambda ps: AdamATan2(ps, lr=1e-2, weight_decay=0.1),
+    ],
+    ids=["AdamW", "AdamATan2"],
+)
+def test_resumed_optimizer_continues_bit_identically(path, make_opt):
+    torch.manual_seed(0)
+    net = small_net()
+    opt = make_opt(net.parameters())
+    train(net, opt, 3, seed=1)
+    save_checkpoint(path, {"model": net.state_dict(), "optim": opt.state_dict()})
+    train(net, opt, 4, seed=2)  # the uninterrupted run
+
+    state, _ = load_checkpoint(path)
+    resumed = small_net()
+    resumed.load_state_dict(state["model"])
+    opt2 = make_opt(resumed.parameters())
+    opt2.load_state_dict(state["optim"])
+    train(resumed, opt2, 4, seed=2)
+    for a, b in zip(net.state_dict().values(), resumed.state_dict().values(), strict=True):
+        assert torch.equal(a, b)
+
+
+def test_file_is_plain_safetensors_with_json_header(path):
+    w = torch.randn(3, 2)
+    save_checkpoint(path, {"model": {"w": w}, "step": 4}, meta={"run": "x"})
+    flat = safetensors.torch.load_file(path)
+    assert list(flat) == ["model/w"] and torch.equal(flat["model/w"], w)
+    with safetensors.safe_open(path, framework="pt") as f:
+        assert f.metadata()["rimppl.meta"] == '{"run": "x"}'
+
+
+def test_loading_never_unpickles(path, monkeypatch):
+    net = small_net()
+    save_checkpoint(path, {"model": net.state_dict()})
+
+    def refuse(*args, **kwargs):
+        raise AssertionError("pickle was used")
+
+    for name in ("loads", "load", "Unpickler"):
+        monkeypatch.setattr(pickle, name, refuse)
+    monkeypatch.setattr(torch, "load", refuse)
+    state, _ = load_checkpoint(path)
+    assert torch.equal(state["model"]["0.weight"], net[0].weight)
+
+
+def test_plain_safetensors_file_loads_flat(path):
+    safetensors.torch.save_file({"a": torch.ones(2)}, path)
+    state, meta = load_checkpoint(path)
+    assert list(state) == ["a"] and meta == {}
+
+
+def test_unsupported_values_fail_before_writing(path):
+    with pytest.raises(TypeError, match=r"ndarray at opt/x"):
+        save_checkpoint(path, {"opt": {"x": np.zeros(2)}})
+    with pytest.raises(TypeError, match="sparse_coo tensor at g"):
+        save_checkpoint(path, {"g": torch.eye(2).to_sparse()})
+    with pytest.raises(TypeError, match="meta must be JSON"):
+        save_checkpoint(path, {}, meta={"f": object()})
+    assert not path.exists()
+
+
+def _crash_halfway(f, data):
+    f.write(data[: len(data) // 2])
+    raise OSError("simulated crash mid-write")
+
+
+@pytest.mark.parametrize("where", ["write", "replace"])
+def test_failed_write_leaves_previous_checkpoint(path, monkeypatch, where):
+    save_checkpoint(path, {"w": torch.zeros(1000), "step": 1})
+    before = path.read_bytes()
+    if where == "write":
+        monkeypatch.setattr(checkpoint, "_write_all", _crash_halfway)
+    else:
+
+        def crash_replace(src, dst):
+            raise OSError("simulated crash before rename")
+
+        monkeypatch.setattr(checkpoint.os, "replace", crash_replace)
+    with pytest.raises(OSError, match="simulated"):
+        save_checkpoint(path, {"w": torch.ones(1000), "step": 2})
+    assert path.read_bytes() == before
+    assert load_checkpoint(path)[0]["step"] == 1
+    assert os.listdir(path.parent) == [path.name]  # no temporary left behind
+
+
+_WRITER = textwrap.dedent(
+    """
+    import sys, torch
+    from rimppl.training.checkpoint import save_checkpoint
+    path, i = sys.argv[1], 0
+    big = torch.empty(4_000_000)  # 16 MB per checkpoint
+    while True:
+        i += 1
+        save_checkpoint(path, {"w": big.fill_(i), "i": i}, meta={"i": i})
+        print(i, flush=True)
+    """
+)
+
+
+def test_sigkill_mid_write_never_tears_the_checkpoint(path):
+    """Kill a process that rewrites a 16 MB checkpoint in a loop; the file must always load."""
+    killed_mid_write = 0
+    for _ in range(2):
+        proc = subprocess.Popen(
+            [sys.executable, "-c", _WRITER, str(path)], stdout=subprocess.PIPE, text=True
+        )
+        try:
+            written = int(proc.stdout.readline())  # at least one checkpoint is complete
+            end = time.monotonic() + 0.2
+            while time.monotonic() < end:  # concurrent readers see whole files only
+                state, meta = load_checkpoint(path)
+                assert state["w"].eq(state["i"]).all() and meta["i"] == state["i"]
+            end = time.monotonic() + 10
+            while not _temporaries(path) and time.monotonic() < end:
+                pass  # wait until a write is in flight, then kill it there
+            before = set(_temporaries(path))
+        finally:
+            os.kill(proc.pid, signal.SIGKILL)
+            proc.wait()
+        killed_mid_write += bool(before & set(_temporaries(path)))  # its temp file survived
+        state, meta = load_checkpoint(path)
+        assert meta["i"] == state["i"] >= written and state["w"].eq(state["i"]).all()
+    assert killed_mid_write > 0  # the kill really landed inside a write
+
+
+def _temporaries(path):
+    return [n for n in os.listdir(path.parent) if n.startswith(f".{path.name}.")]
+
+
+def test_rng_state_reproduces_all_streams(path):
+    def draw():
+        # gauss first: it returns python's cached second gaussian, part of the state
+        return torch.randn(4), np.random.randn(5), [random.gauss(0, 1), random.random()]  # noqa: NPY002
+
+    torch.manual_seed(3)
+    np.random.seed(3)  # noqa: NPY002 (the global generators are what rng_state captures)
+    np.random.randn(1)  # noqa: NPY002 (leaves a cached gaussian in numpy's state)
+    random.seed(3)
+    random.gauss(0, 1)  # and in python's
+    save_checkpoint(path, {"rng": rng_state()})
+    expected = draw()
+    draw()  # move every stream on
+    set_rng_state(load_checkpoint(path)[0]["rng"])
+    got = draw()
+    assert torch.equal(got[0], expected[0])
+    assert np.array_equal(got[1], expected[1])
+    assert got[2] == expected[2]
+
+
+def test_ordered_dict_and_dict_stay_distinct(path):
+    state = {"o": OrderedDict(a=1), "d": {"a": 1}}
+    save_checkpoint(path, state)
+    loaded, _ = load_checkpoint(path)
+    assert type(loaded["o"]) is OrderedDict and type(loaded["d"]) is dict
