@@ -7,6 +7,7 @@ compute is the handlers' business (``rimppl.models``), what they mean the interp
 from .rima import rima
 from .rimformer import rimformer
 from .simrim import latent_update, recursion, simrim_d, simrim_s, solution_update
+from .tabrim import tabrim
 
 PROGRAMS = {"trm": simrim_s, "hrm": simrim_d, "rima": rima, "rimformer": rimformer}
 
@@ -19,4 +20,5 @@ __all__ = [
     "simrim_d",
     "simrim_s",
     "solution_update",
+    "tabrim",
 ]

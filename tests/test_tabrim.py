@@ -1,0 +1,176 @@
+"""TabRIM against exact answers: a Bayesian-network backend whose conditionals are exactly
+consistent, P(Y | e) by enumeration as the oracle, both forms; EM for the noise rate; and the
+whole pipeline on the real Cleveland file with the sklearn backend."""
+
+from __future__ import annotations
+
+import itertools
+import math
+from pathlib import Path
+
+import numpy as np
+import pytest
+import torch
+from torch.distributions import Categorical
+
+import rimppl as rim
+from rimppl.data.tabular import Table, corrupt, stratified_split
+from rimppl.models.emission import Emission
+from rimppl.programs import tabrim
+from rimppl.tabular import direct_predict, estimate_rate, tabrim_machine, tabrim_predict
+
+# X1 -> X2, (X1, X2) -> X3, Y | (X2, X3); X3 has three values so the channel's V matters.
+P_X1 = torch.tensor([0.7, 0.3])
+P_X2 = torch.tensor([[0.8, 0.2], [0.2, 0.8]])  # [x1, x2]
+P_X3 = torch.tensor(
+    [[[0.8, 0.1, 0.1], [0.3, 0.3, 0.4]], [[0.4, 0.4, 0.2], [0.05, 0.15, 0.8]]]
+)  # [x1, x2, x3]
+P_Y1 = torch.tensor([[0.05, 0.3, 0.6], [0.4, 0.7, 0.95]])  # P(Y = 1 | x2, x3)
+CARD = [2, 2, 3]
+STATES = torch.tensor(list(itertools.product(*[range(v) for v in CARD])))  # (12, 3)
+RATE = 0.3
+NAN = float("nan")
+
+
+def log_p_x(x: torch.Tensor) -> torch.Tensor:
+    x1, x2, x3 = x.long().unbind(-1)
+    return P_X1[x1].log() + P_X2[x1, x2].log() + P_X3[x1, x2, x3].log()
+
+
+def p_y1(x: torch.Tensor) -> torch.Tensor:
+    return P_Y1[x[..., 1].long(), x[..., 2].long()]
+
+
+class NetworkConditionals:
+    """Exact full conditionals of the network, with or without y (a FittedConditionals)."""
+
+    kinds = ["categorical"] * 3
+    cardinalities = CARD
+    n_classes = 2
+
+    def __init__(self, conditions_on_y: bool):
+        self.conditions_on_y = conditions_on_y
+
+    def feature_conditional(self, x, i, y):
+        v = CARD[i]
+        every = x[:, None, :].repeat(1, v, 1)  # (N, V, 3): x with x_i = 0..V-1
+        every[:, :, i] = torch.arange(v, dtype=x.dtype)
+        logits = log_p_x(every)
+        if y is not None:
+            p = p_y1(every)
+            logits = logits + torch.where(y[:, None] == 1, p, 1 - p).log()
+        return Categorical(logits=logits)
+
+    def target_probs(self, x):
+        p = p_y1(x)
+        return torch.stack([1 - p, p], -1)
+
+
+EMISSION = Emission(["categorical"] * 3, CARD, RATE)
+EVIDENCE = torch.tensor(
+    [[1, 0, 2], [0, 0, 0], [1, 1, 1], [0, 1, NAN], [NAN, NAN, 2]], dtype=torch.float32
+)
+
+
+def exact_posterior_y(e: torch.Tensor) -> torch.Tensor:
+    x = STATES[None].expand(len(e), -1, -1).float()  # (B, 12, 3)
+    lw = log_p_x(x) + EMISSION.log_likelihood(
+        x.reshape(-1, 3), e.repeat_interleave(len(STATES), 0)
+    ).reshape(len(e), -1)
+    return (torch.softmax(lw, -1) * p_y1(x)).sum(-1)
+
+
+@pytest.mark.parametrize("form", ["folded", "weighted"])
+@pytest.mark.parametrize("with_y", [True, False], ids=["y-in-chain", "y-free"])
+def test_both_forms_converge_to_the_enumerated_posterior(form, with_y):
+    torch.manual_seed(0)
+    fill = torch.zeros(3)
+    probs, res = tabrim_predict(
+        NetworkConditionals(with_y), EMISSION, EVIDENCE, fill=fill, form=form, chains=3000
+    )
+    exact = exact_posterior_y(EVIDENCE)
+    assert probs.shape == (5, 2)
+    assert torch.allclose(probs.sum(-1), torch.ones(5), atol=1e-5)
+    assert torch.allclose(probs[:, 1], exact, atol=0.015), (probs[:, 1], exact)
+    if form == "folded":
+        assert torch.equal(res.log_weights, torch.zeros_like(res.log_weights))
+    else:
+        assert (res.ess < 30000).all()
+
+
+def test_noisy_evidence_moves_the_answer_and_direct_does_not_reason():
+    # the chain's answer differs from P(Y | e) read off the noisy row as if it were clean
+    direct = direct_predict(NetworkConditionals(True), EVIDENCE, fill=torch.zeros(3))[:, 1]
+    exact = exact_posterior_y(EVIDENCE)
+    assert (direct[:3] - exact[:3]).abs().max() > 0.05
+
+
+def sample_network(n: int, seed: int) -> Table:
+    g = torch.Generator().manual_seed(seed)
+    x1 = torch.multinomial(P_X1, n, replacement=True, generator=g)
+    x2 = torch.multinomial(P_X2[x1], 1, generator=g)[:, 0]
+    x3 = torch.multinomial(P_X3[x1, x2], 1, generator=g)[:, 0]
+    x = torch.stack([x1, x2, x3], -1)
+    y = (torch.rand(n, generator=g) < p_y1(x)).long()
+    cats = tuple(tuple(str(k) for k in range(v)) for v in CARD)
+    return Table(("x1", "x2", "x3"), ("categorical",) * 3, cats, x.numpy(), y.numpy(), "y", "ny")
+
+
+def test_em_recovers_the_replacement_rate():
+    torch.manual_seed(0)
+    table = sample_network(3000, seed=1)
+    noisy, _ = corrupt(table, RATE, rng=2)
+    rate = estimate_rate(NetworkConditionals(True), table, noisy, iters=8, chains=2)
+    assert abs(rate - RATE) < 0.08, rate
+
+
+def test_machine_checks_its_inputs():
+    with pytest.raises(ValueError, match="form"):
+        tabrim_machine(NetworkConditionals(True), EMISSION, "sideways")
+    other = Emission(["categorical", "categorical", "numeric"], [2, 2, 0], 0.2, width=[1, 1, 1],
+                     bandwidth=[1, 1, 1])  # fmt: skip
+    with pytest.raises(ValueError, match="disagree on kinds"):
+        tabrim_machine(NetworkConditionals(True), other)
+    with pytest.raises(ValueError, match=r"evidence must be \(N, 3\)"):
+        tabrim_predict(NetworkConditionals(True), EMISSION, torch.zeros(2, 4), fill=torch.zeros(3))
+
+
+def test_the_program_is_exported_and_one_sweep():
+    m = tabrim_machine(NetworkConditionals(True), EMISSION)
+    assert m.program is rim.program(tabrim) or m.program.__name__ == tabrim.__name__
+    res = m.run(
+        rim.Gibbs(chains=2, burn_in=0, samples=1),
+        (EVIDENCE.nan_to_num(), torch.zeros(5, dtype=torch.long)),
+        EVIDENCE,
+    )
+    x, y = res.state
+    assert x.shape == (5, 2, 3) and y.shape == (5, 2)
+
+
+CLEVELAND = Path(__file__).resolve().parents[2] / "shared" / "data" / "uci-heart-disease"
+
+
+@pytest.mark.skipif(
+    not (CLEVELAND / "processed.cleveland.data").is_file(),
+    reason=f"needs {CLEVELAND / 'processed.cleveland.data'} (the UCI Cleveland file)",
+)
+def test_cleveland_end_to_end_with_sklearn():
+    from sklearn.metrics import roc_auc_score
+
+    from rimppl.data.uci import load_cleveland
+    from rimppl.models.conditionals import get_backend
+
+    torch.manual_seed(0)
+    train, test = stratified_split(load_cleveland(CLEVELAND), 0.25, seed=0)
+    fitted = get_backend("sklearn").fit(train)
+    clean = direct_predict(fitted, test.x, fill=train)[:, 1].numpy()
+    assert roc_auc_score(test.y, clean) > 0.75
+    noisy, _ = corrupt(test, 0.25, rng=0, domain=train.domain())
+    for form in ("folded", "weighted"):
+        probs, _ = tabrim_predict(
+            fitted, Emission.from_table(train, 0.25), noisy, fill=train, form=form
+        )
+        assert probs.shape == (len(test), 2) and torch.isfinite(probs).all()
+        assert torch.allclose(probs.sum(-1), torch.ones(len(test)), atol=1e-5)
+        assert roc_auc_score(test.y, probs[:, 1].numpy()) > 0.6
+    assert math.isfinite(float(np.mean(clean)))
