@@ -1,0 +1,202 @@
+"""The Reasoner: a RIM program, TRM's neural parts and a Reweighter, as one trainable module.
+
+One call is one deep-supervision step: embed the puzzle tokens (and puzzle ids) as x, take the
+carried (y, z) (reset to the fixed y0, z0 for rows flagged new), run the Machine for ``cycles``
+recursions of ``steps`` latent updates, and read the LM head and the halting head off y. The
+new (y, z) come back detached: deep supervision carries the state, never its graph.
+
+The program (``programs.PROGRAMS``: trm, hrm, rima, rimformer) owns the control flow and the
+gradient policy; the handlers are ``models.trm`` networks (one f for TRM-like programs, f_L and
+f_H for HRM) and ``models.reweighters`` Reweighters:
+
+=============  ====================================================================
+reweighter     what the "z" and "y" reweight sites compute
+=============  ====================================================================
+identity       keep the candidate (TRM, HRM)
+ema            alpha * candidate + (1 - alpha) * previous, alpha fixed (``alpha``)
+learnable      the same with one learned scalar alpha per site
+gated          alpha = sigmoid(Linear(candidate)) per unit, on both sites (RIMA)
+gated_z        gated on the z site only (y keeps the identity)
+gated_y        gated on the y site only
+lookback       k-lookback transformer block (RIMformer; needs program rimformer)
+=============  ====================================================================
+
+>>> import torch
+>>> from rimppl.models.trm import TRMConfig
+>>> net = TRMConfig(vocab_size=6, seq_len=16, dim=16, layers=1, puzzle_emb_len=1)
+>>> r = Reasoner("rima", net, cycles=2, steps=2)                  # gated EMA by default
+>>> tokens, ids = torch.randint(1, 6, (3, 16)), torch.zeros(3, dtype=torch.long)
+>>> y, z = r.initial_carry(3)
+>>> out = r(tokens, ids, y, z, reset=torch.ones(3, dtype=torch.bool))
+>>> out.logits.shape, out.q_halt.shape, out.y.requires_grad
+(torch.Size([3, 16, 6]), torch.Size([3]), False)
+>>> out = r(tokens, ids, out.y, out.z, cycles=4)                  # more test-time compute
+"""
+
+from __future__ import annotations
+
+from typing import Any, NamedTuple
+
+import torch
+from torch import nn
+
+import rimppl as rim
+from rimppl.models.reweighters import (
+    EMAReweighter,
+    GatedEMA,
+    LearnableEMA,
+    LookbackTransformerReweighter,
+)
+from rimppl.models.trm import TRM, ReasoningNet, TRMConfig
+from rimppl.programs import PROGRAMS
+
+REWEIGHTERS = ("identity", "ema", "learnable", "gated", "gated_z", "gated_y", "lookback")
+# The paper's pairing of program and Reweighter, used when none is named.
+DEFAULT_REWEIGHTER = {
+    "trm": "identity",
+    "hrm": "identity",
+    "rima": "gated",
+    "rimformer": "lookback",
+}
+
+
+class ReasonerOutput(NamedTuple):
+    logits: torch.Tensor  # (B, L, V), from y at the token positions
+    q_halt: torch.Tensor  # (B,) fp32 halting logit: halt when > 0
+    y: torch.Tensor  # (B, P + L, D) new solution state, detached
+    z: torch.Tensor  # (B, P + L, D) new latent state, detached
+
+
+def make_reweighters(
+    name: str, dim: int, *, alpha: float = 0.5, k: int = 4, heads: int = 8
+) -> dict[str, nn.Module]:
+    """Reweight handlers per site (``{"z": R_L, "y": R_H}``; an absent site is the identity).
+
+    >>> sorted(make_reweighters("gated_z", dim=8)), make_reweighters("identity", dim=8)
+    (['z'], {})
+    """
+    if name == "identity":
+        return {}
+    if name == "ema":
+        return {"z": EMAReweighter(alpha), "y": EMAReweighter(alpha)}
+    if name == "learnable":
+        return {"z": LearnableEMA(alpha), "y": LearnableEMA(alpha)}
+    if name in ("gated", "gated_z", "gated_y"):
+        sites = {"gated": "zy", "gated_z": "z", "gated_y": "y"}[name]
+        return {s: GatedEMA(dim, init_alpha=alpha) for s in sites}
+    if name == "lookback":
+        return {s: LookbackTransformerReweighter(k, dim, heads) for s in "zy"}
+    raise ValueError(f"unknown reweighter {name!r}; choose one of {REWEIGHTERS}")
+
+
+def _point(result: Any) -> tuple[torch.Tensor, torch.Tensor]:
+    """(y, z) from what an interpreter returns: Unroll's tuple, or a weighted result's
+    self-normalised mean over particles (SMC) for evaluation under other interpreters."""
+    if isinstance(result, tuple):
+        return result
+    if hasattr(result, "estimate") and hasattr(result, "values"):
+        return result.estimate(lambda v: v[0]), result.estimate(lambda v: v[1])
+    raise TypeError(f"cannot read (y, z) out of an interpreter result {type(result).__name__}")
+
+
+class Reasoner(nn.Module):
+    """A RIM for token puzzles: ``program`` + TRM neural parts + ``reweighter``.
+
+    Args:
+        program: "trm", "hrm", "rima" or "rimformer" (``programs.PROGRAMS``).
+        net: the network shape (``models.trm.TRMConfig``).
+        cycles, steps: N recursions of T latent updates per supervision step (defaults;
+            each call may override them, e.g. more at test time).
+        reweighter: a name from ``REWEIGHTERS``; None picks the program's own.
+        alpha: fixed EMA rate ("ema") or the initial rate ("learnable", "gated*").
+        k: lookback window (rimformer).
+        interpreter: what a call runs under (default Unroll); a call may pass another.
+
+    Parameters: ``trm`` holds embeddings, f (= f_L for HRM), heads, y0 and z0; ``net_h`` is
+    HRM's f_H; the reweighters live in ``machine``. ``puzzle_embedding_parameters`` are the
+    ones a trainer gives to SignSGD.
+    """
+
+    def __init__(
+        self,
+        program: str = "trm",
+        net: TRMConfig | None = None,
+        *,
+        cycles: int = 3,
+        steps: int = 6,
+        reweighter: str | None = None,
+        alpha: float = 0.5,
+        k: int = 4,
+        interpreter: Any = "unroll",
+    ):
+        super().__init__()
+        if program not in DEFAULT_REWEIGHTER:
+            raise ValueError(
+                f"unknown program {program!r}; choose one of {sorted(DEFAULT_REWEIGHTER)}"
+            )
+        reweighter = reweighter or DEFAULT_REWEIGHTER[program]
+        if reweighter == "lookback" and program != "rimformer":
+            raise ValueError(
+                "reweighter 'lookback' needs the history rimformer keeps: use --program rimformer"
+            )
+        if cycles < 1 or steps < 1:
+            raise ValueError(f"cycles and steps must be >= 1, got {cycles} and {steps}")
+        net = net or TRMConfig()
+        self.program_name, self.reweighter_name = program, reweighter
+        self.cycles, self.steps, self.k = cycles, steps, k
+        self.trm = TRM(net)
+        # HRM (SimRIM-D) has separate Solver and Generator networks; the others share one f.
+        self.net_h = ReasoningNet(net) if program == "hrm" else None
+        generate = self.net_h if self.net_h is not None else self.trm.net
+        heads = net.heads if net.dim % net.heads == 0 else 1
+        rw = make_reweighters(reweighter, net.dim, alpha=alpha, k=k, heads=heads)
+        self.machine = rim.Machine(
+            PROGRAMS[program],
+            solve=self.trm.net,
+            generate=generate,
+            reweight=rw or None,
+            interpreter=interpreter,
+        )
+
+    @property
+    def config(self) -> TRMConfig:
+        return self.trm.config
+
+    def puzzle_embedding_parameters(self) -> list[nn.Parameter]:
+        return [self.trm.puzzle_emb.weight]
+
+    def network_parameters(self) -> list[nn.Parameter]:
+        """Every trainable parameter but the puzzle embedding (AdamATan2's, and EMA's)."""
+        skip = {id(p) for p in self.puzzle_embedding_parameters()}
+        return [p for p in self.parameters() if id(p) not in skip]
+
+    def initial_carry(self, batch_size: int) -> tuple[torch.Tensor, torch.Tensor]:
+        """(y0, z0), each (B, P + L, D): the state every new row starts from."""
+        return self.trm.initial_state(batch_size)
+
+    def forward(
+        self,
+        tokens: torch.Tensor,  # (B, L) puzzle tokens
+        puzzle_ids: torch.Tensor,  # (B,)
+        y: torch.Tensor,  # (B, P + L, D) carried solution state
+        z: torch.Tensor,  # (B, P + L, D) carried latent state
+        reset: torch.Tensor | None = None,  # (B,) bool: rows that start a new puzzle
+        *,
+        cycles: int | None = None,
+        steps: int | None = None,
+        interpreter: Any = None,
+    ) -> ReasonerOutput:
+        if reset is not None:
+            y0, z0 = self.initial_carry(tokens.shape[0])
+            keep = ~reset.to(y.device)[:, None, None]  # (B, 1, 1)
+            y, z = torch.where(keep, y, y0), torch.where(keep, z, z0)
+        x = self.trm.embed(tokens, puzzle_ids)  # (B, P + L, D)
+        kwargs = dict(cycles=cycles or self.cycles, steps=steps or self.steps)
+        if self.program_name == "rimformer":
+            kwargs["k"] = self.k
+        if interpreter is None:
+            y, z = self.machine(x, y, z, **kwargs)
+        else:
+            y, z = _point(self.machine.run(interpreter, x, y, z, **kwargs))
+        q_halt = self.trm.q_logits(y)[:, 0]  # (B,) the continue logit is unused (no Q-learning)
+        return ReasonerOutput(self.trm.logits(y), q_halt, y.detach(), z.detach())

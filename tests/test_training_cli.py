@@ -1,0 +1,113 @@
+"""End to end: the CLI trains a tiny preset, writes metrics and a checkpoint, evaluates it;
+a run resumed from a checkpoint ends exactly where the uninterrupted run ends."""
+
+import json
+
+import torch
+
+from rimppl.cli import main
+from rimppl.training.checkpoint import load_checkpoint
+from rimppl.training.metrics import read_records
+
+VOLATILE = {"elapsed_s", "samples_per_s", "eval_s"}  # wall-clock figures differ run to run
+
+
+def _stable(records):
+    return [{k: v for k, v in r.items() if k not in VOLATILE} for r in records]
+
+
+def test_cli_train_writes_metrics_and_checkpoint_then_eval(tmp_path, capsys):
+    out = tmp_path / "run"
+    main(
+        [
+            "train",
+            "--program",
+            "trm",
+            "--task",
+            "sudoku",
+            "--preset",
+            "tiny",
+            "--out",
+            str(out),
+            "--set",
+            "train_steps=4",
+            "eval_every=2",
+            "checkpoint_every=2",
+        ]
+    )
+    for name in (
+        "metrics.jsonl",
+        "train.csv",
+        "eval.csv",
+        "checkpoint.safetensors",
+        "config.json",
+        "summary.json",
+    ):
+        assert (out / name).exists(), name
+    records = read_records(out / "metrics.jsonl")
+    assert [r["step"] for r in records if r["kind"] == "train"] == [1, 2, 3, 4]
+    evals = [r for r in records if r["kind"] == "eval"]
+    assert [r["step"] for r in evals] == [2, 4] and len(evals[0]["exact"]) == 3
+    assert len((out / "eval.csv").read_text().splitlines()) == 1 + 2 * 3
+    state, meta = load_checkpoint(out / "checkpoint.safetensors")
+    assert state["step"] == 4 and meta["step"] == 4
+    capsys.readouterr()
+    main(
+        [
+            "eval",
+            "--checkpoint",
+            str(out / "checkpoint.safetensors"),
+            "--steps",
+            "5",
+            "--cycles",
+            "3",
+            "--out",
+            str(tmp_path / "ev.json"),
+        ]
+    )
+    res = json.loads((tmp_path / "ev.json").read_text())
+    assert len(res["exact"]) == 5 and res["cycles"] == 3
+    assert "sup_step" in capsys.readouterr().out
+    main(["plot", str(out)])  # a PNG with matplotlib, a note without it
+
+
+def test_rima_and_hrm_train_from_the_cli(tmp_path):
+    for program, extra in (("rima", ["--reweighter", "gated_z"]), ("hrm", [])):
+        main(
+            [
+                "train",
+                "--program",
+                program,
+                "--preset",
+                "tiny",
+                "--out",
+                str(tmp_path / program),
+                *extra,
+                "--set",
+                "train_steps=2",
+                "eval_every=0",
+            ]
+        )
+        assert (tmp_path / program / "checkpoint.safetensors").exists()
+
+
+def test_resume_continues_exactly(tmp_path):
+    common = ["--preset", "tiny", "--set", "eval_every=3", "checkpoint_every=3"]
+    main(["train", "--out", str(tmp_path / "straight"), *common, "train_steps=6"])
+    main(["train", "--out", str(tmp_path / "split"), *common, "train_steps=3"])
+    ckpt = tmp_path / "split" / "checkpoint.safetensors"
+    main(
+        ["train", "--out", str(tmp_path / "split"), "--resume", str(ckpt), *common, "train_steps=6"]
+    )
+    a, _ = load_checkpoint(tmp_path / "straight" / "checkpoint.safetensors")
+    b, _ = load_checkpoint(ckpt)
+    assert a["step"] == b["step"] == 6
+    for part in ("model", "ema"):
+        assert a[part].keys() == b[part].keys()
+        for k in a[part]:
+            assert torch.equal(a[part][k], b[part][k]), (part, k)
+    for k in a["carry"]:
+        assert torch.equal(a["carry"][k], b["carry"][k]), k
+    straight = _stable(read_records(tmp_path / "straight" / "metrics.jsonl"))
+    split = _stable(read_records(tmp_path / "split" / "metrics.jsonl"))
+    assert straight == split and len(straight) == 6 + 2
