@@ -93,23 +93,32 @@ class ACT:
         carry: ACTCarry,
         draw: Callable[[int], tuple[torch.Tensor, torch.Tensor]],
         generator: torch.Generator,
+        halted: torch.Tensor | None = None,
+        rows: slice | None = None,
     ) -> tuple[ACTCarry, torch.Tensor]:
         """Replace the halted rows by ``draw(n)`` = (inputs, labels) (n, L) -> (carry, reset).
 
         ``reset`` (B,) marks the new rows; the caller's Reasoner resets their (y, z). Rows that
         did not halt keep their puzzle, step count and state.
+
+        Distributed: pass the whole batch's ``halted`` flags and this rank's ``rows``; every
+        rank then draws the replacements (puzzles and exploration) of the whole batch from the
+        same stream and keeps its own, so a row's data never depends on the world size.
         """
         reset = carry.halted.clone()
-        n = int(reset.sum())
+        if halted is None:
+            halted, rows = reset, slice(0, len(reset))
+        n = int(halted.sum())
         if n == 0:
             return carry, reset
         device = carry.inputs.device
-        new_inputs, new_labels = (t.to(device) for t in draw(n))
+        pick = (halted.cumsum(0) - 1)[rows][reset.to(halted.device)]  # into the n replacements
+        new_inputs, new_labels = (t[pick].to(device) for t in draw(n))
         inputs, labels = carry.inputs.clone(), carry.labels.clone()
         inputs[reset], labels[reset] = new_inputs, new_labels
         steps = torch.where(reset, 0, carry.steps)
         min_steps = carry.min_steps.clone()
-        min_steps[reset] = self.sample_min_steps(n, generator).to(device)
+        min_steps[reset] = self.sample_min_steps(n, generator)[pick].to(device)
         return replace(carry, inputs=inputs, labels=labels, steps=steps, min_steps=min_steps), reset
 
     def advance(self, carry: ACTCarry, q_halt: torch.Tensor, training: bool = True) -> ACTCarry:

@@ -292,6 +292,24 @@ def all_reduce_mean(tensor: torch.Tensor, ctx: DistContext) -> torch.Tensor:
     return out.to(tensor.device)
 
 
+def gather_rows(local: torch.Tensor, global_batch_size: int, ctx: DistContext) -> torch.Tensor:
+    """The whole batch from every rank's contiguous slice (``local_slice``), on every rank.
+
+    Exact for any dtype and world size (a sum of disjoint slices, with the others zero).
+
+    >>> gather_rows(torch.tensor([True, False]), 2, init_distributed("cpu"))
+    tensor([ True, False])
+    """
+    if ctx.world_size == 1:
+        return local
+    rows = local_slice(global_batch_size, ctx)
+    wide = torch.float64 if not local.is_floating_point() else local.dtype
+    full = torch.zeros((global_batch_size, *local.shape[1:]), dtype=wide, device=ctx.device)
+    full[rows] = local.to(ctx.device, wide)
+    dist.all_reduce(full, op=dist.ReduceOp.SUM)
+    return full.to(local.device, local.dtype)
+
+
 def local_slice(global_batch_size: int, ctx: DistContext) -> slice:
     """This rank's contiguous rows ``[rank * b, (rank + 1) * b)`` of the global batch.
 

@@ -9,7 +9,7 @@ One optimizer step is one supervision step for every row of the batch (TRM/HRM):
     EMA update; decide which rows halt
 
 Determinism and resume: every random draw of a step (its puzzles, augmentations, exploration)
-comes from generators seeded by (seed, step, rank), and a checkpoint holds everything else
+comes from generators seeded by (seed, step), and a checkpoint holds everything else
 (model, EMA, optimizers, schedule step, ACT carry, RNG states), so a run resumed from a
 checkpoint at step s continues exactly as the uninterrupted run (same parameters, same
 metrics). The data stream's position is the step itself.
@@ -23,6 +23,8 @@ reference's full-size Sudoku step on a 2-core CPU is reported faster in bf16: 26
 
 Distributed (torchrun): each rank holds its slice of the global batch (its own rows and ACT
 carry), gradients are averaged over ranks, metrics averaged, and only rank 0 writes files.
+Every rank draws the whole batch's replacement puzzles from the one stream and keeps its own,
+so N ranks reproduce a single process with the same global batch (up to float summation order).
 
 >>> import tempfile
 >>> from rimppl.training.presets import PRESETS
@@ -171,9 +173,12 @@ class Trainer:
 
     def train_step(self) -> dict:
         step, cfg, ctx = self.step + 1, self.config, self.ctx
-        gen = _step_generator(cfg.seed, step, ctx.rank)
-        draw = lambda n: self.stream.draw(n, step, ctx.rank)  # noqa: E731
-        carry, reset = self.act.refill(self.carry, draw, gen)
+        # Every rank draws the whole batch's replacements from one stream and keeps its own
+        # rows, so a run gives the same rows whatever the number of ranks.
+        gen = _step_generator(cfg.seed, step, 0)
+        draw = lambda n: self.stream.draw(n, step, 0)  # noqa: E731
+        halted = dist.gather_rows(self.carry.halted, cfg.batch_size, ctx)
+        carry, reset = self.act.refill(self.carry, draw, gen, halted, self.local_rows)
         self.model.train()
         with self.autocast():
             out = self.model(carry.inputs, carry.puzzle_ids, carry.y, carry.z, reset)
@@ -229,18 +234,10 @@ class Trainer:
 
     def _gather_carry(self) -> dict[str, torch.Tensor]:
         """The whole batch's carry (every rank's rows), so a checkpoint holds all of it."""
-        local = self.carry.state_dict()
-        if self.ctx.world_size == 1:
-            return local
-        out = {}
-        for name, t in local.items():
-            full = torch.zeros((self.config.batch_size, *t.shape[1:]), dtype=torch.float64)
-            full[self.local_rows] = t.double().cpu()
-            # A sum over ranks of disjoint slices is a gather; mean * world_size undoes the mean
-            # (exact for a power-of-two world size).
-            full = dist.all_reduce_mean(full.to(self.device), self.ctx).cpu() * self.ctx.world_size
-            out[name] = full.to(t.dtype)
-        return out
+        return {
+            name: dist.gather_rows(t, self.config.batch_size, self.ctx)
+            for name, t in self.carry.state_dict().items()
+        }
 
     def state_dict(self) -> dict:
         from rimppl.training.checkpoint import rng_state
