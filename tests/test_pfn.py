@@ -1,0 +1,170 @@
+"""The in-project PFN: masking and invariances, prior sampler, checkpoints, TabRIM adapter."""
+
+from __future__ import annotations
+
+from pathlib import Path
+
+import numpy as np
+import pytest
+import torch
+
+from rimppl.data.tabular import Table, stratified_split
+from rimppl.models.conditionals import get_backend
+from rimppl.models.conditionals.base import ConditionalBackend, FittedConditionals
+from rimppl.models.conditionals.pfn import PFNBackend
+from rimppl.models.pfn import PFN, PFNConfig, default_checkpoint, load_pfn, save_pfn
+from rimppl.models.pfn_prior import sample_tables
+
+CLEVELAND = Path("/work/shared/data/uci-heart-disease")
+
+
+@pytest.fixture
+def tiny() -> PFN:
+    torch.manual_seed(0)
+    return PFN(PFNConfig(d_model=16, n_heads=2, n_layers=2, d_ff=32)).eval()
+
+
+def _data(b=2, r=30, f=5, n_train=20, seed=0):
+    g = torch.Generator().manual_seed(seed)
+    x = torch.randn(b, r, f, generator=g)
+    x[0, 3, 1] = float("nan")  # a missing value
+    y = torch.randint(0, 3, (b, n_train), generator=g)
+    return x, y
+
+
+def test_shapes_and_probabilities(tiny):
+    x, y = _data()
+    logits = tiny(x, y, n_classes=3)
+    assert logits.shape == (2, 10, 10)
+    assert torch.isinf(logits[..., 3:]).all()  # classes beyond n_classes are masked out
+    probs = tiny.predict(tiny.fit(x[:, :20], y, 3), x[:, 20:])
+    assert probs.shape == (2, 10, 3)
+    assert torch.isfinite(probs).all() and (probs >= 0).all()
+    torch.testing.assert_close(probs.sum(-1), torch.ones(2, 10))
+
+
+def test_cached_context_equals_full_forward(tiny):
+    x, y = _data()
+    with torch.no_grad():
+        full = tiny(x, y, 3).softmax(-1)[..., :3]
+        cached = tiny.predict(tiny.fit(x[:, :20], y, 3), x[:, 20:])
+    torch.testing.assert_close(full, cached)
+
+
+def test_test_rows_do_not_influence_training_rows_or_each_other(tiny):
+    x, y = _data()
+    x2 = x.clone()
+    x2[:, 20:] = torch.randn(2, 10, 5) * 10  # change every test row
+    with torch.no_grad():
+        ctx, ctx2 = tiny.fit(x[:, :20], y, 3), tiny.fit(x2[:, :20], y, 3)
+        for a, b in zip(ctx.states, ctx2.states, strict=True):
+            torch.testing.assert_close(a, b)
+        # A test row's prediction does not depend on the other test rows.
+        one = tiny(torch.cat([x[:, :20], x[:, 20:21]], 1), y, 3)
+        torch.testing.assert_close(one[:, 0], tiny(x, y, 3)[:, 0])
+
+
+def test_permutation_invariance_over_training_rows_and_features(tiny):
+    x, y = _data()
+    rows = torch.randperm(20)
+    x_perm = torch.cat([x[:, rows], x[:, 20:]], 1)
+    with torch.no_grad():
+        base = tiny(x, y, 3)
+        torch.testing.assert_close(tiny(x_perm, y[:, rows], 3), base)
+        cols = torch.tensor([4, 2, 0, 1, 3])
+        torch.testing.assert_close(tiny(x[..., cols], y, 3), base, atol=1e-5, rtol=1e-4)
+
+
+def test_prior_shapes_and_determinism():
+    a = sample_tables(6, 40, 7, generator=torch.Generator().manual_seed(3))
+    b = sample_tables(6, 40, 7, generator=torch.Generator().manual_seed(3))
+    c = sample_tables(6, 40, 7, generator=torch.Generator().manual_seed(4))
+    assert a.x.shape == (6, 40, 7) and a.y.shape == (6, 40) and a.n_classes.shape == (6,)
+    torch.testing.assert_close(a.x, b.x, equal_nan=True)
+    assert torch.equal(a.y, b.y) and not torch.equal(a.y, c.y)
+    assert ((a.n_classes >= 2) & (a.n_classes <= 10)).all()
+    assert (a.y >= 0).all() and (a.y < a.n_classes[:, None]).all()
+
+
+def test_checkpoint_round_trip_without_pickle(tiny, tmp_path, monkeypatch):
+    path = tmp_path / "pfn.safetensors"
+    save_pfn(tiny, path, progress={"tables_seen": 7})
+    assert not list(tmp_path.glob("*.tmp"))  # written atomically, tmp file replaced
+
+    def no_pickle(*args, **kwargs):
+        raise AssertionError("pickle used")
+
+    monkeypatch.setattr(torch, "load", no_pickle)
+    model, meta = load_pfn(path)
+    assert meta["progress"] == {"tables_seen": 7} and model.cfg == tiny.cfg
+    x, y = _data()
+    with torch.no_grad():
+        torch.testing.assert_close(model(x, y, 3), tiny(x, y, 3))
+
+
+def test_shipped_checkpoint_beats_chance_on_cleveland():
+    if not default_checkpoint().exists():
+        pytest.skip(f"no shipped checkpoint at {default_checkpoint()}")
+    data = CLEVELAND / "processed.cleveland.data"
+    if not data.exists():
+        pytest.skip(f"Cleveland data absent: {data}")
+    from sklearn.metrics import roc_auc_score
+
+    from rimppl.data.uci import load_cleveland
+
+    model, _ = load_pfn()
+    train, test = stratified_split(load_cleveland(CLEVELAND), 0.25, seed=0)
+    x = torch.as_tensor(np.r_[train.x, test.x], dtype=torch.float32)[None]
+    with torch.no_grad():
+        p = model(x, torch.as_tensor(train.y)[None], 2).softmax(-1)[0, :, 1]
+    assert roc_auc_score(test.y, p.numpy()) > 0.7
+
+
+def _mixed_table(n=60, seed=0) -> Table:
+    rng = np.random.default_rng(seed)
+    y = rng.integers(0, 2, n)
+    a = (y + rng.integers(0, 2, n)) % 3  # categorical, 3 codes
+    b = y + rng.normal(0, 0.5, n)  # numeric
+    c = rng.integers(0, 12, n)  # 12 codes: more than max_classes, so merged into groups
+    x = np.c_[a, b, c].astype(float)
+    x[1, 1] = np.nan
+    cats = (("p", "q", "r"), None, tuple(str(k) for k in range(12)))
+    kinds = ("categorical", "numeric", "categorical")
+    return Table(("a", "b", "c"), kinds, cats, x, y, "y", ("n", "p"))
+
+
+@pytest.mark.parametrize("condition_on_y", [True, False])
+def test_adapter_returns_valid_distributions(tiny, condition_on_y):
+    backend = PFNBackend(model=tiny, condition_on_y=condition_on_y)
+    assert isinstance(backend, ConditionalBackend) and backend.name == "pfn"
+    table = _mixed_table()
+    fitted = backend.fit(table)
+    assert isinstance(fitted, FittedConditionals)
+    assert fitted.kinds == list(table.kinds) and fitted.cardinalities == [3, 0, 12]
+    x = torch.as_tensor(np.nan_to_num(table.x[:25]), dtype=torch.float32)
+    y = torch.as_tensor(table.y[:25]) if condition_on_y else None
+    for i, v in ((0, 3), (2, 12)):
+        d = fitted.feature_conditional(x, i, y)
+        assert d.probs.shape == (25, v)
+        torch.testing.assert_close(d.probs.sum(-1), torch.ones(25))
+        assert (d.probs > 0).all()  # smoothed: every code reachable
+    d = fitted.feature_conditional(x, 1, y)
+    s = d.sample()
+    assert s.shape == (25,) and torch.isfinite(d.log_prob(s)).all()
+    assert torch.isfinite(d.log_prob(x[:, 1])).all()  # training values have density
+    assert torch.isfinite(d.log_prob(torch.full((25,), 1e3))).all()  # beyond D_train's range
+    probs = fitted.target_probs(x)
+    assert probs.shape == (25, 2)
+    torch.testing.assert_close(probs.sum(-1), torch.ones(25))
+
+
+def test_adapter_caches_contexts_and_matches_registry(tiny):
+    fitted = PFNBackend(model=tiny).fit(_mixed_table())
+    x = torch.zeros(4, 3)
+    y = torch.zeros(4, dtype=torch.long)
+    first = fitted.feature_conditional(x, 0, y).probs
+    ctx = fitted._tasks[0].ctx
+    torch.testing.assert_close(fitted.feature_conditional(x, 0, y).probs, first)
+    assert fitted._tasks[0].ctx is ctx  # D_train encoded once, reused by every sweep
+    if default_checkpoint().exists():
+        assert get_backend("pfn").name == "pfn"
