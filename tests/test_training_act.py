@@ -70,3 +70,19 @@ def test_carry_state_dict_round_trip():
         torch.equal(a, b)
         for a, b in zip(carry.state_dict().values(), again.state_dict().values(), strict=True)
     )
+
+
+def test_trainer_redraws_exploration_minimums_every_step(tmp_path):
+    from dataclasses import replace as dc_replace
+
+    from rimppl.training.presets import PRESETS
+    from rimppl.training.trainer import Trainer
+
+    cfg = dc_replace(PRESETS["tiny"], exploration_prob=1.0, max_sup_steps=8, batch_size=16)
+    trainer = Trainer(cfg, None)
+    seen = []
+    for _ in range(3):
+        trainer.train_step()
+        seen.append(trainer.carry.min_steps.clone())
+    assert all((m >= 2).all() and (m <= 8).all() for m in seen)
+    assert not torch.equal(seen[0], seen[1])  # redrawn for every row, not once per puzzle

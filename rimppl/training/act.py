@@ -8,10 +8,10 @@ halts; then it is refilled with a fresh puzzle from the data stream and its stat
 Halting, as in TRM (``halt_max_steps`` = N_sup, 16 by default):
 
 - training: a row halts when q_halt > 0 or when it has run N_sup steps; exploration: with
-  probability ``exploration_prob`` (0.1) a new row draws a random minimum of 2..N_sup steps
+  probability ``exploration_prob`` (0.1) a row gets a random minimum of 2..N_sup steps
   before it may halt, so the halting head also sees (and learns the value of) longer runs.
-  The minimum is drawn once per row, when it starts (the reference redraws it each step,
-  which gives the same kind of forced continuation with a different length distribution).
+  ``advance`` reads the minimum from the carry: ``refill`` draws one for each new row, and the
+  trainer redraws it for every row at every step, as the reference does.
 - evaluation: every row runs N_sup steps (``training=False``).
 
 All randomness comes from a ``torch.Generator`` the caller passes, so a trainer that seeds it

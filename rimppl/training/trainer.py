@@ -106,8 +106,9 @@ def use_bf16(config: TrainConfig, device: torch.device) -> bool:
     return choice in ("1", "true", "yes", "on")
 
 
-def _step_generator(seed: int, step: int, rank: int) -> torch.Generator:
-    key = np.random.SeedSequence([seed, step, rank, 0xAC7]).generate_state(1)[0]
+def _step_generator(seed: int, step: int, stream: int) -> torch.Generator:
+    """The random stream ``stream`` of optimizer step ``step`` (0: refills, 1: exploration)."""
+    key = np.random.SeedSequence([seed, step, stream, 0xAC7]).generate_state(1)[0]
     return torch.Generator().manual_seed(int(key))
 
 
@@ -194,7 +195,11 @@ class Trainer:
             opt.step()
         if self.ema is not None:
             self.ema.update(self.model)
-        self.carry = self.act.advance(replace(carry, y=out.y, z=out.z), out.q_halt)
+        # Exploration as in the reference: every step, each row draws afresh whether it must
+        # run a random minimum of 2..N_sup steps before it may halt (whole batch, then our rows).
+        explore = self.act.sample_min_steps(cfg.batch_size, _step_generator(cfg.seed, step, 1))
+        carry = replace(carry, y=out.y, z=out.z, min_steps=explore[self.local_rows].to(self.device))
+        self.carry = self.act.advance(carry, out.q_halt)
         self.step = step
         halted = self.carry.halted
         stats = torch.stack([
