@@ -23,13 +23,18 @@ def parse_with_threads(parser: argparse.ArgumentParser) -> argparse.Namespace:
 
 
 def median_times(contenders: dict[str, Callable[[], object]], repeats: int, warmup: int = 1):
-    """Run each contender ``warmup`` then ``repeats`` times, round-robin; median seconds each."""
+    """Run each contender ``warmup`` then ``repeats`` times, round-robin; median seconds each.
+
+    The order alternates between rounds, so neither contender always runs first (a warm
+    allocator or cache would otherwise favour whoever follows).
+    """
     for _ in range(warmup):
         for fn in contenders.values():
             fn()
     times: dict[str, list[float]] = {name: [] for name in contenders}
-    for _ in range(repeats):
-        for name, fn in contenders.items():
+    order = list(contenders.items())
+    for r in range(repeats):
+        for name, fn in order if r % 2 == 0 else order[::-1]:
             t0 = time.perf_counter()
             fn()
             times[name].append(time.perf_counter() - t0)
