@@ -69,6 +69,20 @@ class ConditionalBackend(Protocol):
         ...
 
 
+class TableConditionals:
+    """What every backend's fitted conditionals record about D_train (base of the three).
+
+    ``backend`` supplies ``condition_on_y`` and ``smoothing``; ``table`` the schema.
+    """
+
+    def __init__(self, backend, table: Table):
+        self.kinds = list(table.kinds)
+        self.cardinalities = table.cardinalities().tolist()
+        self.n_classes = len(table.classes)
+        self.conditions_on_y = backend.condition_on_y
+        self.smoothing = backend.smoothing
+
+
 def check_state(x: Tensor, n_features: int, where: str) -> None:
     """Fail early, naming the caller, unless x is a float (N, n_features) tensor."""
     if not isinstance(x, Tensor) or x.dim() != 2 or x.shape[1] != n_features:

@@ -54,6 +54,7 @@ from rimppl.data.tabular import CATEGORICAL, Table
 from rimppl.models.pfn import PFN, Context, load_pfn
 
 from .base import (
+    TableConditionals,
     check_feature,
     check_state,
     check_y,
@@ -122,14 +123,11 @@ class _Task:
     edges: Tensor | None = None  # numeric: (K + 1,) bin edges
 
 
-class PFNConditionals:
+class PFNConditionals(TableConditionals):
     """The fitted conditionals of :class:`PFNBackend` (a FittedConditionals)."""
 
     def __init__(self, backend: PFNBackend, table: Table):
-        self.kinds = list(table.kinds)
-        self.cardinalities = table.cardinalities().tolist()
-        self.n_classes = len(table.classes)
-        self.conditions_on_y = backend.condition_on_y
+        super().__init__(backend, table)
         self.backend, self.table = backend, table
         self._tasks: dict[int | None, _Task] = {}
 

@@ -44,6 +44,7 @@ from torch.distributions import Distribution, Normal
 from rimppl.data.tabular import CATEGORICAL, Table
 
 from .base import (
+    TableConditionals,
     check_feature,
     check_state,
     check_y,
@@ -173,15 +174,11 @@ class _Head:
         return loc, torch.full_like(loc, self.scale)
 
 
-class SklearnConditionals:
+class SklearnConditionals(TableConditionals):
     """The fitted conditionals of :class:`SklearnBackend` (a FittedConditionals)."""
 
     def __init__(self, backend: SklearnBackend, table: Table):
-        self.kinds = list(table.kinds)
-        self.cardinalities = table.cardinalities().tolist()
-        self.n_classes = len(table.classes)
-        self.conditions_on_y = backend.condition_on_y
-        self.smoothing = backend.smoothing
+        super().__init__(backend, table)
         self.encoder = Encoder(table, self.n_classes)
         fill = column_fill(table)
         x = np.where(np.isnan(table.x), fill, table.x)  # imputed inputs (N, F)

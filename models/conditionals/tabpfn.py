@@ -31,6 +31,7 @@ from torch.distributions import Distribution
 from rimppl.data.tabular import CATEGORICAL, Table
 
 from .base import (
+    TableConditionals,
     check_feature,
     check_state,
     check_y,
@@ -137,15 +138,11 @@ class BarConditional(Distribution):
         return self.criterion.mean(self.logits).reshape(-1).float()
 
 
-class TabPFNConditionals:
+class TabPFNConditionals(TableConditionals):
     """The fitted conditionals of :class:`TabPFNBackend` (a FittedConditionals)."""
 
     def __init__(self, backend: TabPFNBackend, table: Table):
-        self.kinds = list(table.kinds)
-        self.cardinalities = table.cardinalities().tolist()
-        self.n_classes = len(table.classes)
-        self.conditions_on_y = backend.condition_on_y
-        self.smoothing = backend.smoothing
+        super().__init__(backend, table)
         cat = table.categorical_indices()
         f = len(self.kinds)
         self.models, self.seen = [], []
