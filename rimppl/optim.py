@@ -32,6 +32,14 @@ def _check(lr: float | torch.Tensor, weight_decay: float) -> None:
         raise ValueError(f"weight_decay must be >= 0, got {weight_decay}")
 
 
+def _closure_loss(closure: Callable[[], float] | None) -> float | None:
+    """Re-evaluate the model through ``closure`` (with grad on), as torch optimizers do."""
+    if closure is None:
+        return None
+    with torch.enable_grad():
+        return closure()
+
+
 class AdamATan2(Optimizer):
     """Adam with ``atan2`` in place of the eps-guarded division (Everett et al., 2024).
 
@@ -73,10 +81,7 @@ class AdamATan2(Optimizer):
 
     @torch.no_grad()
     def step(self, closure: Callable[[], float] | None = None) -> float | None:
-        loss = None
-        if closure is not None:
-            with torch.enable_grad():
-                loss = closure()
+        loss = _closure_loss(closure)
         for group in self.param_groups:
             lr, wd = float(group["lr"]), group["weight_decay"]
             beta1, beta2 = group["betas"]
@@ -128,10 +133,7 @@ class SignSGD(Optimizer):
 
     @torch.no_grad()
     def step(self, closure: Callable[[], float] | None = None) -> float | None:
-        loss = None
-        if closure is not None:
-            with torch.enable_grad():
-                loss = closure()
+        loss = _closure_loss(closure)
         for group in self.param_groups:
             lr, wd = float(group["lr"]), group["weight_decay"]
             for p in group["params"]:
