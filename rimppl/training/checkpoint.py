@@ -232,10 +232,13 @@ def load_checkpoint(path, map_location="cpu") -> tuple[dict, dict]:
     >>> load_checkpoint(path)[0]
     {'state': {0: {'step': tensor(3.)}}, 'groups': [None]}
     """
-    device = str(torch.device(map_location))
-    with safetensors.safe_open(os.fspath(path), framework="pt", device=device) as f:
-        header = f.metadata() or {}
-        tensors = {name: f.get_tensor(name) for name in f.keys()}
+    # One read through one file descriptor: ``safetensors.safe_open`` re-opens the file by name
+    # for the tensor storage, so a writer's ``os.replace`` between the two opens would pair one
+    # checkpoint's header with the next one's tensors.
+    with open(os.fspath(path), "rb") as f:
+        data = f.read()
+    header = _safetensors_metadata(data, path)
+    tensors = {k: v.to(map_location) for k, v in safetensors.torch.load(data).items()}
     if _STATE_KEY not in header:
         return tensors, {}
     if header.get(_FORMAT_KEY) != FORMAT:
@@ -244,6 +247,21 @@ def load_checkpoint(path, map_location="cpu") -> tuple[dict, dict]:
         )
     state = _decode(json.loads(header[_STATE_KEY]), tensors)
     return state, json.loads(header.get(_META_KEY, "{}"))
+
+
+def _safetensors_metadata(data: bytes, path) -> dict:
+    # The format: an 8-byte little-endian header length, then the JSON header whose optional
+    # "__metadata__" entry holds the str -> str metadata.
+    if len(data) < 8:
+        raise ValueError(f"{path}: not a safetensors file ({len(data)} bytes)")
+    n = int.from_bytes(data[:8], "little")
+    try:
+        header = json.loads(data[8 : 8 + n])
+    except (UnicodeDecodeError, ValueError):
+        raise ValueError(f"{path}: not a safetensors file (unreadable header)") from None
+    if not isinstance(header, dict):
+        raise ValueError(f"{path}: not a safetensors file (header is not a JSON object)")
+    return header.get("__metadata__") or {}
 
 
 def rng_state() -> dict:
