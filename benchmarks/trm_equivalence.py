@@ -35,7 +35,8 @@ def plain_trm_step(trm, tokens, puzzle_ids, y, z, T, n):
     for _ in range(n):
         z = trm.net(z, y + x)
     y = trm.net(y, z)
-    return trm.logits(y), trm.q_logits(y)[:, 0], y.detach(), z.detach()
+    q = trm.q_logits(y)
+    return trm.logits(y), q[:, 0], y.detach(), z.detach(), q[:, 1]
 
 
 def main() -> None:
@@ -74,13 +75,13 @@ def main() -> None:
         f"({r.trm.num_parameters():,} params), batch {B}, T={args.cycles}, n={args.steps}"
     )
     worst = 0.0
-    for name, a, b in zip(("logits", "q_halt", "y", "z"), ours, ref, strict=True):
+    for name, a, b in zip(("logits", "q_halt", "y", "z", "q_continue"), ours, ref, strict=True):
         d = (a - b).abs().max().item()
         worst = max(worst, d)
-        print(f"max |diff| {name:<8} {d:.3g}")
+        print(f"max |diff| {name:<10} {d:.3g}")
     d = max((g_ours[k] - g_ref[k]).abs().max().item() for k in g_ours)
     worst = max(worst, d)
-    print(f"max |diff| grads    {d:.3g}  over {len(g_ours)} parameter tensors")
+    print(f"max |diff| grads      {d:.3g}  over {len(g_ours)} parameter tensors")
     print("EXACT" if worst == 0.0 else "MISMATCH")
     sys.exit(0 if worst == 0.0 else 1)
 

@@ -29,7 +29,8 @@ def plain_trm_step(trm, tokens, ids, y, z, cycles, steps):
     for _ in range(steps):
         z = trm.net(z, y + x)
     y = trm.net(y, z)
-    return trm.logits(y), trm.q_logits(y)[:, 0], y.detach(), z.detach()
+    q = trm.q_logits(y)
+    return trm.logits(y), q[:, 0], y.detach(), z.detach(), q[:, 1]
 
 
 def plain_hrm_step(trm, net_h, tokens, ids, y, z, cycles, steps):
@@ -42,7 +43,8 @@ def plain_hrm_step(trm, net_h, tokens, ids, y, z, cycles, steps):
                 y = net_h(y, z)
     z = trm.net(z, y + x)
     y = net_h(y, z)
-    return trm.logits(y), trm.q_logits(y)[:, 0], y.detach(), z.detach()
+    q = trm.q_logits(y)
+    return trm.logits(y), q[:, 0], y.detach(), z.detach(), q[:, 1]
 
 
 def _grads(module):

@@ -7,7 +7,8 @@ halts; then it is refilled with a fresh puzzle from the data stream and its stat
 
 Halting, as in TRM (``halt_max_steps`` = N_sup, 16 by default):
 
-- training: a row halts when q_halt > 0 or when it has run N_sup steps; exploration: with
+- training: a row halts when q_halt > 0 (TRM) or q_halt > q_continue (HRM's Q-learning
+  halting, when ``advance`` gets ``q_continue``), or when it has run N_sup steps; exploration: with
   probability ``exploration_prob`` (0.1) a row gets a random minimum of 2..N_sup steps
   before it may halt, so the halting head also sees (and learns the value of) longer runs.
   ``advance`` reads the minimum from the carry: ``refill`` draws one for each new row, and the
@@ -121,11 +122,38 @@ class ACT:
         min_steps[reset] = self.sample_min_steps(n, generator)[pick].to(device)
         return replace(carry, inputs=inputs, labels=labels, steps=steps, min_steps=min_steps), reset
 
-    def advance(self, carry: ACTCarry, q_halt: torch.Tensor, training: bool = True) -> ACTCarry:
-        """Count the step just run and decide who halts; q_halt (B,) from that step."""
+    def advance(
+        self,
+        carry: ACTCarry,
+        q_halt: torch.Tensor,
+        training: bool = True,
+        q_continue: torch.Tensor | None = None,
+    ) -> ACTCarry:
+        """Count the step just run and decide who halts; q_halt (B,) from that step.
+
+        With ``q_continue`` (B,) a row wants to halt when q_halt > q_continue (HRM's
+        Q-learning halting); without it when q_halt > 0 (TRM).
+        """
         steps = carry.steps + 1
         halted = steps >= self.max_steps
         if training:
-            wants = (q_halt.detach() > 0) & (steps >= carry.min_steps)
+            bar = 0.0 if q_continue is None else q_continue.detach()
+            wants = (q_halt.detach() > bar) & (steps >= carry.min_steps)
             halted = halted | wants
         return replace(carry, steps=steps, halted=halted)
+
+    def q_continue_target(
+        self, steps: torch.Tensor, next_q_halt: torch.Tensor, next_q_continue: torch.Tensor
+    ) -> torch.Tensor:
+        """HRM's Q-learning target for q_continue (B,), from one more (no-grad) supervision
+        step on the carried state: the value of going on is the best of halting or continuing
+        at the next step, or (as in the reference) of halting there when the step just run
+        was the N_sup-th. ``steps`` (B,) counts the steps run before the current one.
+
+        >>> act = ACT(max_steps=2)
+        >>> act.q_continue_target(torch.tensor([0, 1]), torch.zeros(2), torch.full((2,), 2.0))
+        tensor([0.8808, 0.5000])
+        """
+        last = steps + 1 >= self.max_steps  # the next step would be past N_sup: it must halt
+        best = torch.where(last, next_q_halt, torch.maximum(next_q_halt, next_q_continue))
+        return torch.sigmoid(best.detach().float())

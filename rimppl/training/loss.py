@@ -8,6 +8,7 @@ Per supervision step, on the rows of this process::
 
     lm   = sum over rows of (mean token loss over the row's non-ignored tokens)
     q    = sum over rows of BCE(q_halt, [whole row predicted exactly right])
+         (+ sum over rows of BCE(q_continue, target) with HRM's Q-learning halting)
     loss = (lm + 0.5 * q) / global batch
 
 >>> import torch
@@ -58,7 +59,7 @@ def stablemax_cross_entropy(
 class LossOutput(NamedTuple):
     loss: torch.Tensor  # scalar: (lm + 0.5 q) / global batch, what backward() sees
     lm_loss: torch.Tensor  # scalar: sum over rows of the mean token loss
-    q_loss: torch.Tensor  # scalar: sum over rows of the halting BCE
+    q_loss: torch.Tensor  # scalar: sum over rows of the halting BCE (halt + continue terms)
     correct: torch.Tensor  # (B,) bool: the whole row right (the halting target)
     token_correct: torch.Tensor  # (B,) number of right tokens per row
     tokens: torch.Tensor  # (B,) number of non-ignored tokens per row
@@ -70,7 +71,19 @@ def deep_supervision_loss(
     q_halt: torch.Tensor,  # (B,)
     global_batch_size: int,
     ignore_index: int = IGNORE_INDEX,
+    q_continue: torch.Tensor | None = None,  # (B,) with q_continue_target: Q-learning
+    q_continue_target: torch.Tensor | None = None,  # (B,) in [0, 1], ACT.q_continue_target
 ) -> LossOutput:
+    """The loss of one supervision step (see the module docstring).
+
+    >>> import torch
+    >>> out = deep_supervision_loss(torch.zeros(1, 2, 3), torch.zeros(1, 2, dtype=torch.long),
+    ...     torch.zeros(1), 1, q_continue=torch.zeros(1), q_continue_target=torch.ones(1))
+    >>> round(out.q_loss.item(), 4)                           # 2 * BCE(0, .) = 2 log 2
+    1.3863
+    """
+    if (q_continue is None) != (q_continue_target is None):
+        raise ValueError("Q-learning halting needs both q_continue and q_continue_target")
     valid = labels != ignore_index  # (B, L)
     counts = valid.sum(-1)  # (B,)
     token_loss = stablemax_cross_entropy(logits, labels, ignore_index)  # (B, L) float64
@@ -82,5 +95,9 @@ def deep_supervision_loss(
     q = F.binary_cross_entropy_with_logits(
         q_halt.float(), correct.to(q_halt.dtype).float(), reduction="sum"
     )
+    if q_continue is not None:
+        q = q + F.binary_cross_entropy_with_logits(
+            q_continue.float(), q_continue_target.detach().float(), reduction="sum"
+        )
     loss = ((lm + 0.5 * q.double()) / global_batch_size).float()
     return LossOutput(loss, lm.detach(), q.detach(), correct, right.sum(-1), counts)

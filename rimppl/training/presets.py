@@ -45,6 +45,7 @@ from rimppl.data import sudoku as sd
 from rimppl.models.trm import TRMConfig
 
 GRIDS = {"4x4": sd.SUDOKU_4, "6x6": sd.SUDOKU_6, "9x9": sd.SUDOKU_9}
+HALTING = ("auto", "threshold", "q_learning")
 
 
 @dataclass(frozen=True)
@@ -80,6 +81,9 @@ class TrainConfig:
     max_sup_steps: int = 16  # N_sup
     exploration_prob: float = 0.1
     eval_sup_steps: int = 0  # 0: N_sup
+    # halting: "threshold" (TRM: halt when q_halt > 0), "q_learning" (HRM: halt when
+    # q_halt > q_continue, whose target takes one more no-grad step), "auto" (HRM's for hrm)
+    halting: str = "auto"
     # optimisation
     batch_size: int = 768  # global
     optimizer: str = "adam_atan2"  # adam_atan2 | adamw
@@ -109,6 +113,13 @@ class TrainConfig:
         if self.grid not in GRIDS:
             raise ValueError(f"grid must be one of {sorted(GRIDS)}, got {self.grid!r}")
         return GRIDS[self.grid]
+
+    @property
+    def q_learning(self) -> bool:
+        """Whether halting is HRM's Q-learning (``halting``, resolved for ``program``)."""
+        if self.halting not in HALTING:
+            raise ValueError(f"halting must be one of {HALTING}, got {self.halting!r}")
+        return self.halting == "q_learning" or (self.halting == "auto" and self.program == "hrm")
 
     def net(self) -> TRMConfig:
         spec = self.spec

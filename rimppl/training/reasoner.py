@@ -62,9 +62,10 @@ DEFAULT_REWEIGHTER = {
 
 class ReasonerOutput(NamedTuple):
     logits: torch.Tensor  # (B, L, V), from y at the token positions
-    q_halt: torch.Tensor  # (B,) fp32 halting logit: halt when > 0
+    q_halt: torch.Tensor  # (B,) fp32 halting logit: halt when > 0 (or > q_continue)
     y: torch.Tensor  # (B, P + L, D) new solution state, detached
     z: torch.Tensor  # (B, P + L, D) new latent state, detached
+    q_continue: torch.Tensor  # (B,) fp32 continue logit (HRM's Q-learning halting)
 
 
 def make_reweighters(
@@ -198,5 +199,5 @@ class Reasoner(nn.Module):
             y, z = self.machine(x, y, z, **kwargs)
         else:
             y, z = _point(self.machine.run(interpreter, x, y, z, **kwargs))
-        q_halt = self.trm.q_logits(y)[:, 0]  # (B,) the continue logit is unused (no Q-learning)
-        return ReasonerOutput(self.trm.logits(y), q_halt, y.detach(), z.detach())
+        q = self.trm.q_logits(y)  # (B, 2): (q_halt, q_continue)
+        return ReasonerOutput(self.trm.logits(y), q[:, 0], y.detach(), z.detach(), q[:, 1])

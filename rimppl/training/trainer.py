@@ -5,6 +5,7 @@ One optimizer step is one supervision step for every row of the batch (TRM/HRM):
     refill halted rows from the stream          (ACT; their (y, z) reset to y0, z0)
     logits, q_halt, carry = reasoner(rows)      (one supervision step, carry detached)
     loss = stablemax CE + 0.5 BCE(q_halt, exact) / batch
+                                                (+ HRM's Q-learning continue term)
     backward; all-reduce gradients; warmup lr; AdamATan2 (network) + SignSGD (puzzle emb)
     EMA update; decide which rows halt
 
@@ -131,6 +132,7 @@ class Trainer:
         if resume is not None:
             config = self._config_from(resume, config)
         self.config = config
+        config.q_learning  # noqa: B018  (fails early on an unknown halting rule)
         self.out_dir = Path(out_dir) if out_dir is not None else None
         torch.manual_seed(config.seed)  # the initial weights (and y0, z0) depend on the seed
         self.model = build_reasoner(config).to(self.device)
@@ -185,7 +187,17 @@ class Trainer:
             out = self.model(carry.inputs, carry.puzzle_ids, carry.y, carry.z, reset)
         # Each rank's loss is its sum over rows / local batch; averaging the gradients over
         # ranks then gives sum over all rows / global batch (distributed.py's convention).
-        res = deep_supervision_loss(out.logits, carry.labels, out.q_halt, self.local_batch)
+        q_learning = {}
+        if cfg.q_learning:
+            # HRM's Q-learning target: one more supervision step from the new state, without
+            # gradient, with the weights before this update (as the reference does).
+            with torch.no_grad(), self.autocast():
+                nxt = self.model(carry.inputs, carry.puzzle_ids, out.y, out.z)
+            target = self.act.q_continue_target(carry.steps, nxt.q_halt, nxt.q_continue)
+            q_learning = dict(q_continue=out.q_continue, q_continue_target=target)
+        res = deep_supervision_loss(
+            out.logits, carry.labels, out.q_halt, self.local_batch, **q_learning
+        )
         for opt in self.optimizers:
             opt.zero_grad(set_to_none=True)
         res.loss.backward()
@@ -199,7 +211,7 @@ class Trainer:
         # run a random minimum of 2..N_sup steps before it may halt (whole batch, then our rows).
         explore = self.act.sample_min_steps(cfg.batch_size, _step_generator(cfg.seed, step, 1))
         carry = replace(carry, y=out.y, z=out.z, min_steps=explore[self.local_rows].to(self.device))
-        self.carry = self.act.advance(carry, out.q_halt)
+        self.carry = self.act.advance(carry, out.q_halt, q_continue=q_learning.get("q_continue"))
         self.step = step
         halted = self.carry.halted
         stats = torch.stack([
