@@ -12,8 +12,9 @@ Reweighter change):
 Each (variant, seed) is one training run (``rimppl.training.trainer.train``); the table shows
 the final EMA-weights evaluation after N_sup supervision steps: exact match and blank-cell
 accuracy. The full table (5 variants x 3 seeds on sudoku6-cpu: 6x6 grids with 18 blanks,
-500 steps each, EMA 0.99) is sized for about two hours on a 2-core CPU (see the figures it
-prints per run); ``--smoke`` runs 1 seed x 2 variants for 40 steps.
+500 steps each, EMA 0.99) took about 550 s per run on one thread of a 2-core CPU (RIMformer
+900 s), 2.5 h in sequence; slices of it (``--variants trm``, ``--variants rima``, ...) run in
+parallel, one per core. ``--smoke`` runs 1 seed x 2 variants for 40 steps.
 
     python benchmarks/sudoku_quality.py                       # the full table
     python benchmarks/sudoku_quality.py --smoke               # a minute
