@@ -154,6 +154,6 @@ class ACT:
         >>> act.q_continue_target(torch.tensor([0, 1]), torch.zeros(2), torch.full((2,), 2.0))
         tensor([0.8808, 0.5000])
         """
-        last = steps + 1 >= self.max_steps  # the next step would be past N_sup: it must halt
+        last = steps + 1 >= self.max_steps  # the step just run was the N_sup-th
         best = torch.where(last, next_q_halt, torch.maximum(next_q_halt, next_q_continue))
         return torch.sigmoid(best.detach().float())

@@ -132,7 +132,7 @@ class Trainer:
         if resume is not None:
             config = self._config_from(resume, config)
         self.config = config
-        config.q_learning  # noqa: B018  (fails early on an unknown halting rule)
+        self.q_learning = config.q_learning  # resolved once; fails early on an unknown rule
         self.out_dir = Path(out_dir) if out_dir is not None else None
         torch.manual_seed(config.seed)  # the initial weights (and y0, z0) depend on the seed
         self.model = build_reasoner(config).to(self.device)
@@ -188,7 +188,7 @@ class Trainer:
         # Each rank's loss is its sum over rows / local batch; averaging the gradients over
         # ranks then gives sum over all rows / global batch (distributed.py's convention).
         q_learning = {}
-        if cfg.q_learning:
+        if self.q_learning:
             # HRM's Q-learning target: one more supervision step from the new state, without
             # gradient, with the weights before this update (as the reference does).
             with torch.no_grad(), self.autocast():
