@@ -25,10 +25,10 @@ from sklearn.metrics import roc_auc_score
 from sklearn.pipeline import make_pipeline
 from sklearn.preprocessing import StandardScaler
 
-from rimppl.data.tabular import Table, stratified_split
-from rimppl.data.uci import load_breast_cancer, load_cleveland
-from rimppl.models.pfn import PFN, load_pfn
-from rimppl.models.pfn_prior import sample_tables
+from rimppl.models.tabular.pfn import PFN, load_pfn
+from rimppl.models.tabular.pfn_prior import sample_tables
+from rimppl.tasks.tabular.table import Table, stratified_split
+from rimppl.tasks.tabular.uci import load_breast_cancer, load_cleveland
 
 DATA = Path("/work/shared/data")
 DATASETS = {

@@ -19,11 +19,11 @@ import torch
 sys.path.insert(0, str(Path(__file__).parent))
 from _timing import median_times, parse_with_threads  # noqa: E402
 
-from rimppl.data.tabular import corrupt, stratified_split  # noqa: E402
-from rimppl.models.conditionals import get_backend  # noqa: E402
-from rimppl.models.emission import Emission  # noqa: E402
-from rimppl.tabular import tabrim_predict  # noqa: E402
-from rimppl.tabular_benchmark import load  # noqa: E402
+from rimppl.models.tabular.conditionals import get_backend  # noqa: E402
+from rimppl.models.tabular.emission import Emission  # noqa: E402
+from rimppl.tabrim.machine import tabrim_predict  # noqa: E402
+from rimppl.tabrim.protocol import load  # noqa: E402
+from rimppl.tasks.tabular.table import corrupt, stratified_split  # noqa: E402
 
 
 def main() -> None:

@@ -184,8 +184,8 @@ class PuzzleEmbedding(nn.Module):
     """One zero-initialised vector per puzzle identifier, laid out as ``length`` positions:
     the vector at position 0, zeros at 1..length-1.
 
-    A module of its own so a trainer can give its parameter to :class:`rimppl.optim.SignSGD`
-    and the rest of the model to AdamATan2.
+    A module of its own so a trainer can give its parameter to SignSGD and the rest of the
+    model to AdamATan2.
 
     >>> emb = PuzzleEmbedding(num_identifiers=1, dim=32, length=16)
     >>> emb(torch.zeros(4, dtype=torch.long)).shape                   # (B, length, D)

@@ -8,7 +8,7 @@ the Reweighter weighs the new state against the evidence e (site "e": P(e | x) i
 form, the identity in the folded form, where the emission is inside the "x" conditionals); the
 Generator gives P(Y | x, D_train) (site "y"), whose weighted mean over kept sweeps and chains
 is P(Y | e). Run it with ``rim.Gibbs`` (the paper: 5 burn-in, 10 kept sweeps); the handlers
-come from ``rimppl.tabular.tabrim_machine``. The loop is over features only: every site is
+come from ``rimppl.tabrim.machine.tabrim_machine``. The loop is over features only: every site is
 batched over all rows x chains.
 
 >>> import torch, rimppl as rim

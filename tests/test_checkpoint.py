@@ -18,9 +18,9 @@ import safetensors
 import safetensors.torch
 import torch
 
-from rimppl.optim import AdamATan2
-from rimppl.training import checkpoint
-from rimppl.training.checkpoint import load_checkpoint, rng_state, save_checkpoint, set_rng_state
+from rimppl import checkpoint
+from rimppl.checkpoint import load_checkpoint, rng_state, save_checkpoint, set_rng_state
+from rimppl.training.optim import AdamATan2
 
 
 def assert_same(a, b, where="/"):
@@ -192,7 +192,7 @@ def test_failed_write_leaves_previous_checkpoint(path, monkeypatch, where):
 _WRITER = textwrap.dedent(
     """
     import sys, torch
-    from rimppl.training.checkpoint import save_checkpoint
+    from rimppl.checkpoint import save_checkpoint
     path, i = sys.argv[1], 0
     big = torch.empty(4_000_000)  # 16 MB per checkpoint
     while True:

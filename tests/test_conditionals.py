@@ -12,16 +12,16 @@ import pytest
 import torch
 from torch.distributions import Categorical, Normal
 
-from rimppl.data.tabular import Table, corrupt, stratified_split
-from rimppl.models.conditionals import (
+from rimppl.models.tabular.conditionals import (
     ConditionalBackend,
     FittedConditionals,
     backend_names,
     get_backend,
     register_backend,
 )
-from rimppl.models.emission import Emission
-from rimppl.tabular import direct_predict, tabrim_predict
+from rimppl.models.tabular.emission import Emission
+from rimppl.tabrim.machine import direct_predict, tabrim_predict
+from rimppl.tasks.tabular.table import Table, corrupt, stratified_split
 
 
 def mixed_table(n: int = 120, seed: int = 0) -> Table:
@@ -46,7 +46,7 @@ def mixed_table(n: int = 120, seed: int = 0) -> Table:
 
 
 def test_registry_resolves_names_and_rejects_unknown(monkeypatch):
-    from rimppl.models import conditionals
+    from rimppl.models.tabular import conditionals
 
     monkeypatch.setattr(conditionals, "_REGISTRY", dict(conditionals._REGISTRY))
     assert {"sklearn", "tabpfn", "pfn"} <= set(backend_names())

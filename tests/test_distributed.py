@@ -13,9 +13,8 @@ import sys
 import pytest
 import torch
 
-from rimppl.optim import AdamATan2
+from rimppl.checkpoint import load_checkpoint, save_checkpoint
 from rimppl.training import distributed
-from rimppl.training.checkpoint import load_checkpoint, save_checkpoint
 from rimppl.training.distributed import (
     DistContext,
     all_reduce_gradients,
@@ -25,6 +24,7 @@ from rimppl.training.distributed import (
     init_distributed,
     local_slice,
 )
+from rimppl.training.optim import AdamATan2
 
 GLOBAL_BATCH, STEPS = 8, 5
 _TORCHRUN_VARS = ("RANK", "WORLD_SIZE", "LOCAL_RANK", "MASTER_ADDR", "MASTER_PORT")

@@ -10,9 +10,9 @@ import pytest
 import torch
 from torch.distributions import Categorical, Normal
 
-from rimppl.data.tabular import Table
-from rimppl.models.emission import Emission, PointMassMixture
-from rimppl.tabular import tabrim_predict
+from rimppl.models.tabular.emission import Emission, PointMassMixture
+from rimppl.tabrim.machine import tabrim_predict
+from rimppl.tasks.tabular.table import Table
 
 NAN = float("nan")
 

@@ -8,7 +8,7 @@ import pytest
 import torch
 
 from rimppl.models.trm import PuzzleEmbedding
-from rimppl.optim import AdamATan2, SignSGD
+from rimppl.training.optim import AdamATan2, SignSGD
 
 
 def adam_atan2_reference(params, grads_per_step, lr, betas, wd):

@@ -8,12 +8,12 @@ import numpy as np
 import pytest
 import torch
 
-from rimppl.data.tabular import Table, stratified_split
-from rimppl.models.conditionals import get_backend
-from rimppl.models.conditionals.base import ConditionalBackend, FittedConditionals
-from rimppl.models.conditionals.pfn import PFNBackend
-from rimppl.models.pfn import PFN, PFNConfig, default_checkpoint, load_pfn, save_pfn
-from rimppl.models.pfn_prior import sample_tables
+from rimppl.models.tabular.conditionals import get_backend
+from rimppl.models.tabular.conditionals.base import ConditionalBackend, FittedConditionals
+from rimppl.models.tabular.conditionals.pfn import PFNBackend
+from rimppl.models.tabular.pfn import PFN, PFNConfig, default_checkpoint, load_pfn, save_pfn
+from rimppl.models.tabular.pfn_prior import sample_tables
+from rimppl.tasks.tabular.table import Table, stratified_split
 
 CLEVELAND = Path("/work/shared/data/uci-heart-disease")
 
@@ -110,7 +110,7 @@ def test_shipped_checkpoint_beats_chance_on_cleveland():
         pytest.skip(f"Cleveland data absent: {data}")
     from sklearn.metrics import roc_auc_score
 
-    from rimppl.data.uci import load_cleveland
+    from rimppl.tasks.tabular.uci import load_cleveland
 
     model, _ = load_pfn()
     train, test = stratified_split(load_cleveland(CLEVELAND), 0.25, seed=0)

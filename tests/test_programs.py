@@ -117,7 +117,7 @@ def test_every_program_runs_under_smc_with_stochastic_proposals(name):
     f = Net()
     noisy = lambda h, inj: torch.distributions.Normal(f(h, inj), 0.1)  # noqa: E731
     handlers = {"reweight": {"y": lambda c, p, *o: rim.Weighted(c, -c.pow(2).sum((1, 2)))}}
-    m = rim.Machine(PROGRAMS[name], solve=noisy, generate=noisy, **handlers)
+    m = rim.Machine(PROGRAMS.build(name).program, solve=noisy, generate=noisy, **handlers)
     x, y, z = inputs()
     res = m.run(rim.SMC(particles=6, resample="always"), x, y, z, cycles=2, steps=2)
     y_out, z_out = res.values

@@ -1,4 +1,4 @@
-"""Tests of rimppl.data.sudoku against independent checks.
+"""Tests of rimppl.tasks.sudoku against independent checks.
 
 The oracles here import nothing from rimppl: a set-based validity check of rows, columns and
 boxes, and the complete list of 288 4x4 grids built by plain enumeration, which gives exact
@@ -15,7 +15,7 @@ import numpy as np
 import pytest
 import torch
 
-from rimppl.data import sudoku as sd
+from rimppl.tasks import sudoku as sd
 
 TDOKU = Path("/work/shared/data/tdoku-puzzles")
 SPECS = [sd.SUDOKU_4, sd.SUDOKU_6, sd.SUDOKU_9]
@@ -642,7 +642,7 @@ def test_dataset_augments_consistently_and_reproducibly(spec):
 
 
 def test_dataset_workers_draw_their_own_streams(monkeypatch):
-    import rimppl.data.sudoku_dataset as module
+    import rimppl.tasks.sudoku.dataset as module
 
     p, s = sd.make_puzzles(16, 40, rng=5, method="pattern")
 

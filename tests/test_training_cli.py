@@ -5,8 +5,8 @@ import json
 
 import torch
 
+from rimppl.checkpoint import load_checkpoint
 from rimppl.cli import main
-from rimppl.training.checkpoint import load_checkpoint
 from rimppl.training.metrics import read_records
 
 VOLATILE = {"elapsed_s", "samples_per_s", "eval_s"}  # wall-clock figures differ run to run

@@ -2,8 +2,8 @@
 
 import torch
 
-from rimppl.data import sudoku as sd
-from rimppl.training.data import SudokuStream, make_test_set
+from rimppl.tasks import sudoku as sd
+from rimppl.tasks.sudoku.stream import SudokuStream, make_test_set
 
 
 def test_stream_is_deterministic_per_step_and_rank():

@@ -8,8 +8,8 @@ import sys
 
 import torch
 
+from rimppl.checkpoint import load_checkpoint
 from rimppl.cli import main
-from rimppl.training.checkpoint import load_checkpoint
 from rimppl.training.metrics import read_records
 
 # AdamW, not AdamATan2: atan2(m, sqrt(v)) is scale-free, so on weights whose gradient is ~0 it

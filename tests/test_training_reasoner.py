@@ -4,9 +4,10 @@ every gradient), and each program keeps its gradient policy."""
 import pytest
 import torch
 
+from rimppl.models.reweighters import REWEIGHTERS
 from rimppl.models.trm import TRMConfig
 from rimppl.training.loss import deep_supervision_loss
-from rimppl.training.reasoner import REWEIGHTERS, Reasoner
+from rimppl.training.reasoner import Reasoner
 
 NET = TRMConfig(vocab_size=6, seq_len=16, dim=16, layers=2, heads=2, puzzle_emb_len=2)
 
@@ -123,7 +124,7 @@ def test_trm_backpropagates_through_the_whole_last_recursion():
     assert n == {"all": 3 * (4 + 1), "grad": 4 + 1}
 
 
-@pytest.mark.parametrize("reweighter", REWEIGHTERS)
+@pytest.mark.parametrize("reweighter", REWEIGHTERS.names())
 def test_every_reweighter_builds_trains_and_keeps_shapes(reweighter):
     program = "rimformer" if reweighter == "lookback" else "rima"
     r = Reasoner(program, NET, cycles=2, steps=2, reweighter=reweighter, k=3)

@@ -1,4 +1,4 @@
-"""Tests of rimppl.data.tabular and rimppl.data.uci: the real UCI copies, malformed files, the
+"""Tests of rimppl.tasks.tabular (table, uci): the real UCI copies, malformed files, the
 noise protocol and stratified splits.
 
 The real-file tests read ../shared/data beside the repository and skip, naming the file, when
@@ -16,9 +16,9 @@ import pytest
 import torch
 from scipy import stats
 
-from rimppl.data import uci
-from rimppl.data.tabular import Domain, Table, corrupt, stratified_split
-from rimppl.data.uci import (
+from rimppl.tasks.tabular import uci
+from rimppl.tasks.tabular.table import Domain, Table, corrupt, stratified_split
+from rimppl.tasks.tabular.uci import (
     BREAST_CANCER_FILES,
     CLEVELAND_FILES,
     CLEVELAND_URL,

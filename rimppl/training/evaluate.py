@@ -26,7 +26,7 @@ from typing import Any
 
 import torch
 
-from rimppl.data.sudoku_tokens import BLANK
+from rimppl.tasks.sudoku.tokens import BLANK
 
 
 @torch.no_grad()

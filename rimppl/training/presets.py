@@ -41,8 +41,9 @@ from dataclasses import dataclass, replace
 
 import torch
 
-from rimppl.data import sudoku as sd
 from rimppl.models.trm import TRMConfig
+from rimppl.programs import PROGRAMS
+from rimppl.tasks import sudoku as sd
 
 GRIDS = {"4x4": sd.SUDOKU_4, "6x6": sd.SUDOKU_6, "9x9": sd.SUDOKU_9}
 HALTING = ("auto", "threshold", "q_learning")
@@ -119,7 +120,9 @@ class TrainConfig:
         """Whether halting is HRM's Q-learning (``halting``, resolved for ``program``)."""
         if self.halting not in HALTING:
             raise ValueError(f"halting must be one of {HALTING}, got {self.halting!r}")
-        return self.halting == "q_learning" or (self.halting == "auto" and self.program == "hrm")
+        if self.halting == "auto":
+            return PROGRAMS.build(self.program).halting == "q_learning"
+        return self.halting == "q_learning"
 
     def net(self) -> TRMConfig:
         spec = self.spec

@@ -7,19 +7,8 @@ new (y, z) come back detached: deep supervision carries the state, never its gra
 
 The program (``programs.PROGRAMS``: trm, hrm, rima, rimformer) owns the control flow and the
 gradient policy; the handlers are ``models.trm`` networks (one f for TRM-like programs, f_L and
-f_H for HRM) and ``models.reweighters`` Reweighters:
-
-=============  ====================================================================
-reweighter     what the "z" and "y" reweight sites compute
-=============  ====================================================================
-identity       keep the candidate (TRM, HRM)
-ema            alpha * candidate + (1 - alpha) * previous, alpha fixed (``alpha``)
-learnable      the same with one learned scalar alpha per site
-gated          alpha = sigmoid(Linear(candidate)) per unit, on both sites (RIMA)
-gated_z        gated on the z site only (y keeps the identity)
-gated_y        gated on the y site only
-lookback       k-lookback transformer block (RIMformer; needs program rimformer)
-=============  ====================================================================
+f_H for HRM) and Reweighters from ``models.reweighters.REWEIGHTERS`` (identity, ema,
+learnable, gated, gated_z, gated_y, lookback; each program names the paper's pairing).
 
 >>> import torch
 >>> from rimppl.models.trm import TRMConfig
@@ -41,23 +30,9 @@ import torch
 from torch import nn
 
 import rimppl as rim
-from rimppl.models.reweighters import (
-    EMAReweighter,
-    GatedEMA,
-    LearnableEMA,
-    LookbackTransformerReweighter,
-)
+from rimppl.models.reweighters import make_reweighters, needs_history
 from rimppl.models.trm import TRM, ReasoningNet, TRMConfig
 from rimppl.programs import PROGRAMS
-
-REWEIGHTERS = ("identity", "ema", "learnable", "gated", "gated_z", "gated_y", "lookback")
-# The paper's pairing of program and Reweighter, used when none is named.
-DEFAULT_REWEIGHTER = {
-    "trm": "identity",
-    "hrm": "identity",
-    "rima": "gated",
-    "rimformer": "lookback",
-}
 
 
 class ReasonerOutput(NamedTuple):
@@ -66,28 +41,6 @@ class ReasonerOutput(NamedTuple):
     y: torch.Tensor  # (B, P + L, D) new solution state, detached
     z: torch.Tensor  # (B, P + L, D) new latent state, detached
     q_continue: torch.Tensor  # (B,) fp32 continue logit (HRM's Q-learning halting)
-
-
-def make_reweighters(
-    name: str, dim: int, *, alpha: float = 0.5, k: int = 4, heads: int = 8
-) -> dict[str, nn.Module]:
-    """Reweight handlers per site (``{"z": R_L, "y": R_H}``; an absent site is the identity).
-
-    >>> sorted(make_reweighters("gated_z", dim=8)), make_reweighters("identity", dim=8)
-    (['z'], {})
-    """
-    if name == "identity":
-        return {}
-    if name == "ema":
-        return {"z": EMAReweighter(alpha), "y": EMAReweighter(alpha)}
-    if name == "learnable":
-        return {"z": LearnableEMA(alpha), "y": LearnableEMA(alpha)}
-    if name in ("gated", "gated_z", "gated_y"):
-        sites = {"gated": "zy", "gated_z": "z", "gated_y": "y"}[name]
-        return {s: GatedEMA(dim, init_alpha=alpha) for s in sites}
-    if name == "lookback":
-        return {s: LookbackTransformerReweighter(k, dim, heads) for s in "zy"}
-    raise ValueError(f"unknown reweighter {name!r}; choose one of {REWEIGHTERS}")
 
 
 def _point(result: Any) -> tuple[torch.Tensor, torch.Tensor]:
@@ -104,11 +57,11 @@ class Reasoner(nn.Module):
     """A RIM for token puzzles: ``program`` + TRM neural parts + ``reweighter``.
 
     Args:
-        program: "trm", "hrm", "rima" or "rimformer" (``programs.PROGRAMS``).
+        program: a name from ``programs.PROGRAMS`` (trm, hrm, rima, rimformer).
         net: the network shape (``models.trm.TRMConfig``).
         cycles, steps: N recursions of T latent updates per supervision step (defaults;
             each call may override them, e.g. more at test time).
-        reweighter: a name from ``REWEIGHTERS``; None picks the program's own.
+        reweighter: a name from ``models.reweighters.REWEIGHTERS``; None: the program's own.
         alpha: fixed EMA rate ("ema") or the initial rate ("learnable", "gated*").
         k: lookback window (rimformer).
         interpreter: what a call runs under (default Unroll); a call may pass another.
@@ -131,28 +84,28 @@ class Reasoner(nn.Module):
         interpreter: Any = "unroll",
     ):
         super().__init__()
-        if program not in DEFAULT_REWEIGHTER:
+        spec = PROGRAMS.build(program)  # unknown names fail with the list
+        reweighter = reweighter or spec.reweighter
+        if needs_history(reweighter) and not spec.history:
+            with_history = [n for n in PROGRAMS.names() if PROGRAMS.build(n).history]
             raise ValueError(
-                f"unknown program {program!r}; choose one of {sorted(DEFAULT_REWEIGHTER)}"
-            )
-        reweighter = reweighter or DEFAULT_REWEIGHTER[program]
-        if reweighter == "lookback" and program != "rimformer":
-            raise ValueError(
-                "reweighter 'lookback' needs the history rimformer keeps: use --program rimformer"
+                f"reweighter {reweighter!r} weighs against a history that program {program!r} "
+                f"does not keep: use a program with one ({with_history})"
             )
         if cycles < 1 or steps < 1:
             raise ValueError(f"cycles and steps must be >= 1, got {cycles} and {steps}")
         net = net or TRMConfig()
         self.program_name, self.reweighter_name = program, reweighter
         self.cycles, self.steps, self.k = cycles, steps, k
+        self.history = spec.history
         self.trm = TRM(net)
         # HRM (SimRIM-D) has separate Solver and Generator networks; the others share one f.
-        self.net_h = ReasoningNet(net) if program == "hrm" else None
+        self.net_h = ReasoningNet(net) if spec.generator == "separate" else None
         generate = self.net_h if self.net_h is not None else self.trm.net
         heads = net.heads if net.dim % net.heads == 0 else 1
         rw = make_reweighters(reweighter, net.dim, alpha=alpha, k=k, heads=heads)
         self.machine = rim.Machine(
-            PROGRAMS[program],
+            spec.program,
             solve=self.trm.net,
             generate=generate,
             reweight=rw or None,
@@ -193,7 +146,7 @@ class Reasoner(nn.Module):
             y, z = torch.where(keep, y, y0), torch.where(keep, z, z0)
         x = self.trm.embed(tokens, puzzle_ids)  # (B, P + L, D)
         kwargs = dict(cycles=cycles or self.cycles, steps=steps or self.steps)
-        if self.program_name == "rimformer":
+        if self.history:
             kwargs["k"] = self.k
         if interpreter is None:
             y, z = self.machine(x, y, z, **kwargs)

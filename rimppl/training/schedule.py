@@ -13,7 +13,7 @@ from __future__ import annotations
 
 import torch
 
-from rimppl.optim import AdamATan2, SignSGD
+from rimppl.training.optim import AdamATan2, SignSGD
 
 OPTIMIZERS = ("adam_atan2", "adamw")
 

@@ -47,9 +47,9 @@ import numpy as np
 import torch
 from tqdm.auto import tqdm
 
+from rimppl.tasks.sudoku.stream import SudokuStream, load_test_file, make_test_set
 from rimppl.training import distributed as dist
 from rimppl.training.act import ACT, ACTCarry
-from rimppl.training.data import SudokuStream, load_test_file, make_test_set
 from rimppl.training.ema import EMA
 from rimppl.training.evaluate import evaluate
 from rimppl.training.loss import deep_supervision_loss
@@ -84,7 +84,7 @@ def build_test_set(config: TrainConfig):
 def build_stream(config: TrainConfig, exclude: torch.Tensor) -> SudokuStream:
     puzzles = solutions = None
     if config.data_path:
-        from rimppl.data.sudoku_io import read_sudoku_extreme
+        from rimppl.tasks.sudoku.io import read_sudoku_extreme
 
         rows = read_sudoku_extreme(config.data_path, config.spec, limit=config.data_limit or None)
         puzzles, solutions = rows.questions, rows.answers
@@ -257,7 +257,7 @@ class Trainer:
         }
 
     def state_dict(self) -> dict:
-        from rimppl.training.checkpoint import rng_state
+        from rimppl.checkpoint import rng_state
 
         return {
             "format": FORMAT,
@@ -274,7 +274,7 @@ class Trainer:
         }
 
     def save(self, path: str | Path | None = None) -> Path | None:
-        from rimppl.training.checkpoint import save_checkpoint
+        from rimppl.checkpoint import save_checkpoint
 
         state = self.state_dict()  # on every rank: gathering the carry is collective
         path = Path(path) if path is not None else self.out_dir / CHECKPOINT_NAME
@@ -286,7 +286,7 @@ class Trainer:
 
     @staticmethod
     def _config_from(path, config: TrainConfig) -> TrainConfig:
-        from rimppl.training.checkpoint import load_checkpoint
+        from rimppl.checkpoint import load_checkpoint
 
         state, _ = load_checkpoint(str(path))
         saved = TrainConfig.from_dict(json.loads(state["config"]))
@@ -296,7 +296,7 @@ class Trainer:
         return replace(saved, **{k: getattr(config, k) for k in keep})
 
     def load(self, path: str | Path) -> None:
-        from rimppl.training.checkpoint import load_checkpoint, set_rng_state
+        from rimppl.checkpoint import load_checkpoint, set_rng_state
 
         state, _ = load_checkpoint(str(path), map_location="cpu")
         if state.get("format") != FORMAT:

@@ -1,0 +1,7 @@
+"""``python -m rimppl.cli`` (also what torchrun runs: ``torchrun -m rimppl.cli train ...``)."""
+
+import sys
+
+from rimppl.cli.app import main
+
+sys.exit(main())

@@ -1,0 +1,74 @@
+"""The dispatcher: builds the parser from ``SUBCOMMANDS`` and turns user mistakes into one line.
+
+>>> main(["--help"])  # doctest: +ELLIPSIS
+Traceback (most recent call last):
+...
+SystemExit: 0
+"""
+
+from __future__ import annotations
+
+import argparse
+import importlib
+import sys
+
+from rimppl.errors import RimError
+from rimppl.registry import Registry
+
+# name -> "module:add_parser"; each module also defines run(args).
+SUBCOMMANDS = Registry("subcommand")
+for _name in ("demo", "train", "eval", "plot", "tabular"):
+    SUBCOMMANDS.register(_name, f"rimppl.cli.{_name}:add_parser")
+
+
+class UsageError(RimError):
+    """A mistake in how the command was called: one line, exit status 2."""
+
+
+def build_parser() -> argparse.ArgumentParser:
+    from rimppl import __version__
+
+    parser = argparse.ArgumentParser(prog="rimppl", description="Recursive Inference Machines")
+    parser.add_argument("--version", action="version", version=f"rimppl {__version__}")
+    parser.add_argument(
+        "--debug", action="store_true", help="show the traceback of errors, not one line"
+    )
+    sub = parser.add_subparsers(dest="command", required=True, metavar="COMMAND")
+    for name in SUBCOMMANDS:
+        p = SUBCOMMANDS.get(name)(sub)
+        p.set_defaults(_module=f"rimppl.cli.{name}")
+    return parser
+
+
+def main(argv: list[str] | None = None) -> int:
+    parser = build_parser()
+    args = parser.parse_args(sys.argv[1:] if argv is None else argv)
+    module = importlib.import_module(args._module)
+    try:
+        module.run(args)
+    except (RimError, FileNotFoundError, IsADirectoryError, NotADirectoryError,
+            PermissionError) as err:  # fmt: skip
+        if args.debug:
+            raise
+        print(f"rimppl {args.command}: error: {one_line(err)}", file=sys.stderr)
+        return 2
+    except KeyboardInterrupt:
+        print(f"rimppl {args.command}: interrupted", file=sys.stderr)
+        return 130
+    return 0
+
+
+def one_line(err: BaseException) -> str:
+    text = str(err) or type(err).__name__
+    if isinstance(err, OSError) and err.filename is not None and err.strerror:
+        text = f"{err.strerror}: {err.filename}"
+    return " ".join(text.split())
+
+
+def console() -> None:
+    """The ``rimppl`` console script."""
+    sys.exit(main())
+
+
+if __name__ == "__main__":
+    sys.exit(main())

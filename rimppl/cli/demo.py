@@ -1,0 +1,143 @@
+"""``rimppl demo``: the language end to end on two problems with exact answers.
+
+1. SMC on a linear-Gaussian state-space model: the log-evidence and the filtering mean against
+   the Kalman filter, for every resampling scheme.
+2. Gibbs on a small Bayesian network observed through noisy channels (TabRIM's semantics):
+   P(Y | e) by the weighted chain, by the folded chain and by exact enumeration.
+"""
+
+from __future__ import annotations
+
+import itertools
+import math
+import time
+
+import torch
+from torch.distributions import Bernoulli, Categorical, Normal
+
+import rimppl as rim
+
+A, Q, R = 0.9, 0.5, 1.0
+
+
+@rim.program
+def lgssm(x0, ys):
+    """x_t = A x_{t-1} + N(0, Q) proposed by solve; y_t | x_t ~ N(x_t, R) weighed by reweight."""
+    x = rim.solve("init", x0)
+    for t in range(ys.shape[1]):
+        x = rim.reweight("x", rim.solve("x", x), x, ys[:, t])
+    return x
+
+
+def kalman(ys: torch.Tensor) -> tuple[float, float]:
+    m, p, log_z = 0.0, 1.0, 0.0
+    for y in ys.double().tolist():
+        m, p = A * m, A * A * p + Q
+        s = p + R
+        log_z += -0.5 * (math.log(2 * math.pi * s) + (y - m) ** 2 / s)
+        g = p / s
+        m, p = m + g * (y - m), (1 - g) * p
+    return log_z, m
+
+
+def smc_demo(particles: int = 2000, steps: int = 50) -> None:
+    torch.manual_seed(0)
+    xs = torch.zeros(steps + 1)
+    for t in range(steps):
+        xs[t + 1] = A * xs[t] + math.sqrt(Q) * torch.randn(())
+    ys = xs[1:] + math.sqrt(R) * torch.randn(steps)
+    machine = rim.Machine(
+        lgssm,
+        solve={"init": lambda x0: Normal(x0, 1.0), "x": lambda x: Normal(A * x, math.sqrt(Q))},
+        reweight=lambda c, p, y: rim.Weighted(c, Normal(c, math.sqrt(R)).log_prob(y)),
+    )
+    log_z, mean = kalman(ys)
+    print(f"SMC on a linear-Gaussian SSM, {steps} steps, {particles} particles, 8 replicates")
+    print(f"  Kalman filter:          log Z = {log_z:9.3f}   E[x_T | y] = {mean:7.3f}")
+    for scheme in ("multinomial", "stratified", "systematic", "residual"):
+        t0 = time.perf_counter()
+        res = machine.run(
+            rim.SMC(particles=particles, resampler=scheme), torch.zeros(8), ys.expand(8, steps)
+        )
+        dt = time.perf_counter() - t0
+        est = res.log_evidence
+        print(
+            f"  {scheme:<11} SMC:        log Z = {est.mean():9.3f} +- {est.std():.3f}   "
+            f"E[x_T | y] = {res.estimate().mean():7.3f}   "
+            f"resampled {res.resampled.float().mean():.0%} of steps   {dt:.2f} s"
+        )
+
+
+EPS = 0.2
+P_Y = torch.tensor([[0.05, 0.5], [0.6, 0.95]])  # P(Y = 1 | x2, x3)
+
+
+def log_joint(x: torch.Tensor) -> torch.Tensor:
+    """A 3-feature Bayesian network: X1 -> X2, (X1, X2) -> X3."""
+    x1, x2, x3 = x.unbind(-1)
+    p1 = torch.full_like(x1, 0.3, dtype=torch.float32)
+    p2 = torch.tensor([0.2, 0.8])[x1]
+    p3 = torch.tensor([[0.1, 0.6], [0.5, 0.9]])[x1, x2]
+    return sum(torch.where(v == 1, p, 1 - p).log() for v, p in ((x1, p1), (x2, p2), (x3, p3)))
+
+
+def conditional(x: torch.Tensor, i: int) -> Categorical:
+    """The exact full conditional P(x_i | x_-i), by enumerating x_i."""
+    both = x[:, None, :].repeat(1, 2, 1)
+    both[:, 0, i], both[:, 1, i] = 0, 1
+    return Categorical(logits=log_joint(both))
+
+
+def emission(x: torch.Tensor, e: torch.Tensor) -> torch.Tensor:
+    same = (x == e).float()
+    return (same * math.log(1 - EPS) + (1 - same) * math.log(EPS)).sum(-1)
+
+
+@rim.program
+def sweep(x, e):
+    """One Gibbs sweep: resample each feature, weigh the state by P(e | x), predict Y."""
+    for i in range(x.shape[1]):
+        x = x.clone()
+        x[:, i] = rim.solve("x", x, i, e)
+    x = rim.reweight("e", x, x, e)
+    rim.generate("y", x)
+    return x
+
+
+def gibbs_demo(chains: int = 2000) -> None:
+    evidence = torch.tensor([[1, 0, 1], [0, 0, 0], [1, 1, 1]])
+    states = torch.tensor(list(itertools.product([0, 1], repeat=3)))
+    post = torch.softmax(log_joint(states)[None] + emission(states[None], evidence[:, None]), -1)
+    exact = (post * P_Y[states[:, 1], states[:, 2]]).sum(-1)
+    predictive = lambda x: Bernoulli(probs=P_Y[x[:, 1], x[:, 2]])  # noqa: E731
+    weighted = rim.Machine(
+        sweep,
+        solve=lambda x, i, e: conditional(x, i),
+        reweight=lambda c, p, e: rim.Weighted(c, emission(c, e)),
+        generate=predictive,
+    )
+
+    def folded_conditional(x, i, e):
+        table = torch.where(torch.tensor([0, 1]) == e[:, i : i + 1], 1 - EPS, EPS).log()
+        return rim.fold(conditional(x, i), table)
+
+    folded = rim.Machine(sweep, solve=folded_conditional, generate=predictive)
+    gibbs = rim.Gibbs(chains=chains, burn_in=5, samples=10)
+    w = weighted.run(gibbs, evidence.clone(), evidence)
+    f = folded.run(gibbs, evidence.clone(), evidence)
+    print(f"\nGibbs on a Bayesian network with noisy evidence (eps={EPS}), {chains} chains")
+    print("  evidence    exact P(Y|e)   weighted chain (ESS)    folded chain")
+    for b in range(len(evidence)):
+        print(
+            f"  {evidence[b].tolist()}   {exact[b]:.4f}         {w.estimate()[b]:.4f} "
+            f"({w.ess[b]:6.0f})       {f.estimate()[b]:.4f}"
+        )
+
+
+def add_parser(sub):
+    return sub.add_parser("demo", help="SMC and Gibbs on problems with exact answers")
+
+
+def run(args=None) -> None:
+    smc_demo()
+    gibbs_demo()

@@ -1,0 +1,1 @@
+"""Tasks: what a problem is (data, encodings, metrics, verifiers), with no nn and no Machine."""
