@@ -30,7 +30,7 @@ def main() -> None:
     parser.add_argument("--warmup", type=int, default=5)
     args = parse_with_threads(parser)
     for name in args.presets:
-        cfg = replace(PRESETS[name], threads=0, progress=False, test_size=16)
+        cfg = replace(PRESETS.build(name), threads=0, progress=False, test_size=16)
         tr = Trainer(cfg, None)
         for _ in range(args.warmup):
             tr.train_step()

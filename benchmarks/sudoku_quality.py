@@ -64,7 +64,7 @@ def main() -> None:
     args = parse_with_threads(parser)
     if args.smoke:
         args.variants, args.seeds, args.steps = args.variants[:2], args.seeds[:1], 40
-    base = apply_overrides(PRESETS[args.preset], args.set)
+    base = apply_overrides(PRESETS.build(args.preset), args.set)
     base = replace(base, progress=False, threads=0, checkpoint_every=0, eval_every=0,
                    train_steps=args.steps or base.train_steps)  # fmt: skip
     results: dict[str, list[dict]] = {v: [] for v in args.variants}

@@ -40,11 +40,24 @@ import safetensors
 import safetensors.torch
 import torch
 
-__all__ = ["save_checkpoint", "load_checkpoint", "rng_state", "set_rng_state"]
+from rimppl.errors import RimError
+
+__all__ = [
+    "CheckpointError",
+    "atomic_write",
+    "save_checkpoint",
+    "load_checkpoint",
+    "rng_state",
+    "set_rng_state",
+]
 
 FORMAT = "rimppl.checkpoint/1"
 _STATE_KEY, _META_KEY, _FORMAT_KEY = "rimppl.state", "rimppl.meta", "rimppl.format"
 _CHUNK = 64 << 20  # bytes per write call: large writes in pieces, so no giant syscall
+
+
+class CheckpointError(RimError, ValueError):
+    """A file that is not a readable rimppl checkpoint (the message names the file)."""
 
 
 # --- the tree <-> (JSON skeleton, flat tensors) ---------------------------------------------
@@ -167,7 +180,10 @@ def _fsync_dir(directory: str) -> None:
         os.close(fd)
 
 
-def _atomic_write(path: str, data: bytes) -> None:
+def atomic_write(path, data: bytes) -> None:
+    """Write ``data`` to ``path`` atomically: a temporary file in the same folder, flushed and
+    fsynced, then replaced onto ``path`` (and the folder fsynced)."""
+    path = os.fspath(path)
     directory, name = os.path.split(os.path.abspath(path))
     fd, tmp = tempfile.mkstemp(prefix=f".{name}.", suffix=".tmp", dir=directory)
     try:
@@ -217,7 +233,7 @@ def save_checkpoint(path, state: dict, meta: dict | None = None) -> None:
         raise TypeError(f"meta must be JSON-serialisable: {e}") from None
     header = {_FORMAT_KEY: FORMAT, _STATE_KEY: json.dumps(skeleton), _META_KEY: meta_json}
     data = safetensors.torch.save(flattener.tensors, metadata=header)
-    _atomic_write(os.fspath(path), data)
+    atomic_write(os.fspath(path), data)
 
 
 def load_checkpoint(path, map_location="cpu") -> tuple[dict, dict]:
@@ -238,29 +254,36 @@ def load_checkpoint(path, map_location="cpu") -> tuple[dict, dict]:
     with open(os.fspath(path), "rb") as f:
         data = f.read()
     header = _safetensors_metadata(data, path)
-    tensors = {k: v.to(map_location) for k, v in safetensors.torch.load(data).items()}
+    try:
+        tensors = {k: v.to(map_location) for k, v in safetensors.torch.load(data).items()}
+    except Exception as err:  # safetensors raises its own error types for torn files
+        raise CheckpointError(f"{path}: not a readable safetensors file ({err})") from None
     if _STATE_KEY not in header:
         return tensors, {}
     if header.get(_FORMAT_KEY) != FORMAT:
-        raise ValueError(
+        raise CheckpointError(
             f"{path}: checkpoint format {header.get(_FORMAT_KEY)!r}, this rimppl reads {FORMAT!r}"
         )
-    state = _decode(json.loads(header[_STATE_KEY]), tensors)
-    return state, json.loads(header.get(_META_KEY, "{}"))
+    try:
+        state = _decode(json.loads(header[_STATE_KEY]), tensors)
+        meta = json.loads(header.get(_META_KEY, "{}"))
+    except (KeyError, ValueError, TypeError, AttributeError):
+        raise CheckpointError(f"{path}: the checkpoint's state is malformed") from None
+    return state, meta
 
 
 def _safetensors_metadata(data: bytes, path) -> dict:
     # The format: an 8-byte little-endian header length, then the JSON header whose optional
     # "__metadata__" entry holds the str -> str metadata.
     if len(data) < 8:
-        raise ValueError(f"{path}: not a safetensors file ({len(data)} bytes)")
+        raise CheckpointError(f"{path}: not a safetensors file ({len(data)} bytes)")
     n = int.from_bytes(data[:8], "little")
     try:
         header = json.loads(data[8 : 8 + n])
     except (UnicodeDecodeError, ValueError):
-        raise ValueError(f"{path}: not a safetensors file (unreadable header)") from None
+        raise CheckpointError(f"{path}: not a safetensors file (unreadable header)") from None
     if not isinstance(header, dict):
-        raise ValueError(f"{path}: not a safetensors file (header is not a JSON object)")
+        raise CheckpointError(f"{path}: not a safetensors file (header is not a JSON object)")
     return header.get("__metadata__") or {}
 
 

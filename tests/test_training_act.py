@@ -78,7 +78,7 @@ def test_trainer_redraws_exploration_minimums_every_step(tmp_path):
     from rimppl.training.presets import PRESETS
     from rimppl.training.trainer import Trainer
 
-    cfg = dc_replace(PRESETS["tiny"], exploration_prob=1.0, max_sup_steps=8, batch_size=16)
+    cfg = dc_replace(PRESETS.build("tiny"), exploration_prob=1.0, max_sup_steps=8, batch_size=16)
     trainer = Trainer(cfg, None)
     seen = []
     for _ in range(3):

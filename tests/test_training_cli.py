@@ -18,29 +18,29 @@ def _stable(records):
 
 def test_cli_train_writes_metrics_and_checkpoint_then_eval(tmp_path, capsys):
     out = tmp_path / "run"
-    main(
-        [
-            "train",
-            "--program",
-            "trm",
-            "--task",
-            "sudoku",
-            "--preset",
-            "tiny",
-            "--out",
-            str(out),
-            "--set",
-            "train_steps=4",
-            "eval_every=2",
-            "checkpoint_every=2",
-        ]
-    )
+    args = [
+        "train",
+        "--program",
+        "trm",
+        "--task",
+        "sudoku",
+        "--preset",
+        "tiny",
+        "--out",
+        str(out),
+        "--set",
+        "train_steps=4",
+        "eval_every=2",
+        "checkpoint_every=2",
+    ]
+    assert main(args) == 0
     for name in (
         "metrics.jsonl",
         "train.csv",
         "eval.csv",
         "checkpoint.safetensors",
         "config.json",
+        "run.json",
         "summary.json",
     ):
         assert (out / name).exists(), name
@@ -48,11 +48,16 @@ def test_cli_train_writes_metrics_and_checkpoint_then_eval(tmp_path, capsys):
     assert [r["step"] for r in records if r["kind"] == "train"] == [1, 2, 3, 4]
     evals = [r for r in records if r["kind"] == "eval"]
     assert [r["step"] for r in evals] == [2, 4] and len(evals[0]["exact"]) == 3
-    assert len((out / "eval.csv").read_text().splitlines()) == 1 + 2 * 3
+    assert evals[0]["metrics"] == ["exact", "cell", "blank"] and evals[0]["weights"] == "ema"
+    lines = (out / "eval.csv").read_text().splitlines()
+    assert lines[0] == "step,sup_step,exact,cell,blank" and len(lines) == 1 + 2 * 3
     state, meta = load_checkpoint(out / "checkpoint.safetensors")
-    assert state["step"] == 4 and meta["step"] == 4
+    assert state["step"] == 4 and meta["step"] == 4 and meta["task"] == "sudoku"
+    run = json.loads((out / "run.json").read_text())["sessions"][0]
+    assert run["rimppl_version"] and "git_revision" in run
     capsys.readouterr()
-    main(
+    ev = tmp_path / "ev"
+    code = main(
         [
             "eval",
             "--checkpoint",
@@ -61,19 +66,24 @@ def test_cli_train_writes_metrics_and_checkpoint_then_eval(tmp_path, capsys):
             "5",
             "--cycles",
             "3",
+            "--weights",
+            "both",
             "--out",
-            str(tmp_path / "ev.json"),
+            str(ev),
         ]
     )
-    res = json.loads((tmp_path / "ev.json").read_text())
-    assert len(res["exact"]) == 5 and res["cycles"] == 3
-    assert "sup_step" in capsys.readouterr().out
-    main(["plot", str(out)])  # a PNG with matplotlib, a note without it
+    assert code == 0
+    res = json.loads((ev / "results.json").read_text())
+    assert len(res["results"]["ema"]["exact"]) == 5 and res["cycles"] == 3
+    assert set(res["results"]) == {"ema", "raw"}
+    text = capsys.readouterr().out
+    assert "sup_step" in text and "step 4" in text and "16 held-out rows" in text
+    assert "EMA (rate 0.9, warmed up)" in text and "raw (the trained weights)" in text
 
 
 def test_rima_and_hrm_train_from_the_cli(tmp_path):
     for program, extra in (("rima", ["--reweighter", "gated_z"]), ("hrm", [])):
-        main(
+        code = main(
             [
                 "train",
                 "--program",
@@ -88,17 +98,17 @@ def test_rima_and_hrm_train_from_the_cli(tmp_path):
                 "eval_every=0",
             ]
         )
+        assert code == 0
         assert (tmp_path / program / "checkpoint.safetensors").exists()
 
 
-def test_resume_continues_exactly(tmp_path):
+def test_resume_continues_exactly_in_the_checkpoints_folder(tmp_path):
     common = ["--preset", "tiny", "--set", "eval_every=3", "checkpoint_every=3"]
-    main(["train", "--out", str(tmp_path / "straight"), *common, "train_steps=6"])
-    main(["train", "--out", str(tmp_path / "split"), *common, "train_steps=3"])
+    assert main(["train", "--out", str(tmp_path / "straight"), *common, "train_steps=6"]) == 0
+    assert main(["train", "--out", str(tmp_path / "split"), *common, "train_steps=3"]) == 0
     ckpt = tmp_path / "split" / "checkpoint.safetensors"
-    main(
-        ["train", "--out", str(tmp_path / "split"), "--resume", str(ckpt), *common, "train_steps=6"]
-    )
+    # no --out: the run continues in the checkpoint's own folder
+    assert main(["train", "--resume", str(ckpt), "--set", "train_steps=6"]) == 0
     a, _ = load_checkpoint(tmp_path / "straight" / "checkpoint.safetensors")
     b, _ = load_checkpoint(ckpt)
     assert a["step"] == b["step"] == 6
@@ -111,3 +121,5 @@ def test_resume_continues_exactly(tmp_path):
     straight = _stable(read_records(tmp_path / "straight" / "metrics.jsonl"))
     split = _stable(read_records(tmp_path / "split" / "metrics.jsonl"))
     assert straight == split and len(straight) == 6 + 2
+    sessions = json.loads((tmp_path / "split" / "run.json").read_text())["sessions"]
+    assert len(sessions) == 2 and sessions[1]["resumed_from"] == str(ckpt)

@@ -60,16 +60,16 @@ def test_loss_adds_the_continue_bce():
 
 
 def test_halting_rule_resolves_per_program_and_rejects_unknown_names():
-    tiny = PRESETS["tiny"]
+    tiny = PRESETS.build("tiny")
     assert replace(tiny, program="hrm").q_learning and not tiny.q_learning
     assert replace(tiny, halting="q_learning").q_learning
     assert not replace(tiny, program="hrm", halting="threshold").q_learning
-    with pytest.raises(ValueError, match="halting must be one of"):
+    with pytest.raises(ValueError, match="halting=.sometimes.: must be one of"):
         trainer_mod.Trainer(replace(tiny, halting="sometimes"))
 
 
 def test_trainer_targets_come_from_one_more_step_of_the_pre_update_model(monkeypatch):
-    cfg = replace(PRESETS["tiny"], program="hrm", exploration_prob=0.0, ema_rate=0.0)
+    cfg = replace(PRESETS.build("tiny"), program="hrm", exploration_prob=0.0, ema_rate=0.0)
     tr = trainer_mod.Trainer(cfg)
     with torch.no_grad():  # a halting head past its -5 start, so the two rules disagree
         torch.manual_seed(3)

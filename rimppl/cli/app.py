@@ -25,10 +25,17 @@ class UsageError(RimError):
     """A mistake in how the command was called: one line, exit status 2."""
 
 
+class _Parser(argparse.ArgumentParser):
+    """argparse, but a bad flag is one line (with where to look), not the usage block."""
+
+    def error(self, message: str):
+        raise UsageError(f"{message} (see {self.prog} --help)")
+
+
 def build_parser() -> argparse.ArgumentParser:
     from rimppl import __version__
 
-    parser = argparse.ArgumentParser(prog="rimppl", description="Recursive Inference Machines")
+    parser = _Parser(prog="rimppl", description="Recursive Inference Machines")
     parser.add_argument("--version", action="version", version=f"rimppl {__version__}")
     parser.add_argument(
         "--debug", action="store_true", help="show the traceback of errors, not one line"
@@ -41,8 +48,13 @@ def build_parser() -> argparse.ArgumentParser:
 
 
 def main(argv: list[str] | None = None) -> int:
-    parser = build_parser()
-    args = parser.parse_args(sys.argv[1:] if argv is None else argv)
+    argv = sys.argv[1:] if argv is None else list(argv)
+    try:
+        args = build_parser().parse_args(argv)
+    except UsageError as err:
+        command = next((a for a in argv if a in SUBCOMMANDS), None)
+        print(f"rimppl{' ' + command if command else ''}: error: {one_line(err)}", file=sys.stderr)
+        return 2
     module = importlib.import_module(args._module)
     try:
         module.run(args)

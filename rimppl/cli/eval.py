@@ -1,4 +1,14 @@
-"""``rimppl eval``: score a checkpoint on held-out puzzles, per supervision step."""
+"""``rimppl eval``: score a checkpoint on its task's held-out split, per supervision step.
+
+rimppl eval --checkpoint runs/s4/checkpoint.safetensors                 # EMA weights
+rimppl eval --checkpoint runs/s4/checkpoint.safetensors --weights both --steps 8
+rimppl eval --checkpoint C --set task.test_size=2000 --device cuda
+
+The task is rebuilt from the checkpoint's config alone; ``--set task.<key>=value`` changes
+evaluation-side options (a test file, its size), never the network's shape. The results
+(and task reports such as ARC's submission.json) go to ``--out`` (default: a folder named
+after the step beside the checkpoint), which is never overwritten without ``--overwrite``.
+"""
 
 from __future__ import annotations
 
@@ -6,59 +16,199 @@ import json
 from pathlib import Path
 
 
+def _positive(text: str) -> int:
+    import argparse
+
+    try:
+        value = int(text)
+    except ValueError:
+        raise argparse.ArgumentTypeError(f"{text!r} is not an integer") from None
+    if value < 1:
+        raise argparse.ArgumentTypeError(f"must be >= 1, got {value}")
+    return value
+
+
 def add_parser(sub):
-    p = sub.add_parser("eval", help="evaluate a checkpoint's EMA weights on held-out puzzles")
-    p.add_argument("--checkpoint", required=True)
-    p.add_argument("--steps", type=int, default=None, help="supervision steps (default N_sup)")
-    p.add_argument("--cycles", type=int, default=None, help="recursions per step (T)")
-    p.add_argument("--latent-steps", type=int, default=None, help="latent updates (n)")
-    p.add_argument("--interpreter", default=None)
-    p.add_argument("--raw", action="store_true", help="the trained weights, not the EMA copy")
-    p.add_argument("--test-size", type=int, default=None)
-    p.add_argument("--out", default=None, help="write the result as JSON here")
-    p.add_argument("--plot", default=None, help="write accuracy per supervision step PNG here")
+    p = sub.add_parser(
+        "eval",
+        help="evaluate a checkpoint on its task's held-out split",
+        description=__doc__.split("\n\n")[0],
+    )
+    p.add_argument("--checkpoint", required=True, help="a checkpoint.safetensors from training")
+    p.add_argument(
+        "--steps", type=_positive, default=None, help="supervision steps (default: the run's N_sup)"
+    )
+    p.add_argument("--cycles", type=_positive, default=None, help="recursions per step (T)")
+    p.add_argument("--latent-steps", type=_positive, default=None, help="latent updates (n)")
+    p.add_argument(
+        "--weights",
+        choices=["ema", "raw", "both"],
+        default="ema",
+        help="the EMA copy (default), the raw trained weights, or both side by side",
+    )
+    p.add_argument("--raw", action="store_true", help="same as --weights raw")
+    p.add_argument(
+        "--test-size",
+        type=_positive,
+        default=None,
+        help="held-out rows (the task's test_size option)",
+    )
+    p.add_argument("--batch-size", type=_positive, default=None, help="rows per forward pass")
+    p.add_argument(
+        "--set",
+        nargs="*",
+        default=[],
+        metavar="task.KEY=VALUE",
+        help="evaluation-side task options, e.g. task.test_path=test.csv",
+    )
+    p.add_argument("--device", default=None, help="cpu, cuda, ... (default: cuda if any)")
+    p.add_argument("--threads", type=int, default=None)
+    p.add_argument("--out", default=None, help="results folder (default: beside the checkpoint)")
+    p.add_argument("--overwrite", action="store_true", help="replace results in --out")
+    p.add_argument("--no-progress", action="store_true", help="no progress bar")
+    p.add_argument("--plot", action="store_true", help="also write accuracy_per_step.png")
     return p
+
+
+def load_for_eval(args):
+    """(config, task, split, state) for the checkpoint and flags; mistakes are one line."""
+    from dataclasses import replace
+
+    from rimppl.cli.app import UsageError
+    from rimppl.cli.checkpoints import read_training_checkpoint
+    from rimppl.training.config import apply_overrides
+
+    config, state = read_training_checkpoint(args.checkpoint)
+    sets = list(args.set or [])
+    bad = [s for s in sets if not s.strip().startswith("task.")]
+    if bad:
+        raise UsageError(
+            f"--set {bad[0]}: rimppl eval takes only task.<key>=value (the model is the "
+            "checkpoint's); use --steps/--cycles/--latent-steps for test-time compute"
+        )
+    if args.test_size:
+        sets.append(f"task.test_size={args.test_size}")
+    trained_meta = config.build_task().meta
+    config = apply_overrides(config, sets)
+    if args.device is not None:
+        config = replace(config, device=args.device)
+    task = config.build_task()
+    if task.meta != trained_meta:
+        raise UsageError(
+            f"those task options change the network's shape ({trained_meta} -> {task.meta}): "
+            "evaluation can only change the held-out rows"
+        )
+    return config, task, task.test_split(), state
 
 
 def run(args) -> None:
     import torch
 
-    from rimppl.checkpoint import load_checkpoint
-    from rimppl.training.evaluate import evaluate
-    from rimppl.training.presets import TrainConfig
-    from rimppl.training.trainer import build_reasoner, build_test_set
+    from rimppl.cli.app import UsageError
+    from rimppl.cli.devices import check_device
+    from rimppl.training.config import resolve_device
+    from rimppl.training.evaluate import predict, score_steps
+    from rimppl.training.rundir import check_writable
+    from rimppl.training.trainer import build_reasoner
 
-    state, _ = load_checkpoint(args.checkpoint)
-    config = TrainConfig.from_dict(json.loads(state["config"]))
-    if args.test_size:
-        config = config.__class__(**{**config.to_dict(), "test_size": args.test_size})
-    torch.set_num_threads(max(1, config.threads or torch.get_num_threads()))
-    model = build_reasoner(config)
-    weights = state["model"] if args.raw or not state["ema"] else state["ema"]
-    model.load_state_dict(weights)
-    test = build_test_set(config)
-    res = evaluate(
-        model,
-        test.inputs,
-        test.labels,
-        sup_steps=args.steps or config.eval_sup_steps or config.max_sup_steps,
-        batch_size=config.eval_batch_size,
-        cycles=args.cycles,
-        steps=args.latent_steps,
-        interpreter=args.interpreter,
+    if args.raw:
+        args.weights = "raw"
+    check_device(args.device)
+    config, task, split, state = load_for_eval(args)
+    step = int(state["step"])
+    out = (
+        Path(args.out) if args.out else Path(args.checkpoint).resolve().parent / f"eval-step{step}"
     )
-    res.update(
-        checkpoint=str(args.checkpoint),
-        step=int(state["step"]),
-        cycles=args.cycles or config.cycles,
-        latent_steps=args.latent_steps or config.steps,
+    results_path = out / "results.json"
+    if results_path.exists() and not args.overwrite:
+        raise UsageError(f"{results_path} exists: pass --overwrite or another --out")
+    check_writable(out, "results folder")
+    threads = args.threads if args.threads is not None else config.threads
+    if threads:
+        torch.set_num_threads(threads)
+    device = resolve_device(config)
+    has_ema = bool(state.get("ema"))
+    kinds = ["ema", "raw"] if args.weights == "both" else [args.weights]
+    if "ema" in kinds and not has_ema:
+        if args.weights == "ema":
+            print("note: this run kept no EMA copy (ema_rate=0): evaluating the raw weights")
+        kinds = ["raw"]
+    sup_steps = args.steps or config.eval_sup_steps or config.max_sup_steps
+    print(
+        f"rimppl eval: {config.program} on {config.task} {task.options_dict()}\n"
+        f"  checkpoint {args.checkpoint} (step {step}); weights: "
+        + " and ".join(_describe(k, config) for k in kinds)
+        + f"\n  {len(split)} held-out rows, {sup_steps} supervision steps x "
+        f"{args.cycles or config.cycles} recursions x {args.latent_steps or config.steps} "
+        f"latent updates; device {device}"
     )
-    print("sup_step  exact   cell    blank")
-    for s, row in enumerate(zip(res["exact"], res["cell"], res["blank"], strict=True), 1):
-        print(f"{s:8d}  " + "  ".join(f"{v:.4f}" for v in row))
-    if args.out:
-        Path(args.out).write_text(json.dumps(res, indent=2))
+    results = {}
+    for kind in kinds:
+        model = build_reasoner(config, task.meta).to(device)
+        try:
+            model.load_state_dict(state["ema"] if kind == "ema" else state["model"])
+        except (KeyError, RuntimeError, TypeError) as err:
+            raise UsageError(
+                f"{args.checkpoint}: the {kind} weights do not fit the checkpoint's config "
+                f"({' '.join(str(err).split())[:160]}); the file is damaged or not from this "
+                "rimppl"
+            ) from None
+        preds, q_halt = predict(
+            model,
+            split,
+            sup_steps=sup_steps,
+            batch_size=args.batch_size or config.eval_batch_size,
+            cycles=args.cycles,
+            steps=args.latent_steps,
+            progress=not args.no_progress,
+        )
+        results[kind] = score_steps(task, split, preds, q_halt)
+        report_dir = out if len(kinds) == 1 else out / kind
+        reports = task.report(split, preds[-1], q_halt[-1], report_dir)
+        results[kind]["reports"] = [str(p) for p in reports]
+    _print_table(results)
+    payload = {
+        "checkpoint": str(args.checkpoint),
+        "step": step,
+        "task": config.task,
+        "task_options": task.options_dict(),
+        "program": config.program,
+        "sup_steps": sup_steps,
+        "cycles": args.cycles or config.cycles,
+        "latent_steps": args.latent_steps or config.steps,
+        "results": results,
+    }
+    from rimppl.checkpoint import atomic_write
+
+    atomic_write(results_path, (json.dumps(payload, indent=2) + "\n").encode())
+    print(f"wrote {results_path}")
+    for kind in kinds:
+        for report in results[kind]["reports"]:
+            print(f"wrote {report}")
     if args.plot:
         from rimppl.cli.plot import plot_accuracy
 
-        print(plot_accuracy(res, args.plot, title=f"{config.program} step {res['step']}"))
+        print(
+            plot_accuracy(
+                results,
+                out / "accuracy_per_step.png",
+                title=f"{config.program} on {config.task}, step {step}",
+            )
+        )
+
+
+def _describe(kind: str, config) -> str:
+    if kind == "raw":
+        return "raw (the trained weights)"
+    warm = ", warmed up" if config.ema_warmup else ""
+    return f"EMA (rate {config.ema_rate}{warm})"
+
+
+def _print_table(results: dict) -> None:
+    kinds = list(results)
+    metrics = results[kinds[0]]["metrics"]
+    cols = [f"{k}:{m}" if len(kinds) > 1 else m for k in kinds for m in metrics]
+    print("sup_step  " + "  ".join(f"{c:>12}" for c in cols))
+    for s in range(len(results[kinds[0]][metrics[0]])):
+        values = [results[k][m][s] for k in kinds for m in metrics]
+        print(f"{s + 1:8d}  " + "  ".join(f"{v:12.4f}" for v in values))

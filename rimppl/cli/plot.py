@@ -1,4 +1,12 @@
-"""``rimppl plot``: accuracy per supervision step (and over training) as PNG."""
+"""``rimppl plot``: accuracy per supervision step, and held-out accuracy over training, as PNG.
+
+rimppl plot runs/s4                       # runs/s4/accuracy_per_step.png and
+                                          # runs/s4/accuracy_over_training.png
+rimppl plot runs/s4/eval-step500/results.json
+
+Needs matplotlib (``pip install 'rimppl[plot]'``). The plots name the weights they show (the
+EMA copy or the raw weights) and use integer axes for steps.
+"""
 
 from __future__ import annotations
 
@@ -7,53 +15,108 @@ from pathlib import Path
 
 
 def add_parser(sub):
-    p = sub.add_parser("plot", help="accuracy per supervision step PNG from a run directory")
-    p.add_argument("run", help="run directory (with metrics.jsonl) or an eval JSON")
-    p.add_argument("--out", default=None, help="PNG path (default RUN/accuracy_per_step.png)")
+    p = sub.add_parser("plot", help="accuracy plots (PNG) from a run folder or eval results")
+    p.add_argument("run", help="a run folder (with metrics.jsonl) or an eval results.json")
+    p.add_argument("--out", default=None, help="folder for the PNGs (default: beside the input)")
     return p
 
 
-def plot_accuracy(result: dict, path, title: str = "") -> str:
-    """Exact match and cell accuracies against the supervision step, as a PNG (matplotlib,
-    the ``plot`` extra); without matplotlib says where the numbers are instead."""
+def _pyplot():
+    from rimppl.cli.app import UsageError
+
     try:
         import matplotlib
 
         matplotlib.use("Agg")
         import matplotlib.pyplot as plt
+        from matplotlib.ticker import MaxNLocator
     except ImportError:
-        return (
-            "matplotlib is not installed (pip install 'rimppl[plot]'); the numbers are in eval.csv"
-        )
-    steps = range(1, len(result["exact"]) + 1)
-    fig, ax = plt.subplots(figsize=(5, 3.5))
-    for key in ("exact", "cell", "blank"):
-        if key in result:
-            ax.plot(steps, result[key], marker="o", label=key)
+        raise UsageError(
+            "plotting needs matplotlib: pip install 'rimppl[plot]' (the numbers are in "
+            "eval.csv / results.json)"
+        ) from None
+    return plt, MaxNLocator
+
+
+def plot_accuracy(results: dict, path, title: str = "") -> str:
+    """Each metric against the supervision step; ``results`` is {weights: score_steps()} or
+    one score_steps() dict (an eval record)."""
+    plt, MaxNLocator = _pyplot()
+    if "metrics" in results:
+        results = {results.get("weights", "ema"): results}
+    fig, ax = plt.subplots(figsize=(5.5, 3.8))
+    for kind, res in results.items():
+        steps = range(1, len(res[res["metrics"][0]]) + 1)
+        for m in res["metrics"]:
+            label = f"{m} ({_weights_label(kind)})"
+            ax.plot(
+                steps, res[m], marker="o", label=label, linestyle="-" if kind != "raw" else "--"
+            )
+    ax.xaxis.set_major_locator(MaxNLocator(integer=True))
     ax.set_xlabel("supervision step")
     ax.set_ylabel("held-out accuracy")
-    ax.set_ylim(0, 1)
+    ax.set_ylim(0, 1.02)
     ax.set_title(title)
-    ax.legend()
+    ax.legend(fontsize=8)
     fig.tight_layout()
     fig.savefig(path, dpi=120)
     plt.close(fig)
     return f"wrote {path}"
 
 
-def plot_run(run, out=None) -> str:
+def plot_training(evals: list[dict], path, title: str = "") -> str:
+    """The final-supervision-step value of each metric against the training step."""
+    plt, MaxNLocator = _pyplot()
+    metrics = evals[-1].get("metrics") or ["exact"]
+    fig, ax = plt.subplots(figsize=(5.5, 3.8))
+    steps = [r["step"] for r in evals]
+    for m in metrics:
+        ax.plot(steps, [r[m][-1] for r in evals], marker="o", label=m)
+    ax.xaxis.set_major_locator(MaxNLocator(integer=True))
+    ax.set_xlabel("training step (optimizer updates)")
+    ax.set_ylabel("held-out accuracy, last supervision step")
+    ax.set_ylim(0, 1.02)
+    weights = {r.get("weights", "ema") for r in evals}
+    ax.set_title(title or f"held-out accuracy ({', '.join(map(_weights_label, sorted(weights)))})")
+    ax.legend(fontsize=8)
+    fig.tight_layout()
+    fig.savefig(path, dpi=120)
+    plt.close(fig)
+    return f"wrote {path}"
+
+
+def _weights_label(kind: str) -> str:
+    return {"ema": "EMA weights", "raw": "raw weights"}.get(kind, kind)
+
+
+def plot_run(run, out=None) -> list[str]:
+    """The plots of a run folder or an eval results.json; returns what was written."""
+    from rimppl.cli.app import UsageError
     from rimppl.training.metrics import read_records
 
     run = Path(run)
-    if run.suffix == ".json":
-        result = json.loads(run.read_text())
-        return plot_accuracy(result, out or run.with_suffix(".png"))
+    if run.is_file() and run.suffix == ".json":
+        try:
+            payload = json.loads(run.read_text())
+            results = payload["results"]
+        except (ValueError, KeyError, TypeError):
+            raise UsageError(f"{run} is not a results.json that rimppl eval wrote") from None
+        folder = Path(out) if out else run.parent
+        title = f"{payload.get('program', '')} step {payload.get('step', '?')}"
+        return [plot_accuracy(results, folder / "accuracy_per_step.png", title)]
+    if not run.is_dir():
+        raise UsageError(f"{run} is neither a run folder nor an eval results.json")
     evals = [r for r in read_records(run / "metrics.jsonl") if r["kind"] == "eval"]
     if not evals:
-        raise SystemExit(f"no eval records in {run / 'metrics.jsonl'}")
+        raise UsageError(f"no eval records in {run / 'metrics.jsonl'}: has the run evaluated yet?")
+    folder = Path(out) if out else run
+    folder.mkdir(parents=True, exist_ok=True)
     last = evals[-1]
-    return plot_accuracy(last, out or run / "accuracy_per_step.png", f"step {last['step']}")
+    written = [plot_accuracy(last, folder / "accuracy_per_step.png", f"step {last['step']}")]
+    written.append(plot_training(evals, folder / "accuracy_over_training.png"))
+    return written
 
 
 def run(args) -> None:
-    print(plot_run(args.run, args.out))
+    for message in plot_run(args.run, args.out):
+        print(message)

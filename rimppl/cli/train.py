@@ -1,57 +1,166 @@
-"""``rimppl train``: train a recursive reasoner with deep supervision."""
+"""``rimppl train``: train a recursive reasoner with deep supervision on any task.
+
+rimppl train --task sudoku --preset sudoku4-cpu --out runs/s4
+rimppl train --program rima --reweighter gated --task maze --out runs/maze --set lr=3e-4
+rimppl train --config runs/s4/config.json --out runs/s4-again --seed 1
+rimppl train --resume runs/s4/checkpoint.safetensors --set train_steps=900
+torchrun --nproc_per_node 2 -m rimppl.cli train --preset sudoku4-cpu --out runs/s4-ddp
+
+The configuration is built in this order: ``--config FILE`` (a run's config.json) or the
+preset (``--preset``, or the default preset of ``--task``), then the flags, then ``--set``.
+With ``--resume`` the run's own config is the base and only run-length and logging settings
+may change; the output folder defaults to the checkpoint's.
+"""
 
 from __future__ import annotations
 
+import argparse
 import json
+from dataclasses import replace
+from pathlib import Path
 
 
 def add_parser(sub):
     from rimppl.models.reweighters import REWEIGHTERS
     from rimppl.programs import PROGRAMS
+    from rimppl.tasks import TASKS
+    from rimppl.training.config import help_text
     from rimppl.training.presets import PRESETS
 
-    p = sub.add_parser("train", help="train a recursive reasoner with deep supervision")
-    p.add_argument("--program", choices=PROGRAMS.names(), default=None,
-                   help="the RIM program (default: the preset's, trm)")  # fmt: skip
-    p.add_argument("--task", choices=["sudoku"], default="sudoku")
-    p.add_argument("--preset", choices=sorted(PRESETS), default="sudoku6-cpu")
+    p = sub.add_parser(
+        "train",
+        help="train a recursive reasoner with deep supervision",
+        description="Train a RIM (TRM, HRM, RIMA, RIMformer) with deep supervision and ACT.",
+        epilog=help_text(),
+        formatter_class=argparse.RawDescriptionHelpFormatter,
+    )
+    p.add_argument(
+        "--program",
+        choices=PROGRAMS.names(),
+        default=None,
+        help="the RIM program (default: the preset's)",
+    )
+    p.add_argument(
+        "--task",
+        choices=TASKS.names(),
+        default=None,
+        help="the task (default: the preset's; alone, picks the task's preset)",
+    )
+    p.add_argument(
+        "--preset",
+        choices=PRESETS.names(),
+        default=None,
+        help="a named configuration (default: the task's, sudoku6-cpu)",
+    )
+    p.add_argument(
+        "--config",
+        default=None,
+        metavar="FILE",
+        help="start from a run's config.json instead of a preset",
+    )
     p.add_argument("--reweighter", choices=REWEIGHTERS.names(), default=None)
-    p.add_argument("--interpreter", default=None, help="interpreter name (default unroll)")
-    p.add_argument("--out", default="runs/latest", help="run directory (metrics, checkpoints)")
-    p.add_argument("--resume", default=None, help="checkpoint to continue from")
-    p.add_argument("--set", nargs="*", default=[], metavar="KEY=VALUE",
-                   help="override config fields, e.g. --set lr=3e-4 train_steps=2000")  # fmt: skip
-    p.add_argument("--plot", action="store_true", help="write accuracy_per_step.png at the end")
+    p.add_argument(
+        "--interpreter",
+        default=None,
+        help="training runs under unroll; other interpreters are for rimppl eval",
+    )
+    p.add_argument("--seed", type=int, default=None)
+    p.add_argument("--device", default=None, help="cpu, cuda, cuda:1, ... (default: cuda if any)")
+    p.add_argument("--threads", type=int, default=None, help="torch threads (0: torch's default)")
+    p.add_argument(
+        "--out",
+        default=None,
+        help="run folder (default runs/<preset or task>; with --resume the checkpoint's folder)",
+    )
+    p.add_argument("--resume", default=None, metavar="CHECKPOINT", help="continue a run")
+    p.add_argument(
+        "--overwrite", action="store_true", help="replace a run found in --out (its files only)"
+    )
+    p.add_argument(
+        "--set",
+        nargs="*",
+        default=[],
+        metavar="KEY=VALUE",
+        help="config fields, e.g. --set lr=3e-4 task.grid=4x4 (keys listed below)",
+    )
+    p.add_argument("--plot", action="store_true", help="write the accuracy plots at the end")
     return p
 
 
-def run(args) -> None:
-    from dataclasses import replace
+def build_config(args):
+    """The TrainConfig of these arguments (see the module docstring for the order)."""
+    from rimppl.cli.app import UsageError
+    from rimppl.training.config import TrainConfig, apply_overrides
+    from rimppl.training.presets import PRESETS, default_preset, preset_task
 
-    from rimppl.training.presets import PRESETS, apply_overrides
+    if args.resume:
+        from rimppl.cli.checkpoints import read_training_checkpoint
+
+        if args.config or args.preset:
+            raise UsageError("--resume continues a run with its own config: drop --config/--preset")
+        config, _ = read_training_checkpoint(args.resume)
+    elif args.config:
+        path = Path(args.config)
+        if not path.is_file():
+            raise UsageError(f"--config {path}: no such file (pass a run's config.json)")
+        try:
+            data = json.loads(path.read_text())
+        except ValueError as err:
+            raise UsageError(f"--config {path} is not valid JSON ({err})") from None
+        config = TrainConfig.from_dict(data, f"--config {path}")
+        if args.preset:
+            raise UsageError("pass either --config or --preset, not both")
+    else:
+        name = args.preset or default_preset(args.task or "sudoku")
+        if args.task and preset_task(name) != args.task:
+            raise UsageError(
+                f"preset {name!r} trains task {preset_task(name)!r}, not {args.task!r}: drop "
+                f"--task or pick a {args.task} preset (presets: {PRESETS.names()})"
+            )
+        config = PRESETS.build(name)
+    flags = {
+        "program": args.program,
+        "reweighter": args.reweighter,
+        "seed": args.seed,
+        "interpreter": args.interpreter,
+        "device": args.device,
+        "threads": args.threads,
+    }
+    changes = {k: v for k, v in flags.items() if v is not None}
+    if args.task and args.task != config.task:
+        changes.update(task=args.task, task_options={})
+    config = replace(config, **changes)
+    config = apply_overrides(config, args.set)
+    return config.validate()
+
+
+def default_out(args, config) -> Path:
+    if args.out:
+        return Path(args.out)
+    if args.resume:
+        return Path(args.resume).resolve().parent
+    return Path("runs") / (args.preset or config.task)
+
+
+def run(args) -> None:
+    from rimppl.cli.devices import check_device
     from rimppl.training.trainer import train
 
-    config = PRESETS[args.preset]
-    if args.resume:  # the run's own config; only --set changes how long / how it is observed
-        from rimppl.checkpoint import load_checkpoint
-        from rimppl.training.presets import TrainConfig
-
-        state, _ = load_checkpoint(args.resume)
-        config = TrainConfig.from_dict(json.loads(state["config"]))
-    flags = {"program": args.program, "reweighter": args.reweighter,
-             "interpreter": args.interpreter, "task": args.task}  # fmt: skip
-    config = replace(config, **{k: v for k, v in flags.items() if v is not None})
-    config = apply_overrides(config, args.set)
-    summary = train(config, args.out, resume=args.resume)
+    config = build_config(args)
+    check_device(config.device)
+    out = default_out(args, config)
+    summary = train(config, out, resume=args.resume, overwrite=args.overwrite)
     if summary is not None and _is_main():
         ev = summary["eval"]
-        print(json.dumps({"step": summary["step"], "exact": ev["exact"][-1],
-                          "cell": ev["cell"][-1], "blank": ev["blank"][-1],
-                          "wall_s": round(summary["wall_s"], 1)}))  # fmt: skip
+        line = {"step": summary["step"], "weights": summary["weights"]}
+        line.update({k: round(ev[k][-1], 4) for k in ev["metrics"]})
+        line.update(out=str(out), wall_s=round(summary["wall_s"], 1))
+        print(json.dumps(line))
         if args.plot:
             from rimppl.cli.plot import plot_run
 
-            print(plot_run(args.out))
+            for message in plot_run(out):
+                print(message)
 
 
 def _is_main() -> bool:

@@ -98,7 +98,9 @@ def dihedral_batch(grids: Grid, ks: Grid) -> Grid:
     out = grids.clone() if isinstance(grids, torch.Tensor) else grids.copy()
     for k in np.unique(ks_np):
         rows = np.nonzero(ks_np == k)[0]
-        idx = torch.as_tensor(rows, device=grids.device) if isinstance(grids, torch.Tensor) else rows
+        idx = rows
+        if isinstance(grids, torch.Tensor):
+            idx = torch.as_tensor(rows, device=grids.device)
         out[idx] = dihedral(grids[idx], int(k))
     return out
 

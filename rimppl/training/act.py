@@ -80,7 +80,7 @@ class ACT:
         zeros = torch.zeros(B, dtype=torch.long, device=device)
         empty = torch.zeros(B, seq_len, dtype=torch.long, device=device)
         halted = torch.ones(B, dtype=torch.bool, device=device)
-        return ACTCarry(y0, z0, empty, empty.clone(), zeros, zeros, zeros, halted)
+        return ACTCarry(y0, z0, empty, empty.clone(), zeros, zeros.clone(), zeros.clone(), halted)
 
     def sample_min_steps(self, n: int, generator: torch.Generator) -> torch.Tensor:
         """(n,) minimum steps: 0 (halt freely) or, with prob exploration_prob, 2..N_sup."""
@@ -97,7 +97,8 @@ class ACT:
         halted: torch.Tensor | None = None,
         rows: slice | None = None,
     ) -> tuple[ACTCarry, torch.Tensor]:
-        """Replace the halted rows by ``draw(n)`` = (inputs, labels) (n, L) -> (carry, reset).
+        """Replace the halted rows by ``draw(n)`` = (inputs, labels[, puzzle_ids]) -> (carry,
+        reset): inputs and labels (n, L), puzzle identifiers (n,) (0 when not given).
 
         ``reset`` (B,) marks the new rows; the caller's Reasoner resets their (y, z). Rows that
         did not halt keep their puzzle, step count and state.
@@ -114,13 +115,18 @@ class ACT:
             return carry, reset
         device = carry.inputs.device
         pick = (halted.cumsum(0) - 1)[rows][reset.to(halted.device)]  # into the n replacements
-        new_inputs, new_labels = (t[pick].to(device) for t in draw(n))
+        drawn = tuple(draw(n))
+        new_inputs, new_labels = (t[pick].to(device) for t in drawn[:2])
         inputs, labels = carry.inputs.clone(), carry.labels.clone()
         inputs[reset], labels[reset] = new_inputs, new_labels
+        puzzle_ids = carry.puzzle_ids.clone()
+        puzzle_ids[reset] = drawn[2][pick].to(device) if len(drawn) > 2 else 0
         steps = torch.where(reset, 0, carry.steps)
         min_steps = carry.min_steps.clone()
         min_steps[reset] = self.sample_min_steps(n, generator)[pick].to(device)
-        return replace(carry, inputs=inputs, labels=labels, steps=steps, min_steps=min_steps), reset
+        carry = replace(carry, inputs=inputs, labels=labels, puzzle_ids=puzzle_ids, steps=steps,
+                        min_steps=min_steps)  # fmt: skip
+        return carry, reset
 
     def advance(
         self,

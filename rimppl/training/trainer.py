@@ -1,36 +1,43 @@
-"""The training loop: deep supervision with ACT on a resumable Sudoku stream.
+"""The training loop: deep supervision with ACT on any task's resumable stream.
 
 One optimizer step is one supervision step for every row of the batch (TRM/HRM)::
 
-    refill halted rows from the stream          (ACT; their (y, z) reset to y0, z0)
+    refill halted rows from the task's stream   (ACT; inputs, labels, puzzle ids; their (y, z)
+                                                 reset to y0, z0)
     logits, q_halt, carry = reasoner(rows)      (one supervision step, carry detached)
     loss = stablemax CE + 0.5 BCE(q_halt, exact) / batch
                                                 (+ HRM's Q-learning continue term)
     backward; all-reduce gradients; warmup lr; AdamATan2 (network) + SignSGD (puzzle emb)
     EMA update; decide which rows halt
 
-Determinism and resume: every random draw of a step (its puzzles, augmentations, exploration)
+Nothing here knows a particular task: the network's vocabulary, length and number of puzzle
+identifiers come from ``task.meta``, rows from ``task.stream(seed)``, held-out scores from
+``task.score`` (:mod:`rimppl.training.evaluate`). The task's ignore label (ARC's PAD) is
+excluded from the loss.
+
+Determinism and resume: every random draw of a step (its rows, augmentations, exploration)
 comes from generators seeded by (seed, step), and a checkpoint holds everything else
 (model, EMA, optimizers, schedule step, ACT carry, RNG states), so a run resumed from a
 checkpoint at step s continues exactly as the uninterrupted run (same parameters, same
 metrics). The data stream's position is the step itself.
 
+Faults: a non-finite loss stops the run with :class:`TrainingDiverged` before the update, so
+the last checkpoint written stays the last good one; a checkpoint is never written from
+non-finite weights. Checkpoints are atomic (rimppl.checkpoint).
+
 Precision: ``bf16="auto"`` turns autocast on for CUDA devices that support bf16 and leaves it
-off on CPU. On CPU it is an option, off by default, because (a) CPUs without native bf16
-matmul (no AVX512-BF16 / AMX) emulate it, which for the small CPU presets costs more than it
-saves (their time goes to many small ops, not to large matmuls), (b) it breaks the bit-exact
-equivalence and resume checks, and (c) a tiny net learns less reliably in bf16. (The
-reference's full-size Sudoku step on a 2-core CPU is reported faster in bf16: 26 s vs 50 s.)
+off on CPU, where it is an option (``--set bf16=on``); see benchmarks/preset_throughput.py
+for its speed and learning curves on the CPU presets.
 
 Distributed (torchrun): each rank holds its slice of the global batch (its own rows and ACT
 carry), gradients are averaged over ranks, metrics averaged, and only rank 0 writes files.
-Every rank draws the whole batch's replacement puzzles from the one stream and keeps its own,
+Every rank draws the whole batch's replacement rows from the one stream and keeps its own,
 so N ranks reproduce a single process with the same global batch (up to float summation order).
 
 >>> import tempfile
 >>> from rimppl.training.presets import PRESETS
 >>> from dataclasses import replace
->>> cfg = replace(PRESETS["tiny"], train_steps=2, eval_every=0, checkpoint_every=0)
+>>> cfg = replace(PRESETS.build("tiny"), train_steps=2, eval_every=0, checkpoint_every=0)
 >>> summary = Trainer(cfg, tempfile.mkdtemp()).fit()
 >>> summary["step"], len(summary["eval"]["exact"])
 (2, 3)
@@ -39,6 +46,9 @@ so N ranks reproduce a single process with the same global batch (up to float su
 from __future__ import annotations
 
 import json
+import platform
+import subprocess
+import sys
 import time
 from dataclasses import replace
 from pathlib import Path
@@ -47,57 +57,61 @@ import numpy as np
 import torch
 from tqdm.auto import tqdm
 
-from rimppl.tasks.sudoku.stream import SudokuStream, load_test_file, make_test_set
+from rimppl.errors import RimError
+from rimppl.tasks import TaskMeta
 from rimppl.training import distributed as dist
 from rimppl.training.act import ACT, ACTCarry
+from rimppl.training.config import ConfigError, TrainConfig, resume_changes
 from rimppl.training.ema import EMA
 from rimppl.training.evaluate import evaluate
-from rimppl.training.loss import deep_supervision_loss
+from rimppl.training.loss import IGNORE_INDEX, deep_supervision_loss
 from rimppl.training.metrics import MetricsWriter
-from rimppl.training.presets import TrainConfig
 from rimppl.training.reasoner import Reasoner
+from rimppl.training.rundir import RunDir
 from rimppl.training.schedule import WarmupConstant, make_optimizers
 
 CHECKPOINT_NAME = "checkpoint.safetensors"
-FORMAT = "rimppl-train-1"
+FORMAT = "rimppl-train-2"
+_OLD_FORMATS = ("rimppl-train-1",)
+# rimppl-train-1 configs held the Sudoku options at the top level.
+_V1_TASK_KEYS = ("grid", "num_blanks", "pool", "augment", "data_path", "data_limit",
+                 "test_path", "test_size", "test_seed")  # fmt: skip
 
 
-def build_reasoner(config: TrainConfig) -> Reasoner:
+class TrainingDiverged(RimError):
+    """The loss (or the weights) became non-finite; the last good checkpoint is kept."""
+
+
+def build_reasoner(config: TrainConfig, meta: TaskMeta | None = None) -> Reasoner:
+    """The Reasoner a config describes, shaped for its task (``meta``, or the task's own)."""
+    meta = meta or config.build_task().meta
     return Reasoner(
         config.program,
-        config.net(),
+        config.net(meta),
         cycles=config.cycles,
         steps=config.steps,
         reweighter=config.reweighter,
         alpha=config.alpha,
         k=config.k,
-        interpreter=config.interpreter,
     )
 
 
-def build_test_set(config: TrainConfig):
-    if config.test_path:
-        return load_test_file(config.test_path, config.spec, limit=config.test_size or None)
-    return make_test_set(config.spec, config.num_blanks, config.test_size, config.test_seed)
-
-
-def build_stream(config: TrainConfig, exclude: torch.Tensor) -> SudokuStream:
-    puzzles = solutions = None
-    if config.data_path:
-        from rimppl.tasks.sudoku.io import read_sudoku_extreme
-
-        rows = read_sudoku_extreme(config.data_path, config.spec, limit=config.data_limit or None)
-        puzzles, solutions = rows.questions, rows.answers
-    return SudokuStream(
-        config.spec,
-        config.num_blanks,
-        config.seed,
-        pool=config.pool,
-        puzzles=puzzles,
-        solutions=solutions,
-        augment=config.augment,
-        exclude=exclude,
-    )
+def config_from_checkpoint(state: dict, where: str) -> TrainConfig:
+    """The TrainConfig a training checkpoint records (older formats migrated)."""
+    fmt = state.get("format")
+    if fmt not in (FORMAT, *_OLD_FORMATS):
+        raise ConfigError(
+            f"{where} is not a rimppl training checkpoint (format {fmt!r}, expected {FORMAT!r})"
+        )
+    try:
+        d = json.loads(state["config"])
+    except (KeyError, TypeError, ValueError):
+        raise ConfigError(f"{where}: the checkpoint holds no readable config") from None
+    if fmt in _OLD_FORMATS:
+        d = dict(d)
+        d["task_options"] = {k: d.pop(k) for k in _V1_TASK_KEYS if k in d}
+        d.pop("interpreter", None)
+    return TrainConfig.from_dict(d, where)
 
 
 def use_bf16(config: TrainConfig, device: torch.device) -> bool:
@@ -113,9 +127,44 @@ def _step_generator(seed: int, step: int, stream: int) -> torch.Generator:
     return torch.Generator().manual_seed(int(key))
 
 
+def run_info(resumed_from: str | None = None) -> dict:
+    """What produced a run: package and torch versions, git revision, command line, host."""
+    import rimppl
+
+    return {
+        "rimppl_version": rimppl.__version__,
+        "git_revision": git_revision(),
+        "torch_version": torch.__version__,
+        "python": platform.python_version(),
+        "command": sys.argv,
+        "host": platform.node(),
+        "started": time.strftime("%Y-%m-%dT%H:%M:%S%z"),
+        "resumed_from": resumed_from,
+    }
+
+
+def git_revision() -> str | None:
+    """The git commit of the source tree rimppl runs from (with "+dirty"), or None."""
+    root = Path(__file__).resolve().parents[2]
+    try:
+        rev = subprocess.run(["git", "rev-parse", "HEAD"], cwd=root, capture_output=True,
+                             text=True, timeout=5)  # fmt: skip
+        if rev.returncode != 0:
+            return None
+        dirty = subprocess.run(["git", "status", "--porcelain", "--untracked-files=no"],
+                               cwd=root, capture_output=True, text=True, timeout=5)  # fmt: skip
+        return rev.stdout.strip() + ("+dirty" if dirty.stdout.strip() else "")
+    except (OSError, subprocess.SubprocessError):
+        return None
+
+
 class Trainer:
-    """Builds model, EMA, optimizers, stream, test set and ACT carry from a ``TrainConfig``;
-    ``fit()`` trains to ``config.train_steps`` (continuing from ``resume`` if given)."""
+    """Builds task, model, EMA, optimizers, stream, test split and ACT carry from a
+    ``TrainConfig``; ``fit()`` trains to ``config.train_steps`` (continuing from ``resume``).
+
+    ``out_dir`` None keeps everything in memory (no files). ``overwrite`` lets a new run
+    replace a run found in ``out_dir`` (refused otherwise, see rimppl.training.rundir).
+    """
 
     def __init__(
         self,
@@ -124,24 +173,40 @@ class Trainer:
         *,
         resume: str | Path | None = None,
         ctx: dist.DistContext | None = None,
+        overwrite: bool = False,
     ):
+        config.validate()
+        if config.interpreter != "unroll":
+            raise ConfigError(
+                f"interpreter={config.interpreter!r}: training differentiates through the "
+                "unrolled program; run other interpreters at evaluation "
+                "(rimppl eval --checkpoint C --interpreter smc)"
+            )
         if config.threads:
             torch.set_num_threads(config.threads)
         self.ctx = ctx or dist.init_distributed(config.device or None)
         self.device = self.ctx.device
+        self.resume_path = str(resume) if resume is not None else None
         if resume is not None:
             config = self._config_from(resume, config)
         self.config = config
+        self.overwrite = overwrite
         self.q_learning = config.q_learning  # resolved once; fails early on an unknown rule
         self.out_dir = Path(out_dir) if out_dir is not None else None
+        self.task = config.build_task()
+        self.meta = self.task.meta
         torch.manual_seed(config.seed)  # the initial weights (and y0, z0) depend on the seed
-        self.model = build_reasoner(config).to(self.device)
+        self.model = build_reasoner(config, self.meta).to(self.device)
         if config.compile:
             nets = [self.model.trm.net] + ([self.model.net_h] if self.model.net_h else [])
             for net in nets:
                 net.compile()  # in place: state_dict keys stay those of the plain module
         emb = self.model.puzzle_embedding_parameters()
-        self.ema = EMA(self.model, config.ema_rate, skip=emb) if config.ema_rate > 0 else None
+        self.ema = (
+            EMA(self.model, config.ema_rate, skip=emb, warmup=config.ema_warmup)
+            if config.ema_rate > 0
+            else None
+        )
         self.optimizers = make_optimizers(
             self.model.network_parameters(),
             emb,
@@ -152,27 +217,27 @@ class Trainer:
         )
         self.schedule = WarmupConstant(self.optimizers, [config.lr, config.emb_lr], config.warmup)
         self.act = ACT(config.max_sup_steps, config.exploration_prob)
-        self.test = build_test_set(config)
-        self.stream = build_stream(config, exclude=self.test.inputs)
+        self.test = self.task.test_split()
+        self.stream = self.task.stream(config.seed)
         self.local_rows = dist.local_slice(config.batch_size, self.ctx)
         self.local_batch = self.local_rows.stop - self.local_rows.start
         y0, z0 = self.model.initial_carry(self.local_batch)
-        self.carry = self.act.initial_carry(y0, z0, config.spec.cells)
+        self.carry = self.act.initial_carry(y0, z0, self.meta.seq_len)
         self.step = 0
-        self.samples = 0  # puzzles started so far (all ranks)
+        self.samples = 0  # rows started so far (all ranks)
         self.autocast = lambda: torch.autocast(
             self.device.type, dtype=torch.bfloat16, enabled=use_bf16(config, self.device)
         )
         self.last_eval: dict | None = None
+        self.metrics: MetricsWriter | None = None
         if resume is not None:
             self.load(resume)
-        self.metrics = MetricsWriter(
-            self.out_dir or ".",
-            enabled=self.ctx.is_main and self.out_dir is not None,
-            resume_step=self.step if resume is not None else None,
-        )
 
     # ---- one supervision step ------------------------------------------------------------
+
+    def _labels(self, labels: torch.Tensor) -> torch.Tensor:
+        ignore = self.meta.ignore_label
+        return labels if ignore is None else labels.masked_fill(labels == ignore, IGNORE_INDEX)
 
     def train_step(self) -> dict:
         step, cfg, ctx = self.step + 1, self.config, self.ctx
@@ -196,8 +261,16 @@ class Trainer:
             target = self.act.q_continue_target(carry.steps, nxt.q_halt, nxt.q_continue)
             q_learning = dict(q_continue=out.q_continue, q_continue_target=target)
         res = deep_supervision_loss(
-            out.logits, carry.labels, out.q_halt, self.local_batch, **q_learning
+            out.logits, self._labels(carry.labels), out.q_halt, self.local_batch, **q_learning
         )
+        finite = dist.all_reduce_mean(torch.isfinite(res.loss.detach()).double(), ctx)
+        if finite.item() < 1.0:  # every rank sees the same mean, so every rank stops
+            raise TrainingDiverged(
+                f"step {step}: the loss is {res.loss.item()} (not finite), so training stopped "
+                f"before updating the weights (lr={cfg.lr}, emb_lr={cfg.emb_lr}); the last "
+                "checkpoint written is the last good one: lower the learning rate or check "
+                "the data, then --resume it"
+            )
         for opt in self.optimizers:
             opt.zero_grad(set_to_none=True)
         res.loss.backward()
@@ -206,7 +279,7 @@ class Trainer:
         for opt in self.optimizers:
             opt.step()
         if self.ema is not None:
-            self.ema.update(self.model)
+            self.ema.update(self.model, step)
         # Exploration as in the reference: every step, each row draws afresh whether it must
         # run a random minimum of 2..N_sup steps before it may halt (whole batch, then our rows).
         explore = self.act.sample_min_steps(cfg.batch_size, _step_generator(cfg.seed, step, 1))
@@ -238,6 +311,10 @@ class Trainer:
     def eval_model(self) -> Reasoner:
         return self.ema.module if self.ema is not None else self.model
 
+    @property
+    def eval_weights(self) -> str:
+        return "ema" if self.ema is not None else "raw"
+
     def evaluate(self, **overrides) -> dict:
         cfg = self.config
         kwargs = dict(
@@ -247,7 +324,7 @@ class Trainer:
             autocast=self.autocast,
         )
         kwargs.update(overrides)
-        return evaluate(self.eval_model, self.test.inputs, self.test.labels, **kwargs)
+        return evaluate(self.eval_model, self.task, self.test, **kwargs)
 
     def _gather_carry(self) -> dict[str, torch.Tensor]:
         """The whole batch's carry (every rank's rows), so a checkpoint holds all of it."""
@@ -276,41 +353,60 @@ class Trainer:
     def save(self, path: str | Path | None = None) -> Path | None:
         from rimppl.checkpoint import save_checkpoint
 
+        bad = [n for n, p in self.model.named_parameters() if not torch.isfinite(p).all()]
+        if bad:
+            raise TrainingDiverged(
+                f"step {self.step}: weights {bad[:3]} are not finite; the checkpoint was not "
+                "written (the last one on disk is the last good one)"
+            )
         state = self.state_dict()  # on every rank: gathering the carry is collective
         path = Path(path) if path is not None else self.out_dir / CHECKPOINT_NAME
         if self.ctx.is_main:
-            meta = {"format": FORMAT, "step": self.step, "program": self.config.program}
+            meta = {"format": FORMAT, "step": self.step, "program": self.config.program,
+                    "task": self.config.task}  # fmt: skip
             save_checkpoint(str(path), state, meta)
         dist.barrier(self.ctx)
         return path
 
     @staticmethod
     def _config_from(path, config: TrainConfig) -> TrainConfig:
+        """The checkpoint's config with the run-length settings of ``config``; any other
+        difference is refused (a resume continues a run; it cannot change what it trains)."""
         from rimppl.checkpoint import load_checkpoint
 
         state, _ = load_checkpoint(str(path))
-        saved = TrainConfig.from_dict(json.loads(state["config"]))
-        # A resume may change only how long and how the run is observed, not what it trains.
-        keep = ("train_steps", "eval_every", "checkpoint_every", "log_every", "progress",
-                "threads", "device")  # fmt: skip
-        return replace(saved, **{k: getattr(config, k) for k in keep})
+        saved = config_from_checkpoint(state, str(path))
+        changed = resume_changes(saved, config)
+        if changed:
+            text = ", ".join(f"{k}: {a!r} -> {b!r}" for k, (a, b) in sorted(changed.items()))
+            raise ConfigError(
+                f"--resume {path} cannot change what the run trains ({text}); only "
+                "run-length and logging settings may change (start a new run to change the "
+                "rest)"
+            )
+        return config
 
     def load(self, path: str | Path) -> None:
         from rimppl.checkpoint import load_checkpoint, set_rng_state
 
         state, _ = load_checkpoint(str(path), map_location="cpu")
-        if state.get("format") != FORMAT:
-            raise ValueError(f"{path} is not a rimppl training checkpoint ({FORMAT})")
-        self.model.load_state_dict(state["model"])
-        if self.ema is not None:
-            self.ema.load_state_dict(state["ema"])
-        for opt, s in zip(self.optimizers, state["optimizers"], strict=True):
-            opt.load_state_dict(s)
-        self.schedule.load_state_dict(state["schedule"])
-        carry = {k: v[self.local_rows] for k, v in state["carry"].items()}
-        self.carry = ACTCarry.from_state_dict(carry).to(self.device)
-        self.step, self.samples = int(state["step"]), int(state["samples"])
-        set_rng_state(state["rng"])
+        config_from_checkpoint(state, str(path))  # a training checkpoint, readable
+        try:
+            self.model.load_state_dict(state["model"])
+            if self.ema is not None:
+                self.ema.load_state_dict(state["ema"], step=int(state["step"]))
+            for opt, s in zip(self.optimizers, state["optimizers"], strict=True):
+                opt.load_state_dict(s)
+            self.schedule.load_state_dict(state["schedule"])
+            carry = {k: v[self.local_rows] for k, v in state["carry"].items()}
+            self.carry = ACTCarry.from_state_dict(carry).to(self.device)
+            self.step, self.samples = int(state["step"]), int(state["samples"])
+            set_rng_state(state["rng"])
+        except (KeyError, RuntimeError, ValueError, TypeError) as err:
+            raise ConfigError(
+                f"{path}: the checkpoint's training state does not fit its config "
+                f"({' '.join(str(err).split())[:200]})"
+            ) from None
 
     # ---- the loop ------------------------------------------------------------------------
 
@@ -318,51 +414,96 @@ class Trainer:
         t = time.perf_counter()
         res = self.evaluate()
         self.last_eval = res
-        self.metrics.log({"kind": "eval", "step": self.step, **res,
-                          "eval_s": time.perf_counter() - t})  # fmt: skip
+        record = {"kind": "eval", "step": self.step, "weights": self.eval_weights, **res,
+                  "eval_s": time.perf_counter() - t}  # fmt: skip
+        self.metrics.log(record)
+
+    def _write_run_files(self) -> None:
+        from rimppl.checkpoint import atomic_write
+
+        atomic_write(self.out_dir / "config.json", (self.config.to_json() + "\n").encode())
+        runs_path = self.out_dir / "run.json"
+        runs = []
+        if self.resume_path is not None and runs_path.exists():
+            try:
+                runs = json.loads(runs_path.read_text()).get("sessions", [])
+            except (ValueError, AttributeError):
+                runs = []
+        runs.append(run_info(self.resume_path))
+        atomic_write(runs_path, (json.dumps({"sessions": runs}, indent=2) + "\n").encode())
 
     def fit(self) -> dict:
+        main = self.ctx.is_main and self.out_dir is not None
+        with RunDir(self.out_dir or ".", overwrite=self.overwrite,
+                    resume=self.resume_path is not None, enabled=main):  # fmt: skip
+            return self._fit(main)
+
+    def _fit(self, main: bool) -> dict:
         cfg = self.config
+        if main:
+            self._write_run_files()
+        self.metrics = MetricsWriter(
+            self.out_dir or ".",
+            enabled=main,
+            resume_step=self.step if self.resume_path is not None else None,
+            tensorboard=cfg.tensorboard,
+        )
         bar = tqdm(total=cfg.train_steps, initial=self.step, unit="step", dynamic_ncols=True,
                    disable=not (cfg.progress and self.ctx.is_main))  # fmt: skip
         t0, s0, train_time = time.perf_counter(), self.samples, 0.0
-        if self.out_dir is not None and self.ctx.is_main:
-            self.out_dir.mkdir(parents=True, exist_ok=True)
-            (self.out_dir / "config.json").write_text(json.dumps(cfg.to_dict(), indent=2))
-        while self.step < cfg.train_steps:
-            ts = time.perf_counter()
-            record = self.train_step()
-            train_time += time.perf_counter() - ts
-            bar.update(1)
-            if cfg.log_every and (self.step % cfg.log_every == 0 or self.step == cfg.train_steps):
-                record["elapsed_s"] = time.perf_counter() - t0
-                record["samples_per_s"] = (self.samples - s0) / max(train_time, 1e-9)
-                self.metrics.log(record)
-                bar.set_postfix(loss=f"{record['loss']:.3f}", exact=f"{record['exact']:.2f}")
-            if cfg.eval_every and self.step % cfg.eval_every == 0:
+        headline = getattr(self.task, "headline", "exact")
+        try:
+            while self.step < cfg.train_steps:
+                ts = time.perf_counter()
+                record = self.train_step()
+                train_time += time.perf_counter() - ts
+                bar.update(1)
+                last = self.step == cfg.train_steps
+                if cfg.log_every and (self.step % cfg.log_every == 0 or last):
+                    record["elapsed_s"] = time.perf_counter() - t0
+                    record["samples_per_s"] = (self.samples - s0) / max(train_time, 1e-9)
+                    self.metrics.log(record)
+                    bar.set_postfix(loss=f"{record['loss']:.3f}", exact=f"{record['exact']:.2f}")
+                if cfg.eval_every and self.step % cfg.eval_every == 0:
+                    self._log_eval()
+                    bar.set_postfix({f"test_{headline}": f"{self.last_eval[headline][-1]:.3f}"})
+                if cfg.checkpoint_every and self.step % cfg.checkpoint_every == 0:
+                    if self.out_dir is not None:
+                        self.save()
+            if self.last_eval is None or (cfg.eval_every and self.step % cfg.eval_every):
                 self._log_eval()
-                bar.set_postfix(test_exact=f"{self.last_eval['exact'][-1]:.3f}")
-            if cfg.checkpoint_every and self.step % cfg.checkpoint_every == 0:
-                if self.out_dir is not None:
+            if self.out_dir is not None:
+                if not (cfg.checkpoint_every and self.step % cfg.checkpoint_every == 0):
                     self.save()
-        bar.close()
-        if self.last_eval is None or (cfg.eval_every and self.step % cfg.eval_every):
-            self._log_eval()
-        if self.out_dir is not None:
-            if not (cfg.checkpoint_every and self.step % cfg.checkpoint_every == 0):
-                self.save()
-        summary = {"step": self.step, "samples": self.samples, "eval": self.last_eval,
+        finally:
+            bar.close()
+            self.metrics.close()
+        summary = {"step": self.step, "samples": self.samples, "task": cfg.task,
+                   "weights": self.eval_weights, "eval": self.last_eval,
                    "wall_s": time.perf_counter() - t0}  # fmt: skip
-        if self.out_dir is not None and self.ctx.is_main:
-            (self.out_dir / "summary.json").write_text(json.dumps(summary, indent=2))
-        self.metrics.close()
+        if main:
+            from rimppl.checkpoint import atomic_write
+
+            atomic_write(self.out_dir / "summary.json", json.dumps(summary, indent=2).encode())
         return summary
 
 
-def train(config: TrainConfig, out_dir=None, *, resume=None) -> dict:
+def train(config: TrainConfig, out_dir=None, *, resume=None, overwrite: bool = False) -> dict:
     """Train (or resume) one run; returns its summary (final held-out eval, steps, time)."""
     ctx = dist.init_distributed(config.device or None)
     try:
-        return Trainer(config, out_dir, resume=resume, ctx=ctx).fit()
+        return Trainer(config, out_dir, resume=resume, ctx=ctx, overwrite=overwrite).fit()
     finally:
         dist.cleanup(ctx)
+
+
+__all__ = [
+    "CHECKPOINT_NAME",
+    "FORMAT",
+    "Trainer",
+    "TrainingDiverged",
+    "build_reasoner",
+    "config_from_checkpoint",
+    "git_revision",
+    "train",
+]

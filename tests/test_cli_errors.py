@@ -1,0 +1,148 @@
+"""A user's mistakes on the command line end in one line naming the problem and the fix, with
+exit status 2 and no traceback; runs never overwrite, mix or lose each other's files."""
+
+import json
+import subprocess
+import sys
+from pathlib import Path
+
+import pytest
+import torch
+from safetensors.torch import save_file
+
+from rimppl.checkpoint import load_checkpoint, save_checkpoint
+from rimppl.cli import main
+from rimppl.training import trainer as trainer_mod
+from rimppl.training.rundir import RunDir
+
+TINY = ["--preset", "tiny", "--set", "train_steps=2", "eval_every=0", "checkpoint_every=2"]
+
+
+@pytest.fixture(scope="module")
+def run_dir(tmp_path_factory):
+    out = tmp_path_factory.mktemp("cli") / "run"
+    assert main(["train", "--out", str(out), *TINY]) == 0
+    return out
+
+
+def _fails(capsys, argv, *needles):
+    capsys.readouterr()
+    assert main(argv) == 2
+    err = capsys.readouterr().err.strip()
+    assert "\n" not in err and "Traceback" not in err, err
+    for needle in needles:
+        assert needle in err, (needle, err)
+    return err
+
+
+def test_checkpoint_mistakes(run_dir, tmp_path, capsys):
+    _fails(capsys, ["eval", "--checkpoint", str(tmp_path / "nope.safetensors")], "does not exist")
+    _fails(
+        capsys, ["eval", "--checkpoint", str(run_dir)], "is a run folder", "checkpoint.safetensors"
+    )
+    plain = tmp_path / "plain.safetensors"
+    save_file({"w": torch.zeros(2)}, str(plain))
+    _fails(capsys, ["eval", "--checkpoint", str(plain)], "without rimppl's training metadata")
+    junk = tmp_path / "junk.safetensors"
+    junk.write_bytes(b"\x05\x00\x00\x00\x00\x00\x00\x00hello")
+    _fails(capsys, ["eval", "--checkpoint", str(junk)], "not a safetensors file")
+    state, meta = load_checkpoint(run_dir / "checkpoint.safetensors")
+    broken = tmp_path / "broken.safetensors"
+    save_checkpoint(str(broken), {**state, "config": "{not json"}, meta)
+    _fails(capsys, ["eval", "--checkpoint", str(broken)], "no readable config")
+    wrong = tmp_path / "wrong.safetensors"
+    save_checkpoint(str(wrong), {**state, "ema": {"nope": torch.zeros(1)}}, meta)
+    _fails(capsys, ["eval", "--checkpoint", str(wrong)], "ema weights do not fit")
+
+
+def test_configuration_mistakes(tmp_path, capsys):
+    out = ["--out", str(tmp_path / "r")]
+    _fails(capsys, ["train", *out, "--preset", "tiny", "--set", "lr=fast"], "lr must be a number")
+    _fails(capsys, ["train", *out, "--preset", "tiny", "--set", "speed=3"], "unknown key 'speed'")
+    _fails(capsys, ["train", *out, "--preset", "tiny", "--set", "lr=-1"], "lr=-1.0", ">= 0")
+    _fails(capsys, ["train", *out, "--preset", "tiny", "--set", "lr=nan"], "finite")
+    _fails(capsys, ["train", *out, "--preset", "tiny", "--set", "task.grid=7x7"], "grid")
+    _fails(capsys, ["train", *out, "--preset", "tiny", "--set", "task.size=3"], "no option 'size'")
+    _fails(capsys, ["train", *out, "--preset", "tiny", "--interpreter", "smc"], "rimppl eval")
+    _fails(capsys, ["train", *out, "--preset", "tiny", "--task", "nosuch"], "nosuch")
+    if not torch.cuda.is_available():
+        _fails(capsys, ["train", *out, "--preset", "tiny", "--device", "cuda"], "no CUDA")
+    _fails(capsys, ["train", *out, "--preset", "tiny", "--device", "gpu"], "not a device")
+    bad = tmp_path / "config.json"
+    bad.write_text("{oops")
+    _fails(capsys, ["train", *out, "--config", str(bad)], "not valid JSON")
+    bad.write_text(json.dumps({"grid": "4x4"}))
+    _fails(capsys, ["train", *out, "--config", str(bad)], "unknown config key")
+    _fails(capsys, ["train", *out, "--config", str(tmp_path / "none.json")], "no such file")
+    assert not (tmp_path / "r" / "config.json").exists()  # nothing was started
+
+
+def test_eval_refuses_non_positive_compute(run_dir, capsys):
+    ckpt = str(run_dir / "checkpoint.safetensors")
+    for flag in ("--steps", "--cycles", "--latent-steps"):
+        _fails(capsys, ["eval", "--checkpoint", ckpt, flag, "0"], flag, "must be >= 1")
+    _fails(capsys, ["eval", "--checkpoint", ckpt, "--steps", "-3"], "must be >= 1")
+    _fails(capsys, ["eval", "--checkpoint", ckpt, "--set", "lr=1"], "only task.<key>")
+
+
+def test_a_new_run_never_replaces_an_old_one(run_dir, tmp_path, capsys):
+    before = (run_dir / "checkpoint.safetensors").read_bytes()
+    _fails(capsys, ["train", "--out", str(run_dir), *TINY], "already holds a run", "--overwrite")
+    assert (run_dir / "checkpoint.safetensors").read_bytes() == before
+    copy = tmp_path / "copy"
+    assert main(["train", "--out", str(copy), *TINY]) == 0
+    (copy / "notes.txt").write_text("mine")
+    assert main(["train", "--out", str(copy), *TINY, "seed=1", "--overwrite"]) == 0
+    assert (copy / "notes.txt").read_text() == "mine"  # --overwrite removes run files only
+    assert json.loads((copy / "config.json").read_text())["seed"] == 1
+
+
+def test_two_runs_into_one_folder_at_once(tmp_path, capsys):
+    out = tmp_path / "busy"
+    with RunDir(out):  # a run still going
+        _fails(capsys, ["train", "--out", str(out), *TINY], "in use by a run", "pid")
+    assert main(["train", "--out", str(out), *TINY]) == 0  # the lock died with its holder
+
+
+def test_resume_refuses_changes_to_what_it_trains(run_dir, capsys):
+    ckpt = str(run_dir / "checkpoint.safetensors")
+    _fails(capsys, ["train", "--resume", ckpt, "--set", "lr=0.5"], "cannot change", "lr")
+    _fails(capsys, ["train", "--resume", ckpt, "--program", "hrm"], "program")
+    _fails(capsys, ["train", "--resume", ckpt, "--set", "task.num_blanks=5"], "task_options")
+
+
+def test_a_non_finite_loss_stops_and_keeps_the_last_good_checkpoint(tmp_path, capsys, monkeypatch):
+    out = tmp_path / "nan"
+    assert main(["train", "--out", str(out), *TINY]) == 0
+    ckpt = out / "checkpoint.safetensors"
+    before = ckpt.read_bytes()
+    real = trainer_mod.deep_supervision_loss
+
+    def poisoned(*args, **kwargs):
+        res = real(*args, **kwargs)
+        return res._replace(loss=res.loss * float("nan"))
+
+    monkeypatch.setattr(trainer_mod, "deep_supervision_loss", poisoned)
+    _fails(capsys, ["train", "--resume", str(ckpt), "--set", "train_steps=4"], "not finite",
+           "last good")  # fmt: skip
+    assert ckpt.read_bytes() == before
+
+
+def test_metrics_rewrite_tolerates_a_torn_last_line(tmp_path):
+    out = tmp_path / "torn"
+    assert main(["train", "--out", str(out), *TINY]) == 0
+    with open(out / "metrics.jsonl", "a") as f:
+        f.write('{"kind": "train", "st')  # killed mid-write
+    with pytest.warns(UserWarning, match="torn last line"):
+        assert main(["train", "--resume", str(out / "checkpoint.safetensors"),
+                     "--set", "train_steps=3"]) == 0  # fmt: skip
+    lines = (out / "metrics.jsonl").read_text().splitlines()
+    assert all(json.loads(line) for line in lines)
+    assert [json.loads(line)["step"] for line in lines if '"train"' in line] == [1, 2, 3]
+
+
+def test_python_dash_m_rimppl_works():
+    root = Path(__file__).resolve().parents[1]
+    out = subprocess.run([sys.executable, "-m", "rimppl", "--help"], cwd=root,
+                         capture_output=True, text=True, timeout=120)  # fmt: skip
+    assert out.returncode == 0 and "train" in out.stdout and "eval" in out.stdout
