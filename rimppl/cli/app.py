@@ -17,7 +17,7 @@ from rimppl.registry import Registry
 
 # name -> "module:add_parser"; each module also defines run(args).
 SUBCOMMANDS = Registry("subcommand")
-for _name in ("demo", "train", "eval", "plot", "tabular"):
+for _name in ("demo", "train", "eval", "plot", "tabular", "data", "pretrain"):
     SUBCOMMANDS.register(_name, f"rimppl.cli.{_name}:add_parser")
 
 
@@ -42,7 +42,13 @@ def build_parser() -> argparse.ArgumentParser:
     )
     sub = parser.add_subparsers(dest="command", required=True, metavar="COMMAND")
     for name in SUBCOMMANDS:
-        p = SUBCOMMANDS.get(name)(sub)
+        try:
+            add = SUBCOMMANDS.get(name)
+        except ImportError as err:  # one broken subcommand must not take the others down
+            p = sub.add_parser(name, help=f"(unavailable: {err})")
+            p.set_defaults(_module=None, _import_error=f"{err}")
+            continue
+        p = add(sub)
         p.set_defaults(_module=f"rimppl.cli.{name}")
     return parser
 
@@ -54,6 +60,10 @@ def main(argv: list[str] | None = None) -> int:
     except UsageError as err:
         command = next((a for a in argv if a in SUBCOMMANDS), None)
         print(f"rimppl{' ' + command if command else ''}: error: {one_line(err)}", file=sys.stderr)
+        return 2
+    if args._module is None:
+        print(f"rimppl {args.command}: error: cannot load this command ({args._import_error})",
+              file=sys.stderr)  # fmt: skip
         return 2
     module = importlib.import_module(args._module)
     try:
