@@ -41,13 +41,15 @@ IDENTITY = np.arange(10, dtype=np.int64)
 
 
 def apply(grid: np.ndarray, k: int, perm: np.ndarray) -> np.ndarray:
-    """Grid under augmentation (k, perm): transform k, then recolour c -> perm[c]."""
-    return G.permute_colours(G.dihedral(grid, k), perm)
+    """Grid under augmentation (k, perm): transform k, then recolour c -> perm[c] (the
+    grid's dtype is kept)."""
+    return G.permute_colours(G.dihedral(grid, k), perm).astype(grid.dtype, copy=False)
 
 
 def invert(grid: np.ndarray, k: int, perm: np.ndarray) -> np.ndarray:
     """Undo :func:`apply`: the inverse colour permutation, then the inverse transform."""
-    return G.inverse_dihedral(G.permute_colours(grid, G.invert_permutation(perm)), k)
+    back = G.inverse_dihedral(G.permute_colours(grid, G.invert_permutation(perm)), k)
+    return back.astype(grid.dtype, copy=False)
 
 
 def puzzle_seed(task_id: str) -> int:

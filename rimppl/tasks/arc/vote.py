@@ -64,7 +64,7 @@ def _keys(canvases: np.ndarray, shapes: np.ndarray, group: np.ndarray | None = N
     """One void (bytes) key per row: (group,) shape and canvas."""
     parts = [] if group is None else [np.asarray(group, ">i8").view(np.uint8).reshape(-1, 8)]
     parts += [np.asarray(shapes, ">i8").view(np.uint8).reshape(-1, 16)]
-    parts += [canvases.reshape(len(canvases), -1)]
+    parts += [canvases.reshape(len(canvases), int(np.prod(canvases.shape[1:])))]
     raw = np.ascontiguousarray(np.concatenate(parts, axis=1))
     return raw.view(np.dtype((np.void, raw.shape[1])))[:, 0]
 
@@ -136,7 +136,7 @@ def correct(votes: Votes, answers: list[np.ndarray]) -> np.ndarray:
     side = votes.grids.shape[-1]
     canv, shapes = answer_canvases(answers, side)
     same_shape = (votes.shapes == shapes[votes.group]).all(-1)
-    same_cells = (votes.grids == canv[votes.group]).reshape(len(votes.group), -1).all(-1)
+    same_cells = (votes.grids == canv[votes.group]).all((-1, -2))
     return same_shape & same_cells
 
 
