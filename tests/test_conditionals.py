@@ -48,13 +48,19 @@ def mixed_table(n: int = 120, seed: int = 0) -> Table:
 def test_registry_resolves_names_and_rejects_unknown(monkeypatch):
     from rimppl.models.tabular import conditionals
 
-    monkeypatch.setattr(conditionals, "_REGISTRY", dict(conditionals._REGISTRY))
+    from rimppl.registry import Registry, UnknownNameError
+
+    assert isinstance(conditionals.BACKENDS, Registry)
+    monkeypatch.setattr(conditionals.BACKENDS, "_entries", dict(conditionals.BACKENDS._entries))
     assert {"sklearn", "tabpfn", "pfn"} <= set(backend_names())
     assert isinstance(get_backend("sklearn"), ConditionalBackend)
-    with pytest.raises(KeyError, match="unknown conditional backend 'nope'"):
+    with pytest.raises(UnknownNameError, match="unknown conditional backend 'nope'.*sklearn"):
         get_backend("nope")
     register_backend("sk2", lambda **kw: get_backend("sklearn", **kw))
     assert get_backend("sk2", model="boosting").model == "boosting"
+    assert "sk2" in backend_names()
+    with pytest.raises(TypeError, match="callable"):
+        register_backend("bad", 3)
 
 
 @pytest.mark.parametrize("model", ["logistic", pytest.param("boosting", marks=pytest.mark.slow)])

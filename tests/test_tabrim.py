@@ -174,3 +174,71 @@ def test_cleveland_end_to_end_with_sklearn():
         assert torch.allclose(probs.sum(-1), torch.ones(len(test)), atol=1e-5)
         assert roc_auc_score(test.y, probs[:, 1].numpy()) > 0.6
     assert math.isfinite(float(np.mean(clean)))
+
+
+@pytest.mark.parametrize(
+    "value, problem",
+    [
+        (99.0, r"feature 'x3': 99 is not a code .*0\.\.2 of 3 categories"),
+        (-1.0, r"feature 'x3': -1 is not a code"),
+        (1.5, r"feature 'x3': 1\.5 is not a code"),
+        (float("inf"), r"feature 'x3': inf is not a code"),
+    ],
+)
+def test_evidence_outside_the_domain_is_refused_naming_the_feature(value, problem):
+    from rimppl.tabrim.machine import EvidenceError
+
+    fitted = NetworkConditionals(True)
+    fitted.features = ["x1", "x2", "x3"]
+    e = EVIDENCE.clone()
+    e[2, 2] = value
+    for call in (
+        lambda: tabrim_predict(fitted, EMISSION, e, fill=torch.zeros(3)),
+        lambda: direct_predict(fitted, e, fill=torch.zeros(3)),
+    ):
+        with pytest.raises(EvidenceError, match=problem) as info:
+            call()
+        assert "row 2" in str(info.value) and "NaN" in str(info.value)
+    # the codes of the domain and NaN stay allowed: code 2 is not what 99 was clamped to
+    probs, _ = tabrim_predict(fitted, EMISSION, EVIDENCE, fill=torch.zeros(3), chains=8, seed=0)
+    assert torch.isfinite(probs).all()
+
+
+def test_infinite_numeric_evidence_is_refused():
+    from types import SimpleNamespace
+
+    from rimppl.tabrim.machine import EvidenceError, as_evidence
+
+    fitted = SimpleNamespace(kinds=["numeric"], cardinalities=[0], features=["chol"])
+    assert torch.isnan(as_evidence([[float("nan")]], fitted)).all()  # missing stays allowed
+    assert as_evidence([[-3.5]], fitted).item() == -3.5  # any finite number is a value
+    with pytest.raises(EvidenceError, match="feature 'chol': -inf is not a finite number"):
+        as_evidence([[float("-inf")]], fitted)
+
+
+def test_seeded_chains_are_reproducible_and_leave_the_global_stream_alone():
+    fitted = NetworkConditionals(True)
+    run = lambda seed: tabrim_predict(  # noqa: E731
+        fitted, EMISSION, EVIDENCE, fill=torch.zeros(3), chains=3, seed=seed
+    )[0]
+    torch.manual_seed(123)
+    before = torch.get_rng_state()
+    a, b, c = run(7), run(7), run(8)
+    assert torch.equal(torch.get_rng_state(), before)  # forked, not consumed
+    assert torch.equal(a, b) and not torch.equal(a, c)
+
+
+def test_direct_prediction_keeps_missing_cells_for_backends_that_read_nan():
+    class Recorder(NetworkConditionals):
+        accepts_missing = True
+
+        def target_probs(self, x):
+            self.seen = x.clone()
+            return torch.full((len(x), 2), 0.5)
+
+    fitted = Recorder(True)
+    direct_predict(fitted, EVIDENCE, fill=torch.zeros(3))
+    assert torch.equal(fitted.seen.isnan(), EVIDENCE.isnan())  # NaN reaches the model
+    direct_predict(fitted, EVIDENCE, fill=torch.zeros(3), keep_missing=False)
+    assert not fitted.seen.isnan().any()
+    torch.testing.assert_close(fitted.seen, EVIDENCE.nan_to_num(0.0))

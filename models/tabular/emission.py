@@ -4,7 +4,7 @@ Categorical features, three channels (``variant``):
 
 - ``"replace"`` (default): with probability ``rate`` the value is replaced by a uniform draw
   from the feature's V codes, else kept: P(e | x) = (1 - rate) [e = x] + rate / V. This *is*
-  the paper's noise protocol (:func:`rimppl.tasks.tabular.corrupt`), so with the protocol's rate the
+  the paper's noise protocol (:func:`rimppl.tasks.tabular.table.corrupt`), so with the protocol's rate the
   posterior is exact Bayes under the true noise; it is the normalised symmetric channel with a
   per-feature eps_i = rate (V_i - 1) / V_i.
 - ``"symmetric"``: P(e | x) = 1 - eps if e = x else eps / (V - 1) (normalised over e).
@@ -105,6 +105,9 @@ class Emission:
         step = np.where(dom.decimals >= 0, 10.0 ** -np.maximum(dom.decimals, 0), 0.0)
         numeric = np.array([k == NUMERIC for k in train.kinds])
         width = np.where(numeric, dom.high - dom.low + step, 0.0)
+        # A constant continuous feature: replacements draw the constant itself, so the
+        # width never matters; any positive value keeps the channel well defined.
+        width = np.where(numeric & ~(width > 0), 1.0, width)
         std = np.where(numeric, np.nanstd(np.where(numeric, train.x, 0.0), 0), 0.0)
         if bandwidth is None or np.isscalar(bandwidth):
             scale = 0.1 if bandwidth is None else float(bandwidth)

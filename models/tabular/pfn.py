@@ -25,13 +25,15 @@ torch.Size([3, 5, 10])
 
 from __future__ import annotations
 
-import json
 import os
 from dataclasses import asdict, dataclass
 from pathlib import Path
 
 import torch
 from torch import Tensor, nn
+
+from rimppl.checkpoint import load_checkpoint, save_checkpoint
+from rimppl.errors import RimError
 
 CLIP = 8.0  # standardised values beyond this many stds are clipped: outliers would dominate
 
@@ -162,43 +164,49 @@ class PFN(nn.Module):
 
 
 def save_pfn(model: PFN, path: str | os.PathLike, **metadata: object) -> None:
-    """Write ``model`` as safetensors, atomically (tmp file, then os.replace).
+    """Write ``model`` with :func:`rimppl.checkpoint.save_checkpoint` (atomic, fsynced).
 
-    The config goes into the safetensors metadata as JSON (key ``config``), with any other
-    JSON-able ``metadata``, so :func:`load_pfn` needs no pickle.
+    The config and any other JSON-able ``metadata`` go into the checkpoint's JSON meta, so
+    :func:`load_pfn` needs no pickle.
     """
-    from safetensors.torch import save_file
-
     path = Path(path)
     path.parent.mkdir(parents=True, exist_ok=True)
-    meta = {"config": json.dumps(asdict(model.cfg))}
-    meta.update({k: json.dumps(v) for k, v in metadata.items()})
-    tensors = {k: v.detach().contiguous().cpu() for k, v in model.state_dict().items()}
-    tmp = path.with_name(path.name + ".tmp")
-    save_file(tensors, str(tmp), metadata=meta)
-    os.chmod(tmp, 0o644)  # the tmp file is private; the shipped checkpoint must be readable
-    os.replace(tmp, path)
+    meta = {"kind": "rimppl.pfn", "config": asdict(model.cfg), **metadata}
+    save_checkpoint(path, {"model": model.state_dict()}, meta=meta)
 
 
 def load_pfn(path: str | os.PathLike | None = None) -> tuple[PFN, dict]:
-    """A :class:`PFN` and its metadata from a safetensors file (default: the shipped one).
+    """A :class:`PFN` and its metadata from a file of :func:`save_pfn` (default: the shipped one).
 
-    >>> model, meta = load_pfn()  # doctest: +SKIP
+    One read of the file (:func:`rimppl.checkpoint.load_checkpoint`), so a concurrent replace
+    can never pair one file's config with another's tensors.
+
+    >>> model, meta = load_pfn()
+    >>> meta["progress"]["tables_seen"] > 0
+    True
     """
-    from safetensors import safe_open
-    from safetensors.torch import load_file
-
     path = Path(path) if path is not None else default_checkpoint()
-    with safe_open(str(path), framework="pt") as f:
-        meta = {k: json.loads(v) for k, v in (f.metadata() or {}).items()}
+    if not path.is_file():
+        raise FileNotFoundError(f"PFN checkpoint {path} not found (train one: rimppl pretrain-pfn)")
+    state, meta = load_checkpoint(path)
+    if meta.get("kind") != "rimppl.pfn" or "model" not in state:
+        raise CheckpointFormatError(
+            f"{path} is not a PFN checkpoint of save_pfn (a training state? export one with "
+            "rimppl pretrain-pfn, which writes pfn.safetensors beside its state)"
+        )
+    meta = dict(meta)
     model = PFN(PFNConfig(**meta.pop("config")))
-    model.load_state_dict(load_file(str(path)))
+    model.load_state_dict(state["model"])
     return model.eval(), meta
+
+
+class CheckpointFormatError(RimError, ValueError):
+    """A file that is not what the loader reads (names the file and what to pass instead)."""
 
 
 def default_checkpoint() -> Path:
     """Where the shipped checkpoint lives: ``models/checkpoints/pfn.safetensors``."""
-    return Path(__file__).with_name("checkpoints") / "pfn.safetensors"
+    return Path(__file__).resolve().parents[1] / "checkpoints" / "pfn.safetensors"
 
 
 def _stats(x: Tensor) -> tuple[Tensor, Tensor]:

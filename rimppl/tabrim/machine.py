@@ -22,6 +22,8 @@ P(Y | e) = E[P(Y | x, D_train) | e].
 
 from __future__ import annotations
 
+import contextlib
+
 import numpy as np
 import torch
 from torch import Tensor
@@ -31,7 +33,8 @@ import rimppl as rim
 from rimppl.models.tabular.conditionals.base import FittedConditionals, column_fill
 from rimppl.models.tabular.emission import Emission
 from rimppl.programs.tabrim import tabrim
-from rimppl.tasks.tabular.table import Table
+from rimppl.tasks.base import TaskError
+from rimppl.tasks.tabular.table import CATEGORICAL, Table
 
 FORMS = ("folded", "weighted")
 
@@ -41,9 +44,9 @@ def tabrim_machine(
 ) -> rim.Machine:
     """The TabRIM Machine: the ``tabrim`` program with the backend's and emission's handlers."""
     if form not in FORMS:
-        raise ValueError(f"tabrim_machine(form={form!r}): choose one of {FORMS}")
+        raise TaskError(f"tabrim_machine(form={form!r}): choose one of {FORMS}")
     if list(emission.kinds) != list(fitted.kinds):
-        raise ValueError("tabrim_machine: the emission and the conditionals disagree on kinds")
+        raise TaskError("tabrim_machine: the emission and the conditionals disagree on kinds")
 
     def solve_y(x: Tensor, y: Tensor) -> Tensor | Categorical:
         if not fitted.conditions_on_y:
@@ -62,12 +65,16 @@ def tabrim_machine(
     )
 
 
+class EvidenceError(TaskError):
+    """Noisy rows that do not fit the fitted table: a code outside a feature's domain, inf."""
+
+
 def fill_vector(fill: Table | np.ndarray | Tensor, n_features: int) -> Tensor:
     """(F,) values that replace missing evidence in the initial state (mode / median)."""
     v = column_fill(fill) if isinstance(fill, Table) else torch.as_tensor(fill)
     v = torch.as_tensor(v, dtype=torch.float32)
     if v.shape != (n_features,) or v.isnan().any():
-        raise ValueError(f"fill must be a Table or {n_features} finite values, got {v.shape}")
+        raise TaskError(f"fill must be a Table or {n_features} finite values, got {tuple(v.shape)}")
     return v
 
 
@@ -77,11 +84,62 @@ def initial_state(e: Tensor, fill: Tensor) -> tuple[Tensor, Tensor]:
     return x, torch.zeros(e.shape[0], dtype=torch.long, device=e.device)
 
 
-def as_evidence(e: Tensor | np.ndarray, n_features: int) -> Tensor:
-    e = torch.as_tensor(e, dtype=torch.float32)
-    if e.dim() != 2 or e.shape[1] != n_features:
-        raise ValueError(f"evidence must be (N, {n_features}) noisy rows, got {tuple(e.shape)}")
+def as_evidence(e: Tensor | np.ndarray, fitted: FittedConditionals) -> Tensor:
+    """(N, F) float evidence, checked against the fitted table's schema (NaN = missing).
+
+    A categorical code must be one of the feature's codes 0..V-1 and a numeric value finite:
+    anything else (code 99 of a 3-category feature, -1, 1.5, +inf) is refused with an
+    :class:`EvidenceError` naming the feature, rather than silently clamped into the domain.
+
+    >>> from types import SimpleNamespace
+    >>> fitted = SimpleNamespace(kinds=["categorical", "numeric"], cardinalities=[3, 0],
+    ...                          features=["cp", "age"])
+    >>> as_evidence([[2.0, float("nan")]], fitted)
+    tensor([[2., nan]])
+    >>> as_evidence([[99.0, 40.0]], fitted)  # doctest: +ELLIPSIS
+    Traceback (most recent call last):
+    ...
+    rimppl.tabrim.machine.EvidenceError: evidence row 0, feature 'cp': 99 is not a code of ...
+    """
+    kinds, card = list(fitted.kinds), list(fitted.cardinalities)
+    f = len(kinds)
+    names = list(getattr(fitted, "features", None) or [f"#{i}" for i in range(f)])
+    e = torch.as_tensor(np.asarray(e, dtype=np.float32) if not isinstance(e, Tensor) else e)
+    e = e.float()
+    if e.dim() != 2 or e.shape[1] != f:
+        raise EvidenceError(f"evidence must be (N, {f}) noisy rows, got shape {tuple(e.shape)}")
+    categorical = torch.tensor([k == CATEGORICAL for k in kinds], device=e.device)
+    v = torch.tensor(card, dtype=e.dtype, device=e.device)
+    observed = ~e.isnan()
+    bad_code = categorical & observed & ((e != e.round()) | (e < 0) | (e >= v))
+    bad_value = observed & e.isinf()
+    bad = bad_code | bad_value
+    if bad.any():
+        row, col = (int(i) for i in bad.nonzero()[0])
+        value = float(e[row, col])
+        if categorical[col]:
+            problem = (
+                f"{value:g} is not a code of this categorical feature (codes 0..{card[col] - 1} "
+                f"of {card[col]} categories)"
+            )
+        else:
+            problem = f"{value:g} is not a finite number"
+        raise EvidenceError(
+            f"evidence row {row}, feature {names[col]!r}: {problem}; write a missing value "
+            f"as NaN ({int(bad.sum())} such cell(s) in all)"
+        )
     return e
+
+
+def _seeded(seed: int | None, device: torch.device):
+    """A context in which torch's global RNG is seeded, restored afterwards (None: no-op)."""
+    if seed is None:
+        return contextlib.nullcontext()
+    devices = [device] if device.type == "cuda" else []
+    stack = contextlib.ExitStack()
+    stack.enter_context(torch.random.fork_rng(devices=devices))
+    torch.manual_seed(seed)
+    return stack
 
 
 def tabrim_predict(
@@ -94,22 +152,41 @@ def tabrim_predict(
     chains: int = 1,
     burn_in: int = 5,
     samples: int = 10,
+    seed: int | None = None,
 ) -> tuple[Tensor, rim.GibbsResult]:
-    """(B, C) P(Y | e) for noisy rows e (B, F), all rows x chains in one batch; the result."""
+    """(B, C) P(Y | e) for noisy rows e (B, F), all rows x chains in one batch; the result.
+
+    ``seed`` makes the chains reproducible (the global torch RNG is forked, seeded and left as
+    it was); None draws from the global stream.
+    """
     f = len(fitted.kinds)
-    e = as_evidence(e, f)
+    e = as_evidence(e, fitted)
     machine = tabrim_machine(fitted, emission, form)
     gibbs = rim.Gibbs(chains=chains, burn_in=burn_in, samples=samples)
-    res = machine.run(gibbs, initial_state(e, fill_vector(fill, f)), e)
+    with _seeded(seed, e.device):
+        res = machine.run(gibbs, initial_state(e, fill_vector(fill, f)), e)
     return res.estimate("y"), res
 
 
 def direct_predict(
-    fitted: FittedConditionals, e: Tensor | np.ndarray, *, fill: Table | np.ndarray | Tensor
+    fitted: FittedConditionals,
+    e: Tensor | np.ndarray,
+    *,
+    fill: Table | np.ndarray | Tensor,
+    keep_missing: bool | None = None,
 ) -> Tensor:
-    """(B, C) the baseline: P(Y | e, D_train) straight from the noisy row (missing filled)."""
+    """(B, C) the baseline: P(Y | e, D_train) straight from the noisy row.
+
+    Missing cells stay NaN for a backend that reads NaN as its training contexts do
+    (``accepts_missing``: the PFN, TabPFN), so query rows and training rows are treated alike;
+    otherwise (or with ``keep_missing=False``) they are filled as the training inputs were.
+    """
     f = len(fitted.kinds)
-    e = as_evidence(e, f)
+    e = as_evidence(e, fitted)
+    if keep_missing is None:
+        keep_missing = bool(getattr(fitted, "accepts_missing", False))
+    if keep_missing:
+        return fitted.target_probs(e)
     x, _ = initial_state(e, fill_vector(fill, f))
     return fitted.target_probs(x)
 
@@ -123,6 +200,7 @@ def estimate_rate(
     iters: int = 5,
     chains: int = 4,
     burn_in: int = 5,
+    seed: int | None = None,
 ) -> float:
     """The replacement rate of unlabelled noisy rows e by Monte-Carlo EM (no labels used).
 
@@ -132,12 +210,20 @@ def estimate_rate(
     test rows themselves (transductive) or on a held-out noisy validation split.
     """
     f = len(fitted.kinds)
-    e = as_evidence(e, f)
+    e = as_evidence(e, fitted)
     rate = float(init)
-    for _ in range(iters):  # EM iterations, each one batched chain run
+    for it in range(iters):  # EM iterations, each one batched chain run
         emission = Emission.from_table(train, rate)
+        run_seed = None if seed is None else seed + it
         _, res = tabrim_predict(
-            fitted, emission, e, fill=train, chains=chains, burn_in=burn_in, samples=1
+            fitted,
+            emission,
+            e,
+            fill=train,
+            chains=chains,
+            burn_in=burn_in,
+            samples=1,
+            seed=run_seed,
         )
         x = res.state[0]  # (B, C, F)
         p = emission.replaced_probability(x.reshape(-1, f), e.repeat_interleave(chains, 0))

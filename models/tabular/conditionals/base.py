@@ -37,6 +37,7 @@ import numpy as np
 from torch import Tensor
 from torch.distributions import Categorical, Distribution
 
+from rimppl.tasks.base import TaskError
 from rimppl.tasks.tabular.table import CATEGORICAL, Table
 
 
@@ -72,10 +73,16 @@ class ConditionalBackend(Protocol):
 class TableConditionals:
     """What every backend's fitted conditionals record about D_train (base of the three).
 
-    ``backend`` supplies ``condition_on_y`` and ``smoothing``; ``table`` the schema.
+    ``backend`` supplies ``condition_on_y`` and ``smoothing``; ``table`` the schema (feature
+    names too, so errors about a row's evidence can name the feature). ``accepts_missing``:
+    whether ``target_probs`` reads NaN cells as missing, the way the training context does
+    (False: the caller fills them as the training inputs were filled).
     """
 
+    accepts_missing = False
+
     def __init__(self, backend, table: Table):
+        self.features = list(table.features)
         self.kinds = list(table.kinds)
         self.cardinalities = table.cardinalities().tolist()
         self.n_classes = len(table.classes)
@@ -164,7 +171,10 @@ def column_fill(table: Table) -> np.ndarray:
     for j, kind in enumerate(table.kinds):  # a loop over features, not rows
         col = table.x[:, j][~np.isnan(table.x[:, j])]
         if col.size == 0:
-            raise ValueError(f"feature {table.features[j]!r} has no observed training values")
+            raise TaskError(
+                f"feature {table.features[j]!r} has no observed training values: drop it "
+                "(Table.drop_features) or pass the fill values yourself"
+            )
         if kind == CATEGORICAL:
             fill[j] = np.bincount(col.astype(np.int64)).argmax()
         else:

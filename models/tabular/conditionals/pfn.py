@@ -126,6 +126,8 @@ class _Task:
 class PFNConditionals(TableConditionals):
     """The fitted conditionals of :class:`PFNBackend` (a FittedConditionals)."""
 
+    accepts_missing = True  # NaN query cells get the missing marker, as in the context
+
     def __init__(self, backend: PFNBackend, table: Table):
         super().__init__(backend, table)
         self.backend, self.table = backend, table

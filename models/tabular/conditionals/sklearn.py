@@ -8,7 +8,7 @@ Each feature X_i gets a model of P(X_i | x_-i [, y]) and the target a model of P
   std s_i is estimated from out-of-fold predictions (in-sample residuals of a flexible model
   are too small, which would make the chain overconfident). A Gaussian is the simplest
   predictive with an exact ``log_prob`` (needed to fold a point-mass emission, see
-  ``models/emission.py``) and cheap batched sampling; quantile bins would capture skew but
+  ``models/tabular/emission.py``) and cheap batched sampling; quantile bins would capture skew but
   their density is piecewise and the bin count a new knob, not worth it on ~200 rows.
 
 Inputs are one-hot codes of every categorical (all V_j codes, so states holding a category
@@ -35,15 +35,23 @@ from __future__ import annotations
 
 import numpy as np
 import torch
-from sklearn.ensemble import HistGradientBoostingClassifier, HistGradientBoostingRegressor
-from sklearn.linear_model import LogisticRegression, Ridge
-from sklearn.model_selection import KFold, cross_val_predict
-from torch import Tensor
-from torch.distributions import Distribution, Normal
 
-from rimppl.tasks.tabular.table import CATEGORICAL, Table
+from rimppl.models.tabular.extras import require
 
-from .base import (
+require("sklearn", "tabular", "the 'sklearn' conditional backend")
+
+from sklearn.ensemble import (  # noqa: E402
+    HistGradientBoostingClassifier,
+    HistGradientBoostingRegressor,
+)
+from sklearn.linear_model import LogisticRegression, Ridge  # noqa: E402
+from sklearn.model_selection import KFold, cross_val_predict  # noqa: E402
+from torch import Tensor  # noqa: E402
+from torch.distributions import Distribution, Normal  # noqa: E402
+
+from rimppl.tasks.tabular.table import CATEGORICAL, Table  # noqa: E402
+
+from .base import (  # noqa: E402
     TableConditionals,
     check_feature,
     check_state,

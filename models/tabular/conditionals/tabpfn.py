@@ -28,6 +28,8 @@ import torch
 from torch import Tensor
 from torch.distributions import Distribution
 
+from rimppl.models.tabular.extras import require
+from rimppl.tasks.base import TaskError
 from rimppl.tasks.tabular.table import CATEGORICAL, Table
 
 from .base import (
@@ -48,13 +50,7 @@ def make_backend(**options) -> TabPFNBackend:
 
 
 def _import_tabpfn():
-    try:
-        import tabpfn
-    except ImportError as e:
-        raise ImportError(
-            "the 'tabpfn' backend needs the tabpfn package: pip install 'rimppl[tabpfn]'"
-        ) from e
-    return tabpfn
+    return require("tabpfn", "tabpfn", "the 'tabpfn' conditional backend")
 
 
 class TabPFNBackend:
@@ -141,6 +137,8 @@ class BarConditional(Distribution):
 class TabPFNConditionals(TableConditionals):
     """The fitted conditionals of :class:`TabPFNBackend` (a FittedConditionals)."""
 
+    accepts_missing = True  # TabPFN reads NaN natively, in contexts and queries alike
+
     def __init__(self, backend: TabPFNBackend, table: Table):
         super().__init__(backend, table)
         cat = table.categorical_indices()
@@ -202,7 +200,7 @@ class TabPFNConditionals(TableConditionals):
 def _checkpoint(path, env: str, what: str) -> Path:
     path = path or (os.environ.get(env) if env else None)
     if path is None:
-        raise ValueError(
+        raise TaskError(
             f"TabPFNBackend needs a local {what} checkpoint: pass {what}_path= or set ${env} "
             "(no hub download is attempted)"
         )

@@ -30,6 +30,8 @@ from dataclasses import dataclass
 import numpy as np
 import torch
 
+from rimppl.tasks.base import TaskError
+
 CATEGORICAL = "categorical"
 NUMERIC = "numeric"
 
@@ -125,6 +127,30 @@ class Table:
         x, y = self.x[rows], self.y[rows]
         return Table(self.features, self.kinds, self.categories, x, y, self.target, self.classes)
 
+    def drop_features(self, names: Sequence[str]) -> Table:
+        """The table without the named features (same rows, same target).
+
+        >>> import numpy as np
+        >>> t = Table(("a", "b"), ("numeric",) * 2, (None, None), np.ones((2, 2)),
+        ...           np.array([0, 1]), "y", ("n", "p"))
+        >>> t.drop_features(["a"]).features
+        ('b',)
+        """
+        unknown = sorted(set(names) - set(self.features))
+        if unknown:
+            raise TaskError(f"no feature(s) {unknown} to drop; the features are {self.features}")
+        keep = [j for j, f in enumerate(self.features) if f not in set(names)]
+        pick = lambda seq: tuple(seq[j] for j in keep)  # noqa: E731
+        return Table(
+            pick(self.features), pick(self.kinds), pick(self.categories), self.x[:, keep],
+            self.y, self.target, self.classes,
+        )  # fmt: skip
+
+    def unobserved_features(self) -> list[str]:
+        """Features with no observed (non-NaN) value in this table."""
+        empty = np.isnan(self.x).all(axis=0) if len(self) else np.ones(self.n_features, bool)
+        return [f for f, e in zip(self.features, empty, strict=True) if e]
+
     def missing_counts(self) -> dict[str, int]:
         """Number of missing (NaN) values per feature."""
         return dict(zip(self.features, np.isnan(self.x).sum(axis=0).tolist(), strict=True))
@@ -175,6 +201,104 @@ class Domain:
         on_grid = (lo + np.minimum(np.floor(u * (hi - lo + 1)), hi - lo)) / scale
         numeric = np.where(dec >= 0, on_grid, continuous)
         return np.where(card > 0, np.minimum(np.floor(u * card), card - 1), numeric)
+
+
+class DataWarning(UserWarning):
+    """Something in a loaded table that is legal but probably not meant (a constant column,
+    a sentinel value standing for "missing")."""
+
+
+def declare_missing(table: Table, sentinels: dict[str, Sequence]) -> Table:
+    """The table with each column's sentinel values (e.g. a cholesterol of 0) made NaN.
+
+    Values are given as written in the file: numbers for numeric features, category labels
+    (or numbers equal to them) for categorical ones.
+
+    >>> import numpy as np
+    >>> t = Table(("chol", "cp"), ("numeric", "categorical"), (None, ("1", "4")),
+    ...           np.array([[0.0, 0], [230.0, 1]]), np.array([0, 1]), "y", ("n", "p"))
+    >>> declare_missing(t, {"chol": [0], "cp": ["4"]}).x.tolist()
+    [[nan, 0.0], [230.0, nan]]
+    """
+    unknown = sorted(set(sentinels) - set(table.features))
+    if unknown:
+        raise TaskError(
+            f"missing-value sentinels for unknown column(s) {unknown}; the features are "
+            f"{list(table.features)}"
+        )
+    x = table.x.copy()
+    for name, values in sentinels.items():  # a loop over declared columns, not rows
+        j = table.features.index(name)
+        cats = table.categories[j]
+        for v in values:
+            if cats is None:
+                try:
+                    x[x[:, j] == float(v), j] = np.nan
+                except (TypeError, ValueError):
+                    raise TaskError(
+                        f"column {name!r} is numeric: sentinel {v!r} is not a number"
+                    ) from None
+            else:
+                codes = [k for k, label in enumerate(cats) if _same_label(label, v)]
+                if not codes:
+                    raise TaskError(
+                        f"column {name!r}: sentinel {v!r} is not one of its categories {cats}"
+                    )
+                x[np.isin(x[:, j], codes), j] = np.nan
+    return Table(table.features, table.kinds, table.categories, x, table.y, table.target,
+                 table.classes)  # fmt: skip
+
+
+def _same_label(label: str, value) -> bool:
+    if str(value) == label:
+        return True
+    try:
+        return float(value) == float(label)
+    except (TypeError, ValueError):
+        return False
+
+
+# Measurements that are never 0 in a living patient: a 0 there stands for "not measured".
+PHYSIOLOGICAL = ("age", "trestbps", "chol", "thalach")
+
+
+def column_warnings(table: Table, physiological: Sequence[str] = PHYSIOLOGICAL) -> list[str]:
+    """Warnings about columns that are legal but suspicious, one line each.
+
+    A constant (or empty) column carries no information. A numeric column with zeros among
+    values that are otherwise all well above 0 (the smallest other value at least a quarter of
+    their median), or any zero in a ``physiological`` column, looks like a sentinel for
+    "missing": declare it (``--missing chol=0``).
+
+    >>> import numpy as np
+    >>> t = Table(("chol", "fbs"), ("numeric", "categorical"), (None, ("0", "1")),
+    ...           np.array([[0.0, 1], [230, 1], [250, 1]]), np.array([0, 1, 0]), "y", ("n", "p"))
+    >>> for w in column_warnings(t): print(w)
+    column 'chol': 1 of 3 values are 0, the others 230..250: if 0 means missing, declare it (--missing chol=0)
+    column 'fbs': constant (every observed value is '1'): it carries no information
+    """  # noqa: E501
+    out = []
+    for j, name in enumerate(table.features):  # a loop over columns, not rows
+        col = table.x[:, j][~np.isnan(table.x[:, j])]
+        if col.size == 0:
+            out.append(f"column {name!r}: no observed value at all")
+            continue
+        if table.kinds[j] == NUMERIC:
+            zeros, others = int((col == 0).sum()), col[col != 0]
+            sentinel = zeros and others.size and others.min() > 0
+            sentinel = sentinel and (name in physiological or others.min() >= np.median(others) / 4)
+            if sentinel:
+                out.append(
+                    f"column {name!r}: {zeros} of {col.size} values are 0, the others "
+                    f"{others.min():g}..{others.max():g}: if 0 means missing, declare it "
+                    f"(--missing {name}=0)"
+                )
+        if np.unique(col).size == 1:
+            value = col[0] if table.categories[j] is None else table.categories[j][int(col[0])]
+            shown = f"{value:g}" if isinstance(value, float) else repr(value)
+            out.append(f"column {name!r}: constant (every observed value is {shown}): it carries "
+                       "no information")  # fmt: skip
+    return out
 
 
 def corrupt(

@@ -23,6 +23,7 @@ import hashlib
 import os
 import re
 import urllib.request
+import warnings
 from collections.abc import Callable, Sequence
 from dataclasses import dataclass
 from pathlib import Path
@@ -30,7 +31,14 @@ from pathlib import Path
 import numpy as np
 
 from rimppl.errors import RimError
-from rimppl.tasks.tabular.table import CATEGORICAL, NUMERIC, Table
+from rimppl.tasks.tabular.table import (
+    CATEGORICAL,
+    NUMERIC,
+    DataWarning,
+    Table,
+    column_warnings,
+    declare_missing,
+)
 
 UCI_ARCHIVE = "https://archive.ics.uci.edu/ml/machine-learning-databases/"
 CLEVELAND_URL = UCI_ARCHIVE + "heart-disease/"
@@ -128,6 +136,42 @@ _BREAST_CANCER_ALIASES = {
 }
 
 
+def load_heart(
+    source: Source,
+    *,
+    names: Source | None = None,
+    verify: bool = True,
+    missing: dict[str, Sequence] | None = None,
+) -> Table:
+    """Any table of the UCI heart-disease ``processed.*.data`` layout (14 columns, ``?``).
+
+    The four processed files (cleveland, hungarian, switzerland, va) share the layout and
+    ``heart-disease.names``. source: the data file (the names file beside it, or at
+    ``names``), a folder (its ``processed.cleveland.data``), or a URL. verify: check the
+    sha256 of every file whose original's hash is known (Cleveland's data file and the names
+    file); a file with no known hash loads with a :class:`DataWarning` saying so. missing:
+    per column, values that mean "missing" (e.g. ``{"chol": [0]}``: Switzerland's cholesterol
+    is 0 throughout). Constant columns and zeros in physiological columns are reported as
+    :class:`DataWarning` (:func:`~rimppl.tasks.tabular.table.column_warnings`).
+    """
+    files = _heart_files(source)
+    data, names_text, origin, names_origin = _read_pair(source, names, files, verify)
+    table = parse_heart(data, names_text, origin=origin, names_origin=names_origin)
+    if missing:
+        table = declare_missing(table, missing)
+    for message in column_warnings(table):
+        warnings.warn(f"{origin}: {message}", DataWarning, stacklevel=2)
+    return table
+
+
+def _heart_files(source: Source) -> _Files:
+    """The heart layout's files, the data file named as given (a folder: Cleveland's)."""
+    text = str(source)
+    folder = text.endswith("/") if _is_url(source) else Path(source).is_dir()
+    data = CLEVELAND_FILES.data if folder else text.rstrip("/").replace("\\", "/").rsplit("/")[-1]
+    return _Files(data, CLEVELAND_FILES.names, CLEVELAND_FILES.url, CLEVELAND_FILES.sha256)
+
+
 def load_cleveland(source: Source, *, names: Source | None = None, verify: bool = True) -> Table:
     """Cleveland heart disease (``processed.cleveland.data``): 303 rows, 13 features.
 
@@ -161,14 +205,15 @@ def load_breast_cancer(
     return parse_breast_cancer(data, names_text, origin=origin, names_origin=names_origin)
 
 
-def parse_cleveland(
+def parse_heart(
     data: str,
     names: str,
     *,
     origin: str = "processed.cleveland.data",
     names_origin: str = "heart-disease.names",
 ) -> Table:
-    """The Cleveland table from the text of the data file and of ``heart-disease.names``.
+    """A heart-disease table (Cleveland's or one of the same layout) from the text of the data
+    file and of ``heart-disease.names``.
 
     >>> used = "age sex cp trestbps chol fbs restecg thalach exang oldpeak slope ca thal num"
     >>> names = "-- Only 14 used\\n" + "\\n".join(
@@ -196,6 +241,9 @@ def parse_cleveland(
         target="num",
         classes=("absence", "presence"),
     )
+
+
+parse_cleveland = parse_heart  # the layout is Cleveland's; the name the first loader had
 
 
 def parse_breast_cancer(
@@ -369,8 +417,18 @@ def _read_pair(
     data_at, names_at = _locate(source, names, files)
     data, names_bytes = _read(data_at, files), _read(names_at, files)
     if verify:
-        _verify(data, files.data, data_at, files)
-        _verify(names_bytes, files.names, names_at, files)
+        for content, name, at in (
+            (data, files.data, data_at),
+            (names_bytes, files.names, names_at),
+        ):
+            if name in files.sha256:
+                _verify(content, name, at, files)
+            else:
+                warnings.warn(
+                    f"{at}: no reference sha256 is known for {name}; loaded unverified",
+                    DataWarning,
+                    stacklevel=3,
+                )
     return data.decode("utf-8"), names_bytes.decode("utf-8"), str(data_at), str(names_at)
 
 
@@ -405,8 +463,8 @@ def _verify(content: bytes, filename: str, location: Source, files: _Files) -> N
             f"{location}: sha256 {got} differs from the original UCI {filename} ({expected}). "
             "Many copies of these files on the web are altered (a header row added, rows "
             "dropped, labels changed, line endings converted, or another dataset under the "
-            f"same name). Use the original from {files.url}, or pass verify=False to load "
-            "this copy anyway."
+            f"same name). Use the original from {files.url}, or load this copy anyway with "
+            "--no-verify (verify=False in Python)."
         )
 
 

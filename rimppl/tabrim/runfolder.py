@@ -1,0 +1,188 @@
+"""A run folder one run owns: an exclusive lock, the run's configuration, atomic text files.
+
+Long jobs (the noisy-table protocol, PFN pretraining) write into a folder and resume from what
+is there. Two things must never happen: two processes writing the same folder at once, and a
+run resuming (or mixing its results into) a folder written by a *different* configuration.
+:class:`RunFolder` guards both: ``open()`` takes an exclusive ``flock`` on ``<folder>/.lock``
+(released when the process ends, however it ends) and compares the configuration recorded in
+``<folder>/config.json`` with the run's; a mismatch is refused unless ``overwrite=True``, which
+clears the folder's files first.
+
+>>> import tempfile
+>>> root = tempfile.mkdtemp()
+>>> with RunFolder(root, {"seeds": 3}) as run:
+...     run.write_text("a.txt", "done")
+>>> RunFolder(root, {"seeds": 4}).open()  # doctest: +ELLIPSIS
+Traceback (most recent call last):
+...
+rimppl.tabrim.runfolder.RunFolderError: ... holds a run with another configuration (seeds: 3 ...
+"""
+
+from __future__ import annotations
+
+import json
+import os
+import tempfile
+from pathlib import Path
+
+from rimppl.errors import RimError
+
+try:
+    import fcntl
+except ImportError:  # pragma: no cover - Windows: no flock, the lock is advisory only
+    fcntl = None
+
+CONFIG = "config.json"
+LOCK = ".lock"
+
+
+class RunFolderError(RimError):
+    """An output folder that cannot be used: not writable, busy, or another run's."""
+
+
+class RunFolder:
+    """The folder of one run (see the module docstring).
+
+    Args:
+        path: the folder (created if absent).
+        config: the run's configuration, JSON-able; compared key by key with a recorded one.
+        overwrite: replace a folder holding another configuration (its files are removed).
+        ignore: config keys that may differ on resume (e.g. a time budget or thread count).
+    """
+
+    def __init__(
+        self,
+        path: str | os.PathLike,
+        config: dict,
+        *,
+        overwrite: bool = False,
+        ignore: tuple[str, ...] = (),
+    ):
+        self.path, self.config = Path(path), json.loads(json.dumps(config))
+        self.overwrite, self.ignore = overwrite, tuple(ignore)
+        self._lock_fd: int | None = None
+        self.resumed = False
+
+    def open(self) -> RunFolder:
+        """Create, check writable, lock, compare configurations; returns self."""
+        check_writable(self.path)
+        self._lock()
+        try:
+            self._check_config()
+        except BaseException:
+            self.close()
+            raise
+        return self
+
+    def close(self) -> None:
+        if self._lock_fd is not None:
+            os.close(self._lock_fd)  # closing the descriptor releases the flock
+            self._lock_fd = None
+
+    def __enter__(self) -> RunFolder:
+        return self.open()
+
+    def __exit__(self, *exc) -> None:
+        self.close()
+
+    def file(self, name: str) -> Path:
+        return self.path / name
+
+    def write_text(self, name: str, text: str) -> None:
+        """Replace ``<folder>/name`` atomically (readers see the old or the new file)."""
+        atomic_write_text(self.path / name, text)
+
+    def _lock(self) -> None:
+        fd = os.open(self.path / LOCK, os.O_RDWR | os.O_CREAT, 0o644)
+        if fcntl is not None:
+            try:
+                fcntl.flock(fd, fcntl.LOCK_EX | fcntl.LOCK_NB)
+            except BlockingIOError:
+                os.close(fd)
+                raise RunFolderError(
+                    f"{self.path} is in use by another running job (it holds {self.path / LOCK}); "
+                    "wait for it to finish, or choose another --out"
+                ) from None
+        self._lock_fd = fd
+
+    def _check_config(self) -> None:
+        recorded_path = self.path / CONFIG
+        if recorded_path.exists():
+            try:
+                recorded = json.loads(recorded_path.read_text())
+            except ValueError:
+                recorded = None
+            diff = _differences(recorded, self.config, self.ignore)
+            if not diff:
+                self.resumed = True
+                self.write_text(CONFIG, json.dumps(self.config, indent=2) + "\n")
+                return
+            if not self.overwrite:
+                raise RunFolderError(
+                    f"{self.path} holds a run with another configuration ({diff}); pass "
+                    "--overwrite to replace it, or choose another --out"
+                )
+            self.clear()
+        elif any(p.name not in (LOCK,) for p in self.path.iterdir()) and not self.overwrite:
+            raise RunFolderError(
+                f"{self.path} is not empty and holds no {CONFIG} of a run; pass --overwrite to "
+                "replace its files, or choose another --out"
+            )
+        elif self.overwrite:
+            self.clear()
+        self.write_text(CONFIG, json.dumps(self.config, indent=2) + "\n")
+
+    def clear(self) -> None:
+        """Remove the folder's files (not sub-folders, not the lock)."""
+        for p in self.path.iterdir():
+            if p.is_file() and p.name != LOCK:
+                p.unlink()
+
+
+def check_writable(path: str | os.PathLike) -> None:
+    """Create ``path`` if needed and prove a file can be written there, before any work."""
+    path = Path(path)
+    try:
+        path.mkdir(parents=True, exist_ok=True)
+        fd, probe = tempfile.mkstemp(prefix=".write-test.", dir=path)
+        os.close(fd)
+        os.unlink(probe)
+    except OSError as e:
+        raise RunFolderError(
+            f"cannot write to {path}: {e.strerror or e}; choose another --out"
+        ) from None
+
+
+def atomic_write_text(path: str | os.PathLike, text: str) -> None:
+    """Write ``text`` to a temporary file beside ``path``, fsync, then rename onto ``path``."""
+    path = Path(path)
+    fd, tmp = tempfile.mkstemp(prefix=f".{path.name}.", suffix=".tmp", dir=path.parent)
+    try:
+        with os.fdopen(fd, "w") as f:
+            f.write(text)
+            f.flush()
+            os.fsync(f.fileno())
+        os.chmod(tmp, 0o644)
+        os.replace(tmp, path)
+    except BaseException:
+        if os.path.exists(tmp):
+            os.unlink(tmp)
+        raise
+
+
+def _differences(recorded: dict | None, config: dict, ignore: tuple[str, ...]) -> str:
+    """'' when the configurations agree (ignoring ``ignore``), else a short description."""
+    if not isinstance(recorded, dict):
+        return f"an unreadable {CONFIG}"
+    keys = sorted((set(recorded) | set(config)) - set(ignore))
+    diff = [
+        f"{k}: {_short(recorded.get(k))} there, {_short(config.get(k))} here"
+        for k in keys
+        if recorded.get(k) != config.get(k)
+    ]
+    return "; ".join(diff[:3]) + ("; ..." if len(diff) > 3 else "")
+
+
+def _short(value) -> str:
+    text = json.dumps(value)
+    return text if len(text) <= 40 else text[:37] + "..."
