@@ -157,17 +157,24 @@ def test_augmentations_are_distinct_deterministic_and_capped():
         augment.augmentations(grids, -1, np.random.default_rng(0))
 
 
-def test_translations_stay_inside_are_fixed_and_leave_example_0():
+def test_translations_stay_inside_are_fixed_and_leave_one_example_per_group():
     n = 20000
     rng = np.random.default_rng(0)
-    group, example = rng.integers(0, 1000, n), rng.integers(0, 5, n)
+    group = rng.integers(0, 1000, n)
+    count = (group % 5) + 1  # a puzzle's example count, the same for all rows of a group
+    example = rng.integers(0, count)
     room = rng.integers(0, 6, (n, 2))
-    off = augment.translations(3, group, example, room)
+    off = augment.translations(3, group, example, count, room)
     assert (off >= 0).all() and (off <= room).all()
-    assert (off[example == 0] == 0).all()
-    assert (augment.translations(3, group, example, room) == off).all()
-    assert (augment.translations(4, group, example, room) != off).any()
+    anchor = augment.anchors(3, group, count)
+    assert ((anchor >= 0) & (anchor < count)).all()
+    assert (off[example == anchor] == 0).all()
+    assert (augment.translations(3, group, example, count, room) == off).all()
+    assert (augment.translations(4, group, example, count, room) != off).any()
+    # the anchor is spread over the examples, not always the first
+    five = np.unique(group[count == 5])
+    assert len(np.unique(augment.anchors(3, five, np.full(len(five), 5)))) == 5
     # every offset in range is reached, about uniformly
-    some = (example > 0) & (room[:, 0] == 5)
+    some = (example != anchor) & (room[:, 0] == 5)
     counts = np.bincount(off[some, 0], minlength=6)
     assert counts.min() > 0.7 * counts.mean()

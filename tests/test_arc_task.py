@@ -183,17 +183,18 @@ def test_training_rows_are_the_fixed_augmented_set(small):
     per_puzzle = [len(b.training_pairs(i)) for i in range(len(b.puzzles))]
     assert len(ds) == int((np.array(per_puzzle) * groups.sizes).sum())
     rows = ds.rows(np.arange(len(ds)))
-    # example 0 of every augmented puzzle sits at (0, 0); the identity copy is the raw pair
+    # one example of every augmented puzzle sits at (0, 0); the identity copy of it is the
+    # raw pair
     first = ds.row_start[:-1]
     for p in range(len(b.puzzles)):
-        for a in range(groups.sizes[p]):
-            r = first[p] + a * per_puzzle[p]
-            assert (
-                rows.inputs[r, 0] >= COLOUR_OFFSET and rows.puzzle_ids[r] == groups.start[p] + a + 1
-            )
-        pair = b.training_pairs(p)[0]
-        assert (rows.inputs[first[p]].numpy() == encode(pair.input, 10)).all()
-        assert (rows.labels[first[p]].numpy() == encode(pair.output, 10)).all()
+        g = groups.start[p] + np.arange(groups.sizes[p])
+        anchor = augment.anchors(ds.seed, g, np.full(len(g), per_puzzle[p]))
+        r = first[p] + (g - groups.start[p]) * per_puzzle[p] + anchor
+        assert (rows.inputs[r, 0] >= COLOUR_OFFSET).all()
+        assert (rows.puzzle_ids[r].numpy() == g + 1).all()
+        pair = b.training_pairs(p)[anchor[0]]
+        assert (rows.inputs[r[0]].numpy() == encode(pair.input, 10)).all()
+        assert (rows.labels[r[0]].numpy() == encode(pair.output, 10)).all()
     # a drawn row is one of these rows
     drawn = small.stream(seed=1).draw(32, step=0)
     table = {

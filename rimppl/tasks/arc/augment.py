@@ -10,13 +10,16 @@ a puzzle with few colours or symmetric grids may get fewer.
 ``perm o q_k^-1`` applied to C_k, the canonical recolouring of the puzzle under k (colours
 1-9 renumbered by first appearance, q_k the renumbering). Two draws agree iff their C_k are
 equal and they send each canonical colour to the same colour. Equality is of the grids the
-model sees: demonstrations, test inputs and test outputs of training subsets, never a
-held-out test output.
+model sees, in order: demonstrations, test inputs and test outputs of training subsets. The
+reference hashes the examples as a set and includes held-out test outputs; here nothing of a
+held-out output shapes training, and two copies whose examples match only in another order
+stay distinct (rare: it needs examples that are transforms of one another).
 
 Translation (a top-left offset that keeps the transformed input and output inside the canvas)
 is for training rows only, fixed per (augmented puzzle, example) by a counter-based hash of
 ``seed`` so the augmented set is one fixed set of rows, as the reference's built dataset is;
-example 0 of every augmented puzzle stays at (0, 0).
+one example of every augmented puzzle, chosen by the same hash, stays at (0, 0) (the
+reference picks it at random too).
 
 >>> import numpy as np
 >>> grids = [np.array([[0, 1], [2, 0]], dtype=np.uint8), np.array([[1, 1, 2]], dtype=np.uint8)]
@@ -115,20 +118,32 @@ def _mix(x: np.ndarray) -> np.ndarray:
     return x ^ (x >> np.uint64(31))
 
 
+def _group_key(seed: int, group: np.ndarray) -> np.ndarray:
+    base = _mix(np.full(1, seed & 0xFFFFFFFFFFFFFFFF, dtype=np.uint64))
+    with np.errstate(over="ignore"):
+        return _mix(base ^ _mix(np.asarray(group, np.uint64) * np.uint64(2) + np.uint64(1)))
+
+
+def anchors(seed: int, group: np.ndarray, count: np.ndarray) -> np.ndarray:
+    """(n,) the example (in 0..count-1) of each augmented puzzle left untranslated."""
+    key = _mix(_group_key(seed, group) ^ np.uint64(0xD1B54A32D192ED03))
+    return (key % np.maximum(np.asarray(count), 1).astype(np.uint64)).astype(np.int64)
+
+
 def translations(
     seed: int,
     group: np.ndarray,  # (n,) augmented puzzle of each row
     example: np.ndarray,  # (n,) example index within its puzzle
+    count: np.ndarray,  # (n,) training examples of that puzzle
     room: np.ndarray,  # (n, 2) free rows and columns: canvas - max(input, output) per axis
 ) -> np.ndarray:
     """(n, 2) top-left offsets, uniform in [0, room] per axis, fixed by (seed, group, example);
-    example 0 gets (0, 0)."""
-    base = _mix(np.full(1, seed & 0xFFFFFFFFFFFFFFFF, dtype=np.uint64))
+    the anchor example of each group (see :func:`anchors`) gets (0, 0)."""
     with np.errstate(over="ignore"):
-        key = _mix(base ^ _mix(np.asarray(group, np.uint64) * np.uint64(2) + np.uint64(1)))
-        key = _mix(key ^ np.asarray(example, np.uint64))
+        key = _mix(_group_key(seed, group) ^ np.asarray(example, np.uint64))
     rows = _mix(key ^ np.uint64(0x9E3779B97F4A7C15))
     room = np.asarray(room, np.int64)
     span = (room + 1).astype(np.uint64)
-    off = np.stack([key % span[:, 0], rows % span[:, 1]], -1)
-    return np.where(np.asarray(example)[:, None] == 0, 0, off.astype(np.int64))
+    off = np.stack([key % span[:, 0], rows % span[:, 1]], -1).astype(np.int64)
+    anchor = np.asarray(example) == anchors(seed, group, count)
+    return np.where(anchor[:, None], 0, off)

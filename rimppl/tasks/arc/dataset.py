@@ -13,16 +13,19 @@ its examples uniformly; the translation of each (augmented puzzle, example) is f
 :mod:`rimppl.tasks.arc.augment`), so the set has ``len(ds)`` distinct rows, indexable with
 ``ds.rows``.
 
-Memory, S the canvas side, E the training examples (3,988 for ARC-AGI-1 at S = 30), G the
-augmented puzzles (961k for ARC-AGI-1 at ``num_aug=1000``):
+Memory, S the canvas side, E the training examples (3,987 for ARC-AGI-1), G the augmented
+puzzles (877k for ARC-AGI-1 at ``num_aug=1000``, 1.19M for ARC-AGI-2):
 
-- examples: 2 E S^2 + 64 E bytes (7.4 MB for ARC-AGI-1 at S = 30, 1.2 MB at S = 12);
-- augmentations: 15 G bytes (14 MB at ``num_aug=1000``), whatever the number of rows;
-- a draw of n rows: 16 n S^2 bytes of output plus ~100 n S^2 bytes of temporaries (n = 768,
-  S = 30: 11 MB out, ~70 MB transient), independent of ``num_aug``.
+- examples: 2 E S^2 + 48 E bytes (7.4 MB for ARC-AGI-1 at S = 30);
+- augmentations: 19 G + 8 P bytes (17 MB for ARC-AGI-1 at ``num_aug=1000``, 23 MB for
+  ARC-AGI-2), whatever the number of rows;
+- the renderer's map table: 16 S^4 bytes once (13 MB at S = 30, 0.3 MB at S = 12);
+- a draw of n rows: 16 n S^2 bytes of output (long tensors) plus ~40 n S^2 bytes of
+  temporaries (n = 768, S = 30: 11 MB out, ~30 MB transient), independent of ``num_aug``.
 
-The materialised reference set (4M rows at ``num_aug=1000``) would take 3.6 GB per uint8
-array; nothing here stores rows.
+So ``num_aug`` costs 19 bytes per augmented puzzle and nothing per row: the materialised
+reference set (3.6M rows for ARC-AGI-1 at ``num_aug=1000``) would take 3.3 GB per uint8
+array. Rendering 768 rows at S = 30 takes ~0.1 s on one core.
 
 >>> import numpy as np
 >>> from rimppl.tasks.arc.io import Pair, Puzzle
@@ -132,7 +135,7 @@ class ARCTrainingSet:
         build: the composition (its training pairs are the examples).
         groups: its augmented puzzles.
         canvas: the canvas side S (every grid must fit it).
-        translate: random top-left offsets on every example but the first of each puzzle.
+        translate: random top-left offsets on every example but one of each augmented puzzle.
         seed: the translation hash's seed.
     """
 
@@ -157,6 +160,7 @@ class ARCTrainingSet:
         self.example_puzzle = np.asarray(owner, dtype=np.int64)  # (E,)
         self.example_index = np.asarray(index, dtype=np.int64)  # (E,) within its puzzle
         per_puzzle = np.bincount(self.example_puzzle, minlength=len(build.puzzles))
+        self.example_count = per_puzzle  # (P,) training examples per puzzle
         self.example_start = np.concatenate([[0], np.cumsum(per_puzzle)])  # (P + 1,)
         self.row_start = np.concatenate([[0], np.cumsum(per_puzzle * groups.sizes)])
 
@@ -173,7 +177,8 @@ class ARCTrainingSet:
         offsets = np.zeros((len(g), 2), dtype=np.int64)
         if self.translate:
             room = self.canvas - np.maximum(transformed_shapes(ins, k), transformed_shapes(outs, k))
-            offsets = augment.translations(self.seed, g, self.example_index[e], room)
+            count = self.example_count[self.example_puzzle[e]]
+            offsets = augment.translations(self.seed, g, self.example_index[e], count, room)
         x = render(ex.inputs[e], ins, k, perm, offsets, self.canvas)
         y = render(ex.outputs[e], outs, k, perm, offsets, self.canvas)
         ids = torch.as_tensor(g + 1, dtype=torch.long)

@@ -11,8 +11,9 @@ are the augmented test outputs (all PAD where the subset has no solutions).
 group, ``answers`` (one original output grid per group, or None) and ``canvas``.
 
 Memory: 16 N S^2 bytes for the two long tensors the protocol asks for; N = test inputs x
-augmentations: ARC-AGI-1 at ``num_aug=1000`` has N = 419k, 6.0 GB at S = 30 (``test_aug``
-keeps the first few augmentations of each task instead).
+augmentations: ARC-AGI-1 at ``num_aug=1000`` has N = 386k, 5.6 GB at S = 30 (built in ~30 s
+on one core; ARC-AGI-2: 165k, 2.4 GB); ``test_aug`` keeps the first few augmentations of
+each task instead.
 
 >>> import numpy as np
 >>> from rimppl.tasks.arc.io import Pair, Puzzle
