@@ -300,3 +300,23 @@ def test_a_test_subset_without_solutions_reports_but_does_not_score(tmp_path):
                         for k, p in zip(info["dihedral"], info["perm"], strict=True)])  # fmt: skip
     (path,) = arc.report(split, pred, None, tmp_path)
     assert json.loads(path.read_text()) == {"q1": [{"attempt_1": [[4, 3]], "attempt_2": [[4, 3]]}]}
+
+
+def test_augmentations_are_fixed_by_aug_seed_and_test_aug_cuts_the_split(small):
+    _need_data()
+    with warnings.catch_warnings():
+        warnings.simplefilter("ignore")
+        same = ARCTask(data_root=str(DATA), **SMALL)
+        other = ARCTask(data_root=str(DATA), aug_seed=1, **SMALL)
+        cut = ARCTask(data_root=str(DATA), test_aug=3, **SMALL)
+    g, h, o = small.groups, same.groups, other.groups
+    assert (g.k == h.k).all() and (g.perm == h.perm).all() and (g.start == h.start).all()
+    assert len(o.k) != len(g.k) or not ((g.k == o.k).all() and (g.perm == o.perm).all())
+    a, b = small.stream(0).draw(16, step=2), same.stream(0).draw(16, step=2)
+    assert (a.inputs == b.inputs).all() and (a.puzzle_ids == b.puzzle_ids).all()
+    split, short = small.test_split(), cut.test_split()
+    tests = small.build.test_indices
+    assert len(short) == sum(len(small.build.puzzles[i].test) * 3 for i in tests)
+    keep = np.isin(split.puzzle_ids.numpy(), short.puzzle_ids.numpy())
+    assert (split.inputs[torch.as_tensor(keep)] == short.inputs).all()
+    assert cut.score(short, short.labels, None)["pass@1"] == 1.0
