@@ -20,6 +20,8 @@ torch.Size([2, 4])
 """
 
 from rimppl.errors import (
+    InterpreterOptionError,
+    InvalidWeightError,
     MissingHandlerError,
     RimError,
     SiteShapeError,
@@ -27,6 +29,7 @@ from rimppl.errors import (
     UnsupportedSiteError,
 )
 from rimppl.fold import fold
+from rimppl.gaussian import Gaussian
 from rimppl.interpreters import (
     SMC,
     Gibbs,
@@ -34,6 +37,7 @@ from rimppl.interpreters import (
     Interpreter,
     SMCResult,
     Unroll,
+    WeightedResult,
     interpreter,
 )
 from rimppl.machine import Machine
@@ -45,9 +49,12 @@ from rimppl.weighted import Weighted
 __version__ = "0.1.0"
 
 __all__ = [
+    "Gaussian",
     "Gibbs",
     "GibbsResult",
     "Interpreter",
+    "InterpreterOptionError",
+    "InvalidWeightError",
     "Machine",
     "MissingHandlerError",
     "Program",
@@ -60,6 +67,7 @@ __all__ = [
     "Unroll",
     "UnsupportedSiteError",
     "Weighted",
+    "WeightedResult",
     "fold",
     "generate",
     "interpreter",

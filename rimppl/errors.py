@@ -19,3 +19,11 @@ class SiteShapeError(RimError, ValueError):
 
 class UnsupportedSiteError(RimError, TypeError):
     """A primitive was used in a way the active interpreter cannot honour."""
+
+
+class InterpreterOptionError(UnknownInterpreterError):
+    """An interpreter option of the wrong type or out of range (names the option)."""
+
+
+class InvalidWeightError(RimError, ValueError):
+    """A NaN or +inf log-weight (raised under ``on_nan="raise"``; names the site and problems)."""

@@ -16,6 +16,10 @@ torch.Size([3, 2])
 >>> res = machine.run(rim.SMC(particles=4), torch.ones(3, 2), torch.zeros(3, 2))
 >>> res.values.shape                                            # (batch, particles, ...)
 torch.Size([3, 4, 2])
+
+Runs are thread-safe and may nest: a machine called from another machine's handler is run
+by its own interpreter alone (see :mod:`rimppl._runtime`); runs from different threads are
+serialised by one process-wide lock, because Pyro's handler stack is shared by all threads.
 """
 
 from __future__ import annotations
@@ -23,6 +27,7 @@ from __future__ import annotations
 from collections.abc import Callable, Mapping
 from typing import Any
 
+from pyro.poutine.runtime import _PYRO_STACK
 from torch import nn
 
 from rimppl import _runtime
@@ -115,21 +120,31 @@ class Machine(nn.Module):
         return found
 
     def execute(self, *args: Any, **kwargs: Any) -> Any:
-        """Run the program once with this machine's handlers bound (no interpreter pushed)."""
-        _runtime.BINDINGS.append(self.handler)
+        """Run the program once with this machine's handlers bound (no interpreter pushed).
+
+        Each execution numbers its sites from 0, also when it runs inside another machine.
+        """
+        local = _runtime.LOCAL
+        local.bindings.append(self.handler)
+        local.counters.append({})
+        local.floor = len(_PYRO_STACK)
         try:
             return self.program(*args, **kwargs)
         finally:
-            _runtime.BINDINGS.pop()
+            local.counters.pop()
+            local.bindings.pop()
 
     def run(self, interpreter: Any, *args: Any, **kwargs: Any) -> Any:
         """Run the program under ``interpreter`` (a name such as ``"smc"`` or an object)."""
         from rimppl.interpreters import as_interpreter
 
-        return as_interpreter(interpreter).run(self.execute, *args, **kwargs)
+        interp = as_interpreter(interpreter)
+        with _runtime.run_scope():
+            return interp.run(self.execute, *args, **kwargs)
 
     def forward(self, *args: Any, **kwargs: Any) -> Any:
-        return self.interpreter.run(self.execute, *args, **kwargs)
+        with _runtime.run_scope():
+            return self.interpreter.run(self.execute, *args, **kwargs)
 
     def extra_repr(self) -> str:
         return f"program={self.program!r}, interpreter={self.interpreter!r}"

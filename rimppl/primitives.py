@@ -7,7 +7,8 @@ active Machine binds to the site's name in ``msg["fn"]``; an interpreter decides
 handler's output *means* (a mean, a proposal sample, a log-weight).
 
 A site that no interpreter handles (for example one hidden by ``poutine.block``) is evaluated
-by its handler alone: a distribution gives its mean and a reweight's log-weight is dropped.
+by its handler alone: a distribution (or :class:`~rimppl.Gaussian`) gives its mean and a
+reweight's log-weight is dropped.
 
 >>> import torch, rimppl as rim
 >>> @rim.program
@@ -23,11 +24,12 @@ from __future__ import annotations
 from typing import Any
 
 import torch
-from pyro.poutine.runtime import am_i_wrapped, apply_stack
+from pyro.poutine.runtime import _PYRO_STACK, apply_stack
 from torch.distributions import Distribution
 
 from rimppl import _runtime
 from rimppl.errors import RimError, SiteShapeError, UnsupportedSiteError
+from rimppl.gaussian import Gaussian
 from rimppl.weighted import Weighted
 
 SITE_TYPES = ("solve", "generate", "reweight")
@@ -74,12 +76,14 @@ def tuple_or(shape: Any) -> str:
     return str(tuple(shape)) if isinstance(shape, torch.Size) else str(shape)
 
 
-def point_value(value: Distribution, type_: str, name: str) -> torch.Tensor:
+def point_value(value: Distribution | Gaussian, type_: str, name: str) -> torch.Tensor:
     """The deterministic reading of a distribution a handler returned: its mean.
 
     Categorical has no mean (torch fills it with NaN): return a tensor, a OneHotCategorical or
     probabilities instead.
     """
+    if type(value) is Gaussian:
+        return value.mean
     if isinstance(value, torch.distributions.Categorical):
         raise UnsupportedSiteError(
             f"{type_} site {name!r} returned a Categorical, whose mean is undefined, to an "
@@ -105,16 +109,18 @@ def _unbound(type_: str, name: str) -> RimError:
 def _effect(type_: str, name: str, args: tuple) -> Any:
     if not isinstance(name, str):
         raise TypeError(f"rim.{type_}: the site name must be a str, got {type(name).__name__}")
-    if not _runtime.BINDINGS:
+    local = _runtime.LOCAL
+    if not local.bindings:
         raise _unbound(type_, name)
-    fn = _runtime.BINDINGS[-1](type_, name)
+    fn = local.bindings[-1](type_, name)
     occurrence = 0
-    if _runtime.COUNTERS:
-        counts = _runtime.COUNTERS[-1]
+    if local.counters:
+        counts = local.counters[-1]
         key = (type_, name)
         occurrence = counts.get(key, 0)
         counts[key] = occurrence + 1
-    if am_i_wrapped():
+    if _PYRO_STACK:
+        local.floor = len(_PYRO_STACK)  # a machine run inside the handler hides these
         msg = {
             "type": type_,
             "name": name,
@@ -130,10 +136,12 @@ def _effect(type_: str, name: str, args: tuple) -> Any:
             "stop": False,
             "continuation": None,
             "infer": {},
-            # rimppl's own fields: which occurrence of (type, name) this is, and the
-            # log-weight increment an interpreter read off a reweight handler.
+            # rimppl's own fields: which occurrence of (type, name) this is, the log-weight
+            # increment an interpreter read off a reweight handler, and the interpreter
+            # messenger that gave the site its value (outer interpreters leave it alone).
             "occurrence": occurrence,
             "log_weight": None,
+            "interpreter": None,
         }
         apply_stack(msg)  # type: ignore[arg-type]
         value = msg["value"]
@@ -144,6 +152,6 @@ def _effect(type_: str, name: str, args: tuple) -> Any:
     # Nobody interpreted the site: settle the handler's output deterministically.
     if isinstance(value, Weighted):
         return value.value
-    if isinstance(value, Distribution):
+    if isinstance(value, (Distribution, Gaussian)):
         return point_value(value, type_, name)
     return value

@@ -2,7 +2,8 @@
 
 A program is plain control flow (loops, conditionals, helper functions); the same site name may
 occur many times, and every occurrence is numbered, per (type, name), from 0 in each execution.
-Nested programs share the outermost call's numbering.
+Helper programs called inside a program share its numbering; a Machine run inside a handler
+numbers its own sites from 0 (each Machine execution starts a fresh count).
 
 >>> import torch, rimppl as rim
 >>> @rim.program
@@ -37,13 +38,14 @@ class Program:
         functools.update_wrapper(self, fn)
 
     def __call__(self, *args: Any, **kwargs: Any) -> Any:
-        if _runtime.COUNTERS:
-            return self.fn(*args, **kwargs)  # nested program: share the outer numbering
-        _runtime.COUNTERS.append({})
+        counters = _runtime.LOCAL.counters
+        if counters:
+            return self.fn(*args, **kwargs)  # a helper program: share the caller's numbering
+        counters.append({})
         try:
             return self.fn(*args, **kwargs)
         finally:
-            _runtime.COUNTERS.pop()
+            counters.pop()
 
     def __repr__(self) -> str:
         return f"rim.program({getattr(self.fn, '__qualname__', self.fn)!r})"

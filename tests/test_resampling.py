@@ -43,7 +43,7 @@ def test_low_variance_schemes_give_floor_or_ceil_copies(name):
 def test_resamplers_are_batched_per_row():
     w = torch.zeros(3, 4)
     w[0, 0], w[1, 3], w[2, 1] = 1.0, 1.0, 1.0
-    for f in RESAMPLERS.values():
+    for f in map(RESAMPLERS.get, RESAMPLERS):
         a = f(w)
         assert torch.equal(a, torch.tensor([[0] * 4, [3] * 4, [1] * 4]))
 
@@ -65,7 +65,7 @@ def test_float32_cumsum_just_below_one_cannot_give_index_k():
 
 def test_zero_weight_particles_are_never_chosen():
     w = torch.tensor([[0.0, 0.5, 0.0, 0.5]]).expand(500, 4).contiguous()
-    for f in RESAMPLERS.values():
+    for f in map(RESAMPLERS.get, RESAMPLERS):
         chosen = f(w)
         assert not ((chosen == 0) | (chosen == 2)).any()
 

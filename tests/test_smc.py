@@ -11,6 +11,7 @@ from oracles import kalman, kalman_1d
 from torch.distributions import Normal
 
 import rimppl as rim
+from rimppl.interpreters import particles as particles_module
 from rimppl.interpreters import smc as smc_module
 
 A, Q, R, M0, P0 = 0.9, 0.5, 1.0, 0.0, 1.0
@@ -160,7 +161,7 @@ def test_rim_shaped_model_matches_exact_evidence():
 def test_rim_shaped_check_fails_when_y_keeps_other_ancestors(monkeypatch):
     """Negative control: if y escapes resampling, the check above must fail."""
     stale: set[int] = set()
-    real_own, real_track = smc_module.SMCMessenger._own, smc_module._ParticleState.track
+    real_own, real_track = smc_module.SMCMessenger._own, particles_module.ParticleMemory.track
 
     def own(self, msg, value):
         if msg["name"] == "y":
@@ -169,11 +170,10 @@ def test_rim_shaped_check_fails_when_y_keeps_other_ancestors(monkeypatch):
         return real_own(self, msg, value)
 
     def track(self, t):
-        if id(t) not in stale:
-            real_track(self, t)
+        return True if id(t) in stale else real_track(self, t)
 
     monkeypatch.setattr(smc_module.SMCMessenger, "_own", own)
-    monkeypatch.setattr(smc_module._ParticleState, "track", track)
+    monkeypatch.setattr(particles_module.ParticleMemory, "track", track)
     res, log_z, _, reps = run_coupled()
     est = res.log_evidence.double().view(2, reps)
     se = est.std(1) / math.sqrt(reps)

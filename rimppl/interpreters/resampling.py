@@ -1,6 +1,7 @@
 """Batched resampling schemes: normalised weights (B, K) -> ancestor indices (B, K).
 
-Every scheme gives each particle an expected number of offspring K * W_k. Multinomial draws K
+Schemes are chosen by name from ``RESAMPLERS`` (a :class:`rimppl.registry.Registry`). Every
+scheme gives each particle an expected number of offspring K * W_k. Multinomial draws K
 independent ancestors; stratified draws one uniform per stratum [k/K, (k+1)/K); systematic one
 uniform shared by all strata; residual keeps floor(K W_k) copies and draws the rest
 multinomially from the remainders. The inverse-CDF schemes clamp the index to K-1: with float32
@@ -19,7 +20,7 @@ from collections.abc import Callable
 
 import torch
 
-from rimppl.errors import RimError
+from rimppl.registry import Registry
 
 
 def _inverse_cdf(weights: torch.Tensor, u: torch.Tensor) -> torch.Tensor:
@@ -76,18 +77,13 @@ def residual(weights: torch.Tensor) -> torch.Tensor:
     return torch.where(take_det, det_idx, res_idx)
 
 
-RESAMPLERS: dict[str, Callable[[torch.Tensor], torch.Tensor]] = {
-    "multinomial": multinomial,
-    "stratified": stratified,
-    "systematic": systematic,
-    "residual": residual,
-}
+RESAMPLERS = Registry("resampling scheme")
+RESAMPLERS.register("multinomial", multinomial, help="K independent draws")
+RESAMPLERS.register("stratified", stratified, help="one uniform per stratum")
+RESAMPLERS.register("systematic", systematic, help="one uniform shared by all strata")
+RESAMPLERS.register("residual", residual, help="floor(K W) copies, the rest multinomial")
 
 
 def get_resampler(name: str) -> Callable[[torch.Tensor], torch.Tensor]:
-    try:
-        return RESAMPLERS[name]
-    except KeyError:
-        raise RimError(
-            f"unknown resampling scheme {name!r}; choose one of {sorted(RESAMPLERS)}"
-        ) from None
+    """The scheme registered as ``name`` (an unknown name raises the registry's error)."""
+    return RESAMPLERS.get(name)

@@ -2,17 +2,27 @@
 
 Every tensor input is repeated ``particles`` times along dim 0 (problem-major: row b*K + k), so
 handlers see one ordinary batch of B*K rows. Distributions returned by solve/generate handlers
-are proposals and get sampled; reweight handlers that return a :class:`~rimppl.Weighted` value
-add log-weight increments (scaled by Pyro's ``scale`` and ``mask``), and so do observed
-``pyro.sample`` sites. After each weighted site the per-problem ESS is checked and the
-problems below the threshold are resampled (or all, every step).
+are proposals and get sampled (``rim.Gaussian`` and ``Normal`` with one fused draw); reweight
+handlers that return a :class:`~rimppl.Weighted` value add log-weight increments (scaled by
+Pyro's ``scale`` and ``mask``), and so do observed ``pyro.sample`` sites. After each weighted
+site the per-problem ESS is checked and the problems below the threshold are resampled (or
+all, every step).
 
 Resampling reaches *all* particle state: every particle-batched tensor that has passed through
-a site (as an output or an argument) is tracked by weak reference and re-indexed in place from
-its ancestors, so state reweighted at an inner site, state reweighted at an outer site and any
-history the program keeps all stay on one ancestry. Python values computed from sites and kept
-across a resampling event without passing through a site again are not tracked: send state
-through the primitives. The interpreter keeps no trace: memory is flat in the number of steps.
+a site, as an argument or an output, alone or inside a tuple, list or dict, is tracked by the
+memory it occupies (:mod:`rimppl.interpreters.particles`: views and aliases are re-indexed
+once, slices move their whole rows) and re-indexed in place from its ancestors, so inner and
+outer loop state and any history the program keeps all stay on one ancestry. Python values
+computed from sites and kept across a resampling event without passing through a site again
+are not tracked: send state through the primitives. The interpreter keeps no trace: memory is
+flat in the number of steps.
+
+Weights are kept in the inputs' floating dtype (float64 inputs: float64 weights and evidence)
+and normalised per problem exactly, whatever a constant shift (see
+:mod:`rimppl.interpreters.base`). A problem whose particles all reach log-weight -inf fails:
+log-evidence -inf, log-weights and estimate NaN, ESS 0, no resampling, ``failed[b]`` True; a
+NaN or +inf log-weight fails its problem likewise (log-evidence NaN) or, with
+``on_nan="raise"``, raises naming the site and problems. Other problems are unaffected.
 
 >>> import torch, rimppl as rim
 >>> from torch.distributions import Normal
@@ -21,48 +31,62 @@ through the primitives. The interpreter keeps no trace: memory is flat in the nu
 ...     for t in range(obs.shape[1]):
 ...         x = rim.reweight("x", rim.solve("x", x), x, obs[:, t])
 ...     return x
->>> m = rim.Machine(walk, solve=lambda x: Normal(x, 1.0),
+>>> m = rim.Machine(walk, solve=lambda x: rim.Gaussian(x, 1.0),
 ...                 reweight=lambda c, p, o: rim.Weighted(c, Normal(c, 1.0).log_prob(o)))
 >>> res = m.run(rim.SMC(particles=256), torch.zeros(2), torch.zeros(2, 5))
->>> res.log_evidence.shape, res.values.shape
-(torch.Size([2]), torch.Size([2, 256]))
+>>> res.log_evidence.shape, res.values.shape, res.failed.tolist()
+(torch.Size([2]), torch.Size([2, 256]), [False, False])
 """
 
 from __future__ import annotations
 
 import math
-import weakref
 from collections.abc import Callable
 from dataclasses import dataclass
 from typing import Any
 
 import torch
-from torch.distributions import Distribution
+from torch.distributions import Distribution, Normal
 from torch.utils._pytree import tree_flatten
 
 from rimppl.errors import RimError, SiteShapeError
+from rimppl.gaussian import Gaussian
 from rimppl.interpreters.base import (
+    ON_NAN,
     Interpreter,
-    InterpreterMessenger,
+    WeighingMessenger,
     batch_size,
+    bool_option,
+    choice_option,
     expand_inputs,
+    failure_value,
+    float_option,
+    int_option,
+    registry_option,
+    shift_by_max,
     unflatten,
+    weight_dtype,
+    weighted_mean,
 )
-from rimppl.interpreters.resampling import get_resampler
+from rimppl.interpreters.particles import ParticleMemory
+from rimppl.interpreters.resampling import RESAMPLERS
 
 RESAMPLE_MODES = ("adaptive", "always", "never")
+_SCALARS = (int, float, bool, str, type(None))
 
 
 @dataclass
 class SMCResult:
-    """What one SMC run returns, per problem in the batch.
+    """What one SMC run returns, per problem in the batch (a ``WeightedResult``).
 
     values: the program's return value, particle tensors reshaped to (B, K, ...).
-    log_weights: (B, K) normalised final log-weights.
-    log_evidence: (B,) estimate of log Z (log of an unbiased estimate of Z).
-    ess: (S, B) effective sample size after each of the S weighted steps.
+    log_weights: (B, K) normalised final log-weights (NaN for a failed problem).
+    log_evidence: (B,) estimate of log Z (log of an unbiased estimate of Z); -inf for an
+        impossible problem, NaN for one with NaN or +inf weights.
+    ess: (S, B) effective sample size after each of the S weighted steps (0 once failed).
     resampled: (S, B) whether each problem was resampled after each step.
     ancestors: (B, K) the initial particle each final particle descends from.
+    failed: (B,) problems whose weights died or turned invalid.
     ancestry: per resampled step, the (B, K) ancestor indices (only if record_ancestry).
     """
 
@@ -72,6 +96,7 @@ class SMCResult:
     ess: torch.Tensor
     resampled: torch.Tensor
     ancestors: torch.Tensor
+    failed: torch.Tensor
     ancestry: list[torch.Tensor] | None = None
 
     @property
@@ -82,6 +107,7 @@ class SMCResult:
         """Self-normalised estimate E[fn(value)] per problem: sum_k W_k fn(value_k).
 
         ``fn`` maps the (B, K, ...) values to a (B, K, ...) tensor; identity by default.
+        A failed problem's estimate is NaN.
         """
         v = self.values if fn is None else fn(self.values)
         if not isinstance(v, torch.Tensor) or v.shape[:2] != self.log_weights.shape:
@@ -89,83 +115,97 @@ class SMCResult:
                 "SMCResult.estimate needs a (batch, particles, ...) tensor; pass fn= to pick "
                 f"one out of the program's return value (got {type(v).__name__})"
             )
-        w = self.weights.reshape(self.weights.shape + (1,) * (v.dim() - 2))
-        return (w.to(v.dtype) * v).sum(1)
+        return weighted_mean(self.weights, v, (1,))
 
 
 class _ParticleState:
-    """Weights, evidence and the weakly tracked particle tensors of one SMC run."""
+    """Weights, evidence and failures of one SMC run, and its tracked particle memory."""
 
     def __init__(self, batch: int, particles: int, device: torch.device, dtype: torch.dtype):
         self.B, self.K, self.N = batch, particles, batch * particles
+        self.dtype = dtype
         self.log_w = torch.full(
             (batch, particles), -math.log(particles), device=device, dtype=dtype
         )
         self.log_z = torch.zeros(batch, 1, device=device, dtype=dtype)
+        self.failed = torch.zeros(batch, 1, device=device, dtype=torch.bool)
+        self.any_failed = False  # on the CPU: skip the failure bookkeeping until one fails
         self.ancestors = torch.arange(particles, device=device).expand(batch, particles)
         self.offsets = (torch.arange(batch, device=device) * particles)[:, None]
         self.identity = torch.arange(particles, device=device).expand(batch, particles)
-        # id -> weak reference of every tracked particle tensor; a tensor leaves when it dies.
-        self.live: dict[int, weakref.ref] = {}
-        self.seen: set[int] = set()  # ids that are tracked or constant: the fast path
+        self.memory = ParticleMemory(self.N)
         self.sum_sq: list[torch.Tensor] = []  # sum_k W_k^2 = 1 / ESS per weighted step, (B,)
         self.resampled: list[torch.Tensor] = []
         self.ancestry: list[torch.Tensor] = []
 
-    def constant(self, t: torch.Tensor) -> None:
-        """Mark an input: identical across a problem's particles, so never re-indexed."""
-        self.seen.add(id(t))
-
-    def track(self, t: Any) -> None:
-        key = id(t)
-        if key in self.seen or not isinstance(t, torch.Tensor):
-            return
-        # Views follow their base; tracking both would re-index the same memory twice.
-        if t.dim() > 0 and t.shape[0] == self.N and t._base is None:
-            self.seen.add(key)
-            self.live[key] = weakref.ref(t, lambda _, key=key: self._forget(key))
-
-    def _forget(self, key: int) -> None:
-        self.live.pop(key, None)
-        self.seen.discard(key)
+    def promote(self, dtype: torch.dtype) -> None:
+        """Carry on in a wider dtype (a handler's float64 weights with float32 inputs)."""
+        self.dtype = dtype
+        self.log_w, self.log_z = self.log_w.to(dtype), self.log_z.to(dtype)
 
 
-class SMCMessenger(InterpreterMessenger):
+class SMCMessenger(WeighingMessenger):
+    who = "SMC"
+    row_kind = "particle"
+
     def __init__(self, interp: SMC, state: _ParticleState):
-        super().__init__()
+        super().__init__(state.N, interp.on_nan)
         self.interp = interp
         self.state = state
-        self.resample_fn = get_resampler(interp.resampler)
+        self.resample_fn = RESAMPLERS.get(interp.resampler)
         self.sync_free = state.log_w.device.type != "cpu"
+        self.grad = interp.grad
         # Adaptive rule ESS < thr * K, written on sum_k W_k^2 = 1 / ESS.
         thr = interp.ess_threshold * state.K
         self.inv_threshold = 1.0 / thr if thr > 0 else math.inf
         self.log_uniform = -math.log(state.K)
+        self.all_resampled = torch.ones(state.B, dtype=torch.bool, device=state.log_w.device)
+
+    @property
+    def problems(self) -> int:
+        return self.state.B
 
     # -- values -------------------------------------------------------------------------
     def _own(self, msg: dict, value: Any) -> Any:
-        """Make an output safe to resample in place, and track it with the site's arguments."""
-        st = self.state
-        if (
-            isinstance(value, torch.Tensor)
-            and value._base is not None
-            and value.dim() > 0
-            and value.shape[0] == st.N
-        ):
-            value = value.clone()  # a view would share storage with another tracked tensor
-        seen = st.seen
+        """Track the particle tensors among a site's arguments and value (any pytree)."""
+        memory = self.state.memory
+        seen = memory.seen
         for a in msg["args"]:
-            if id(a) not in seen:
-                st.track(a)
-        if id(value) not in seen:
-            st.track(value)
-        return value
+            if isinstance(a, torch.Tensor):
+                if id(a) not in seen and not memory.track(a):
+                    raise _shared_layout(msg)
+            elif not isinstance(a, _SCALARS):
+                for leaf in tree_flatten(a)[0]:
+                    if isinstance(leaf, torch.Tensor) and not memory.track(leaf):
+                        raise _shared_layout(msg)
+        if isinstance(value, torch.Tensor):
+            if id(value) not in seen and not memory.track(value):
+                value = value.clone()  # a value is ours to give its own memory
+                memory.track(value)
+            return value
+        if isinstance(value, _SCALARS):
+            return value
+        leaves, spec = tree_flatten(value)
+        changed = False
+        for i, leaf in enumerate(leaves):
+            if isinstance(leaf, torch.Tensor) and not memory.track(leaf):
+                leaves[i] = leaf.clone()
+                memory.track(leaves[i])
+                changed = True
+        return spec.unflatten(leaves) if changed else value
 
     def _pyro_solve(self, msg: dict) -> None:
         value = self._call(msg)
-        if not isinstance(value, torch.Tensor) and isinstance(value, Distribution):
-            # Same law either way; rsample is cheaper and lets gradients reach the proposal
-            # parameters when grad=True.
+        kind = type(value)
+        if kind is torch.Tensor:
+            pass
+        elif kind is Gaussian:
+            value = value.rsample() if self.grad else value.sample()
+        elif kind is Normal and not self.grad:
+            value = torch.normal(value.loc, value.scale)  # the same law, one fused draw
+        elif isinstance(value, Distribution):
+            # Same law either way; rsample lets gradients reach the proposal parameters
+            # when grad=True.
             value = value.rsample() if value.has_rsample else value.sample()
         msg["value"] = self._own(msg, value)
         msg["done"] = True
@@ -176,64 +216,51 @@ class SMCMessenger(InterpreterMessenger):
         msg["value"] = self._own(msg, self._split(msg, self._call(msg)))
         msg["done"] = True
 
-    def _pyro_sample(self, msg: dict) -> None:
-        if msg["done"]:
-            return
-        if msg["is_observed"]:
-            msg["log_weight"] = msg["fn"].log_prob(msg["value"])
-        else:
-            msg["value"] = self._own(msg, msg["fn"](*msg["args"], **msg["kwargs"]))
-        msg["done"] = True
-
-    # -- weights (post-step: every handler's scale/mask has been applied by now) ----------
-    def _pyro_post_reweight(self, msg: dict) -> None:
-        lw = msg.get("log_weight")
-        if lw is not None:
-            self._weigh(msg, lw)
-
-    _pyro_post_sample = _pyro_post_reweight
-
-    def _weigh(self, msg: dict, lw: torch.Tensor) -> None:
+    # -- weights ------------------------------------------------------------------------
+    def weigh(self, msg: dict, lw: torch.Tensor) -> None:
         st = self.state
-        if not isinstance(lw, torch.Tensor) or lw.dim() == 0 or lw.shape[0] != st.N:
-            got = tuple(lw.shape) if isinstance(lw, torch.Tensor) else type(lw).__name__
-            raise SiteShapeError(
-                f"{msg['type']} site {msg['name']!r}: SMC needs one log-weight per particle "
-                f"row, shape ({st.N},) = batch {st.B} x particles {st.K}; got {got}"
-            )
-        if lw.dim() > 1:
-            lw = lw.reshape(st.N, -1).sum(-1)  # event dims of an observed sample site
-        if msg["mask"] is not None:
-            lw = torch.where(torch.as_tensor(msg["mask"], device=lw.device), lw, 0.0)
-        if not (isinstance(msg["scale"], float) and msg["scale"] == 1.0):
-            lw = lw * msg["scale"]
-        if lw.dtype != st.log_w.dtype:
-            lw = lw.to(st.log_w.dtype)
+        if lw.dtype != st.dtype:
+            wider = torch.promote_types(lw.dtype, st.dtype)
+            if wider != st.dtype:
+                st.promote(wider)
+            lw = lw.to(st.dtype)
         self.step(lw.view(st.B, st.K))
 
     def step(self, inc: torch.Tensor) -> None:
         """Add log-weight increments (B, K); update log Z; resample where the ESS is low."""
         st, mode = self.state, self.interp.resample
-        w = st.log_w + inc
-        lse = torch.logsumexp(w, -1, keepdim=True)  # log sum_k W_k exp(inc_k)
-        st.log_z = st.log_z + lse
-        log_w = w - lse
+        d, m = shift_by_max(inc)  # d <= 0: exact whatever the increments' size
+        # In place (d and w are fresh) unless autograd records the step.
+        w = d + st.log_w if self.grad else d.add_(st.log_w)
+        lse = torch.logsumexp(w, -1, keepdim=True)  # log sum_k W_k exp(inc_k - m)
+        if self.sync_free or st.any_failed or not math.isfinite(float(lse.detach().sum())):
+            log_w = self._fail(w, lse, m)
+        else:  # every problem alive (the common case on the CPU): no masking needed
+            st.log_z = st.log_z + (m + lse)
+            log_w = w - lse if self.grad else w.sub_(lse)
         weights = log_w.exp()  # (B, K), normalised: in [0, 1], so squaring cannot overflow
         sum_sq = torch.linalg.vecdot(weights, weights)  # (B,) ESS = 1 / sum_k W_k^2
+        alive = None
+        if self.sync_free or st.any_failed:
+            alive = ~st.failed.squeeze(-1)
+            sum_sq = torch.where(alive, sum_sq, math.inf)  # ESS 0 for failed problems
         st.sum_sq.append(sum_sq)
         if mode == "never":  # the resampled history is filled in once, at the end
             st.log_w = log_w
             return
         if mode == "always":
-            st.log_w = torch.full_like(log_w, self.log_uniform)
-            self.reindex(self.resample_fn(weights))
-            return
-        need = sum_sq > self.inv_threshold  # ESS < ess_threshold * K
+            need = self.all_resampled if alive is None else alive
+        else:
+            need = sum_sq > self.inv_threshold  # ESS < ess_threshold * K
+            if alive is not None:
+                need = need & alive  # resampling a failed problem is a no-op
         st.resampled.append(need)
         if not self.sync_free:
             # On the CPU a tensor -> bool test costs nothing (there is no device queue to
             # drain), so skip the work no problem needs; on accelerators stay sync-free.
-            if st.B == 1:
+            if mode == "always" and alive is None:
+                every = True
+            elif st.B == 1:
                 every = bool(need)
                 if not every:
                     st.log_w = log_w
@@ -251,16 +278,35 @@ class SMCMessenger(InterpreterMessenger):
         st.log_w = torch.where(need[:, None], self.log_uniform, log_w)
         self.reindex(anc)
 
+    def _fail(self, w: torch.Tensor, lse: torch.Tensor, m: torch.Tensor) -> torch.Tensor:
+        """The step with failure bookkeeping: problems whose normaliser is not finite fail;
+        failed problems keep uniform weights (so nothing downstream sees NaN) and their
+        log-evidence (-inf or NaN) from the step they failed at."""
+        st = self.state
+        ok = lse.isfinite() & ~st.failed  # (B, 1)
+        st.log_z = torch.where(
+            st.failed, st.log_z, torch.where(ok, st.log_z + m + lse, failure_value(lse))
+        )
+        st.failed = ~ok
+        st.any_failed = True
+        return torch.where(ok, w - lse, self.log_uniform)
+
     def reindex(self, anc: torch.Tensor) -> None:
         st = self.state
         flat = (anc + st.offsets).view(-1) if st.B > 1 else anc.view(-1)
-        for ref in list(st.live.values()):
-            t = ref()
-            if t is not None:
-                t.copy_(t.index_select(0, flat))
+        st.memory.reindex(flat)
         st.ancestors = st.ancestors.gather(1, anc)
         if self.interp.record_ancestry:
             st.ancestry.append(anc)
+
+
+def _shared_layout(msg: dict) -> SiteShapeError:
+    return SiteShapeError(
+        f"{msg['type']} site {msg['name']!r}: an argument shares memory with another particle "
+        "tensor in a layout whose particle rows do not line up with it (e.g. a transpose of "
+        "tracked state), so resampling could not move each particle's memory once; pass "
+        ".clone() or .contiguous() of it"
+    )
 
 
 class SMC(Interpreter):
@@ -268,7 +314,8 @@ class SMC(Interpreter):
 
     Args:
         particles: K, particles per problem in the batch.
-        resampler: "multinomial", "stratified", "systematic" (default) or "residual".
+        resampler: a name from ``RESAMPLERS``: "multinomial", "stratified", "systematic"
+            (default) or "residual".
         resample: "adaptive" (when ESS < ess_threshold * K), "always" (after every weighted
             step) or "never".
         ess_threshold: the adaptive threshold as a fraction of K.
@@ -276,6 +323,8 @@ class SMC(Interpreter):
             with the number of steps; off by default).
         grad: run with autograd on (needs resample="never": in-place resampling cannot be
             differentiated); proposals are reparameterised where the distribution allows.
+        on_nan: "fail" (default: a NaN or +inf log-weight fails its problem) or "raise" (an
+            InvalidWeightError naming the site and problems; costs a host sync per site).
     """
 
     name = "smc"
@@ -288,14 +337,15 @@ class SMC(Interpreter):
         ess_threshold: float = 0.5,
         record_ancestry: bool = False,
         grad: bool = False,
+        on_nan: str = "fail",
     ):
-        if not isinstance(particles, int) or particles < 1:
-            raise RimError(f"SMC(particles=...) must be a positive int, got {particles!r}")
-        if resample not in RESAMPLE_MODES:
-            raise RimError(f"SMC(resample={resample!r}): choose one of {RESAMPLE_MODES}")
-        if not 0.0 <= ess_threshold <= 1.0:
-            raise RimError(f"SMC(ess_threshold={ess_threshold}) must lie in [0, 1]")
-        get_resampler(resampler)
+        self.particles = int_option("SMC", "particles", particles, 1)
+        self.resampler = registry_option("SMC", "resampler", resampler, RESAMPLERS)
+        self.resample = choice_option("SMC", "resample", resample, RESAMPLE_MODES)
+        self.ess_threshold = float_option("SMC", "ess_threshold", ess_threshold, 0.0, 1.0)
+        self.record_ancestry = bool_option("SMC", "record_ancestry", record_ancestry)
+        self.grad = bool_option("SMC", "grad", grad)
+        self.on_nan = choice_option("SMC", "on_nan", on_nan, ON_NAN)
         if grad and resample != "never":
             raise RimError(
                 "SMC(grad=True) needs resample='never': resampling re-indexes particle state "
@@ -303,37 +353,39 @@ class SMC(Interpreter):
                 "log-evidence is an importance-sampling estimate whose gradient flows to the "
                 "handlers' parameters"
             )
-        self.particles = particles
-        self.resampler = resampler
-        self.resample = resample
-        self.ess_threshold = float(ess_threshold)
-        self.record_ancestry = record_ancestry
-        self.grad = grad
 
     def run(self, execute: Callable[..., Any], *args: Any, **kwargs: Any) -> SMCResult:
         batch, device = batch_size(args, kwargs, "SMC")
         k = self.particles
+        dtype = weight_dtype((args, kwargs))
         args, kwargs = expand_inputs((args, kwargs), k)
-        dtype = torch.get_default_dtype()
         state = _ParticleState(batch, k, device, dtype)
         # Inputs are identical across a problem's particles: resampling cannot change them.
         for t in tree_flatten((args, kwargs))[0]:
             if isinstance(t, torch.Tensor):
-                state.constant(t)
+                state.memory.constant(t)
         with torch.set_grad_enabled(self.grad), SMCMessenger(self, state):
             out = execute(*args, **kwargs)
         s = len(state.sum_sq)
-        ess = torch.stack(state.sum_sq).reciprocal_() if s else torch.zeros(0, batch, device=device)
-        if self.resample == "adaptive" and s:
+        if s:
+            ess = torch.stack(state.sum_sq).reciprocal_()
+        else:
+            ess = torch.zeros(0, batch, device=device, dtype=state.dtype)
+        if self.resample != "never" and s:
             resampled = torch.stack(state.resampled)
         else:
-            resampled = torch.full((s, batch), self.resample == "always", device=device)
+            resampled = torch.zeros((s, batch), dtype=torch.bool, device=device)
+        failed = state.failed.squeeze(-1)
+        log_w = state.log_w
+        if state.any_failed:
+            log_w = torch.where(state.failed, math.nan, log_w)
         return SMCResult(
             values=unflatten(out, batch, k),
-            log_weights=state.log_w,
+            log_weights=log_w,
             log_evidence=state.log_z.squeeze(-1),
             ess=ess,
             resampled=resampled,
             ancestors=state.ancestors,
+            failed=failed,
             ancestry=state.ancestry if self.record_ancestry else None,
         )

@@ -1,7 +1,7 @@
 """Unroll: deterministic execution of a program; gradients flow through every site.
 
-Distributions returned by solve/generate handlers contribute their mean; reweight log-weights
-are recorded on the message (traces show them) but change nothing.
+Distributions (and ``rim.Gaussian``) returned by solve/generate handlers contribute their mean;
+reweight log-weights are recorded on the message (traces show them) but change nothing.
 
 >>> import torch, rimppl as rim
 >>> @rim.program
@@ -20,6 +20,7 @@ from typing import Any
 import torch
 from torch.distributions import Distribution
 
+from rimppl.gaussian import Gaussian
 from rimppl.interpreters.base import Interpreter, InterpreterMessenger
 from rimppl.primitives import point_value
 
@@ -27,7 +28,9 @@ from rimppl.primitives import point_value
 class UnrollMessenger(InterpreterMessenger):
     def _pyro_solve(self, msg: dict) -> None:
         value = self._call(msg)
-        if not isinstance(value, torch.Tensor) and isinstance(value, Distribution):
+        if type(value) is Gaussian:
+            value = value.mean
+        elif not isinstance(value, torch.Tensor) and isinstance(value, Distribution):
             value = point_value(value, msg["type"], msg["name"])
         msg["value"] = value
         msg["done"] = True
