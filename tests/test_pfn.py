@@ -2,6 +2,7 @@
 
 from __future__ import annotations
 
+import json
 from pathlib import Path
 
 import numpy as np
@@ -168,3 +169,127 @@ def test_adapter_caches_contexts_and_matches_registry(tiny):
     assert fitted._tasks[0].ctx is ctx  # D_train encoded once, reused by every sweep
     if default_checkpoint().exists():
         assert get_backend("pfn").name == "pfn"
+
+
+# -- checkpoints through rimppl.checkpoint --------------------------------------------------------
+def test_load_pfn_refuses_files_that_are_not_pfn_checkpoints(tmp_path):
+    from safetensors.torch import save_file
+
+    from rimppl.checkpoint import save_checkpoint
+    from rimppl.models.tabular.pfn import CheckpointFormatError
+
+    other = tmp_path / "state.safetensors"
+    save_checkpoint(other, {"model": {"w": torch.zeros(2)}}, meta={"step": 3})
+    legacy = tmp_path / "flat.safetensors"
+    save_file({"w": torch.zeros(2)}, str(legacy))
+    for path in (other, legacy):
+        with pytest.raises(CheckpointFormatError, match="is not a PFN checkpoint"):
+            load_pfn(path)
+    with pytest.raises(FileNotFoundError, match="rimppl pretrain-pfn"):
+        load_pfn(tmp_path / "absent.safetensors")
+
+
+def test_shipped_checkpoint_loads_in_the_checkpoint_format():
+    model, meta = load_pfn()
+    assert meta["kind"] == "rimppl.pfn" and meta["progress"]["tables_seen"] > 20_000
+    assert isinstance(model, PFN) and not model.training
+
+
+# -- the prior ---------------------------------------------------------------------------------
+def test_prior_has_imbalanced_binary_tables_and_heavily_missing_columns():
+    batch = sample_tables(400, 200, 6, generator=torch.Generator().manual_seed(0))
+    binary = batch.n_classes == 2
+    share = batch.y[binary].float().mean(1)
+    minority = torch.minimum(share, 1 - share)
+    assert (minority < 0.1).float().mean() > 0.1  # small heart tables are 6% / 94%
+    assert (minority > 0.3).float().mean() > 0.3  # and balanced tables stay common
+    missing = torch.isnan(batch.x).float().mean(1)  # (B, F) per column
+    assert (missing > 0.3).any(1).float().mean() > 0.03  # columns mostly empty
+    assert (missing == 0).all(1).float().mean() > 0.3  # and complete tables
+
+
+# -- pretraining ----------------------------------------------------------------------------------
+def _tiny_run(out, **kw):
+    from rimppl.tabrim.pretrain import PretrainConfig
+
+    base = dict(out=str(out), tables=96, batch=16, max_features=4, min_rows=30, max_rows=40,
+                d_model=16, n_heads=2, n_layers=1, d_ff=32, eval_every=32, eval_tables=8,
+                progress=False, save_every=1e9)  # fmt: skip
+    return PretrainConfig(**(base | kw))
+
+
+def test_binary_auc_matches_sklearn_with_ties():
+    from sklearn.metrics import roc_auc_score
+
+    from rimppl.tabrim.pretrain import binary_auc
+
+    g = torch.Generator().manual_seed(0)
+    score = torch.randint(0, 5, (6, 40), generator=g).float()  # many ties
+    y = torch.randint(0, 2, (6, 40), generator=g)
+    got = binary_auc(score, y)
+    for b in range(6):
+        assert got[b].item() == pytest.approx(roc_auc_score(y[b].numpy(), score[b].numpy()))
+    assert binary_auc(score[:1], torch.zeros(1, 40, dtype=torch.long)).isnan().all()
+
+
+def test_pretraining_resumes_exactly_where_it_stopped(tmp_path, monkeypatch):
+    from rimppl.tabrim import pretrain as pt
+
+    pt.pretrain(_tiny_run(tmp_path / "whole"))
+    real, calls = pt.draw_batch, []
+
+    def interrupted(cfg, g):
+        calls.append(1)
+        if len(calls) == 4:
+            raise KeyboardInterrupt  # Ctrl-C in the fourth step
+        return real(cfg, g)
+
+    monkeypatch.setattr(pt, "draw_batch", interrupted)
+    with pytest.raises(KeyboardInterrupt):
+        pt.pretrain(_tiny_run(tmp_path / "split"))
+    monkeypatch.setattr(pt, "draw_batch", real)
+    summary = pt.pretrain(_tiny_run(tmp_path / "split"))
+    assert summary["finished"] and summary["tables"] == 96
+    whole, _ = load_pfn(tmp_path / "whole" / "pfn.safetensors")
+    split, meta = load_pfn(tmp_path / "split" / "pfn.safetensors")
+    for (k, a), b in zip(whole.state_dict().items(), split.state_dict().values(), strict=True):
+        torch.testing.assert_close(a, b, rtol=0, atol=0, msg=k)
+    assert meta["progress"]["tables_seen"] == 96
+    records = [json.loads(line) for line in (tmp_path / "split" / "metrics.jsonl").open()]
+    assert [r["tables"] for r in records] == [0, 32, 64, 96]  # no step logged twice
+    assert all(0 <= r["held_out_auc"] <= 1 for r in records)
+    assert all(r["s_per_1k_tables"] > 0 for r in records[1:])
+
+
+def test_pretraining_refuses_finished_runs_and_other_configurations(tmp_path):
+    from rimppl.tabrim.pretrain import PretrainError, pretrain
+    from rimppl.tabrim.runfolder import RunFolderError
+
+    pretrain(_tiny_run(tmp_path / "r", tables=32))
+    with pytest.raises(PretrainError, match="finished run .*--overwrite"):
+        pretrain(_tiny_run(tmp_path / "r", tables=32))
+    with pytest.raises(RunFolderError, match="another configuration .*lr"):
+        pretrain(_tiny_run(tmp_path / "r", tables=32, lr=3e-4))
+    assert pretrain(_tiny_run(tmp_path / "r", tables=32, overwrite=True))["finished"]
+    # warm start: the init's architecture and tables carry over
+    more = pretrain(
+        _tiny_run(
+            tmp_path / "m", tables=32, d_model=8, init=str(tmp_path / "r" / "pfn.safetensors")
+        )
+    )
+    assert more["tables_seen"] == 64
+    assert load_pfn(tmp_path / "m" / "pfn.safetensors")[0].cfg.d_model == 16
+
+
+def test_pretrain_pfn_subcommand(tmp_path, capsys):
+    from rimppl.cli import main
+
+    args = ["pretrain-pfn", "--out", str(tmp_path / "p"), "--tables", "32", "--batch", "16",
+            "--max-rows", "40", "--min-rows", "30", "--d-model", "16", "--n-heads", "2",
+            "--n-layers", "1", "--d-ff", "32", "--eval-tables", "8", "--no-progress"]  # fmt: skip
+    assert main(args) == 0
+    assert capsys.readouterr().out.startswith("finished: ")
+    assert main(args) == 2  # finished: refused, one line
+    assert "--overwrite" in capsys.readouterr().err
+    assert main(args[:3] + ["--tables", "0"]) == 2
+    assert "--tables must be >= 1" in capsys.readouterr().err

@@ -32,6 +32,8 @@ from __future__ import annotations
 import argparse
 import json
 import math
+import signal
+import threading
 import time
 from dataclasses import asdict, dataclass, fields
 from pathlib import Path
@@ -186,8 +188,17 @@ def _architecture(cfg: PretrainConfig) -> tuple[PFN, int]:
     return model.train(), int(meta.get("progress", {}).get("tables_seen", 0))
 
 
+def _terminate_as_interrupt(signum, frame) -> None:
+    raise KeyboardInterrupt(f"signal {signum}")
+
+
 def pretrain(cfg: PretrainConfig) -> dict:
-    """Train (or resume) the run in ``cfg.out``; returns its summary (also in the model's meta)."""
+    """Train (or resume) the run in ``cfg.out``; returns its summary (also in the model's meta).
+
+    Ctrl-C or SIGTERM stops after the current step, saving the state first.
+    """
+    if threading.current_thread() is threading.main_thread():
+        signal.signal(signal.SIGTERM, _terminate_as_interrupt)
     torch.set_num_threads(cfg.threads)
     torch.manual_seed(cfg.seed)
     model, init_tables = _architecture(cfg)

@@ -5,8 +5,8 @@ is there. Two things must never happen: two processes writing the same folder at
 run resuming (or mixing its results into) a folder written by a *different* configuration.
 :class:`RunFolder` guards both: ``open()`` takes an exclusive ``flock`` on ``<folder>/.lock``
 (released when the process ends, however it ends) and compares the configuration recorded in
-``<folder>/config.json`` with the run's; a mismatch is refused unless ``overwrite=True``, which
-clears the folder's files first.
+``<folder>/config.json`` with the run's: the same one resumes, another is refused.
+``overwrite=True`` clears the folder's files first and starts afresh.
 
 >>> import tempfile
 >>> root = tempfile.mkdtemp()
@@ -107,7 +107,9 @@ class RunFolder:
 
     def _check_config(self) -> None:
         recorded_path = self.path / CONFIG
-        if recorded_path.exists():
+        if self.overwrite:  # start afresh, whatever the folder held
+            self.clear()
+        elif recorded_path.exists():
             try:
                 recorded = json.loads(recorded_path.read_text())
             except ValueError:
@@ -117,19 +119,15 @@ class RunFolder:
                 self.resumed = True
                 self.write_text(CONFIG, json.dumps(self.config, indent=2) + "\n")
                 return
-            if not self.overwrite:
-                raise RunFolderError(
-                    f"{self.path} holds a run with another configuration ({diff}); pass "
-                    "--overwrite to replace it, or choose another --out"
-                )
-            self.clear()
-        elif any(p.name not in (LOCK,) for p in self.path.iterdir()) and not self.overwrite:
+            raise RunFolderError(
+                f"{self.path} holds a run with another configuration ({diff}); pass "
+                "--overwrite to replace it, or choose another --out"
+            )
+        elif any(p.name != LOCK for p in self.path.iterdir()):
             raise RunFolderError(
                 f"{self.path} is not empty and holds no {CONFIG} of a run; pass --overwrite to "
                 "replace its files, or choose another --out"
             )
-        elif self.overwrite:
-            self.clear()
         self.write_text(CONFIG, json.dumps(self.config, indent=2) + "\n")
 
     def clear(self) -> None:
