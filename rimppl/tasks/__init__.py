@@ -13,6 +13,8 @@ from rimppl.tasks.base import Batch, Split, Task, TaskError, TaskMeta
 
 TASKS = Registry("task")
 TASKS.register("sudoku", "rimppl.tasks.sudoku.task:SudokuTask", help="n x n Sudoku (4, 6, 9)")
+TASKS.register("arc", "rimppl.tasks.arc.task:ARCTask", help="ARC-AGI-1 / ARC-AGI-2 (arc1, arc2)")
+TASKS.register("maze", "rimppl.tasks.maze.task:MazeTask", help="S x S Maze-Hard (shortest paths)")
 
 
 def task_options(name: str) -> type:

@@ -1,0 +1,130 @@
+"""``rimppl data``: write data sets to disk.
+
+rimppl data maze --size 30 --min-path 110 --train 1000 --test 1000 --seed 0 --out DIR
+rimppl data maze --size 10 --min-path 26 --train 2000 --test 500 --workers 2 --out data/m10
+
+``maze`` writes DIR/train.csv and DIR/test.csv in the reference format (``source,q,a,rating``;
+see :mod:`rimppl.tasks.maze.io`): mazes whose shortest path is longer than ``--min-path``
+moves, sampled exactly (:mod:`rimppl.tasks.maze.generate`), with disjoint train and test wall
+layouts. The output depends on (size, min-path, counts, seed) only, not on ``--workers``.
+Flags are checked and DIR is checked writable before any work; existing files are kept
+unless ``--overwrite``; each file is written atomically.
+
+>>> import argparse
+>>> sub = argparse.ArgumentParser().add_subparsers(dest="command")
+>>> args = add_parser(sub).parse_args(["maze", "--size", "10", "--min-path", "26", "--out", "d"])
+>>> args.dataset, args.size, args.min_path, args.train, args.test
+('maze', 10, 26, 1000, 1000)
+"""
+
+from __future__ import annotations
+
+import argparse
+import os
+import tempfile
+from pathlib import Path
+
+
+def add_parser(sub) -> argparse.ArgumentParser:
+    p = sub.add_parser(
+        "data", help="write data sets (maze) to disk", description="Write a data set to disk."
+    )
+    kinds = p.add_subparsers(dest="dataset", required=True, metavar="DATASET")
+    m = kinds.add_parser(
+        "maze",
+        help="Maze-Hard style mazes: train.csv and test.csv",
+        description="Random mazes (30-50%% walls) whose shortest start-goal path is longer than "
+        "--min-path moves, in the reference CSV format (source,q,a,rating).",
+    )
+    m.add_argument("--size", type=int, default=30, help="S: S x S grids (default 30)")
+    m.add_argument(
+        "--min-path",
+        type=int,
+        default=110,
+        help="keep mazes whose shortest path is LONGER than this many moves "
+        "(default 110: the Maze-Hard filter). Rare lengths take long: the progress "
+        "bar counts the candidates drawn",
+    )
+    m.add_argument("--train", type=int, default=1000, help="training mazes (default 1000)")
+    m.add_argument("--test", type=int, default=1000, help="test mazes (default 1000)")
+    m.add_argument("--seed", type=int, default=0, help="the data seed (default 0)")
+    m.add_argument(
+        "--workers",
+        type=int,
+        default=1,
+        help="generating processes (the output does not depend on it)",
+    )
+    m.add_argument("--out", required=True, help="the folder for train.csv and test.csv")
+    m.add_argument("--overwrite", action="store_true", help="replace existing files")
+    return p
+
+
+def run(args: argparse.Namespace) -> None:
+    if args.dataset == "maze":
+        write_maze(args)
+
+
+def _check_writable(folder: Path) -> None:
+    from rimppl.cli.app import UsageError
+
+    if folder.exists() and not folder.is_dir():
+        raise UsageError(f"--out {folder} is a file, not a folder")
+    try:
+        folder.mkdir(parents=True, exist_ok=True)
+        fd, probe = tempfile.mkstemp(prefix=".rimppl-write-test.", dir=folder)
+        os.close(fd)
+        os.unlink(probe)
+    except OSError as err:
+        raise UsageError(
+            f"--out {folder} is not writable ({err.strerror or err}); choose another folder"
+        ) from None
+
+
+def write_maze(args: argparse.Namespace) -> None:
+    from rimppl.cli.app import UsageError
+    from rimppl.tasks.base import TaskError
+    from rimppl.tasks.maze.generate import check_parameters, generate_dataset
+    from rimppl.tasks.maze.io import write_maze_csv
+
+    flags = {
+        "--size": args.size,
+        "--min-path": args.min_path,
+        "--train": args.train,
+        "--test": args.test,
+    }
+    if args.size < 2:
+        raise UsageError(f"--size must be >= 2, got {args.size}")
+    if args.min_path < 0:
+        raise UsageError(f"--min-path must be >= 0, got {args.min_path}")
+    for flag in ("--train", "--test"):
+        if flags[flag] < 0:
+            raise UsageError(f"{flag} must be >= 0, got {flags[flag]}")
+    if args.workers < 1:
+        raise UsageError(f"--workers must be >= 1, got {args.workers}")
+    try:
+        check_parameters(args.size, args.min_path, args.train, args.test)
+    except TaskError as err:
+        raise UsageError(f"--min-path {args.min_path}: {err}") from None
+    folder = Path(args.out)
+    files = {"train": folder / "train.csv", "test": folder / "test.csv"}
+    existing = [str(f) for f in files.values() if f.exists()]
+    if existing and not args.overwrite:
+        raise UsageError(f"{', '.join(existing)} already exist(s); pass --overwrite to replace")
+    _check_writable(folder)
+    test, train = generate_dataset(
+        args.size,
+        args.min_path,
+        args.train,
+        args.test,
+        seed=args.seed,
+        workers=args.workers,
+        progress=True,
+    )
+    write_maze_csv(files["test"], test)
+    write_maze_csv(files["train"], train)
+    lengths = [int(r) for r in (*train.ratings, *test.ratings)]
+    span = f"{min(lengths)}..{max(lengths)}" if lengths else "-"
+    print(
+        f"wrote {files['train']} ({len(train)} mazes) and {files['test']} ({len(test)} mazes); "
+        f"shortest paths {span} moves"
+    )

@@ -1,0 +1,357 @@
+"""Hard mazes: Lehnert et al.'s random mazes, kept when the shortest path is long.
+
+**The distribution.** For an S x S grid of C = S*S cells (outside counts as wall) a maze is
+
+1. a wall count k uniform on the integers of [0.3 C, 0.5 C] (270..450 at 30x30; searchformer
+   rounds the bounds as ``C // 10 * 3`` and ``C // 10 * 5``, the same for every C divisible
+   by 10),
+2. k walls placed uniformly at random (a uniform k-subset of the cells),
+3. a start S and a goal G drawn uniformly among the free cells, S != G,
+
+*conditioned on* the shortest S-G path (4-neighbour moves) being longer than ``min_path``
+moves: ``min_path=110`` keeps length > 110 ("difficulty exceeds 110", the HRM filter), and
+an unreachable G never qualifies. The sampler below draws *exactly* that conditional
+distribution; nothing is restricted or reweighted. Rows are then deduplicated (a maze
+identical to an earlier one of its split is skipped), the test split comes first and the
+training split skips every wall layout of the test split, so no layout is shared between the
+splits. At 30x30 the conditioning keeps about 1.5e-5 of uniform (layout, S, G) triples.
+
+**How it is sampled (an exact rejection sampler, fast).**
+
+- S first, walls after: a uniform cell S plus a uniform k-subset of the other C-1 cells has
+  the same law as 1.-3. (both give every (walls, S) probability 1 / (C * binom(C-1, k))).
+- Walls as bytes: each of the C-1 cells is a wall when a random byte is below t, with t drawn
+  uniformly from a window [lo, hi] (p = t/256). Given their number k such walls are a uniform
+  k-subset; the number itself has the known mixture-of-binomials law q(k), so keeping a draw
+  with probability min_k q / q(k) (0 outside the range) makes k exactly uniform. The window
+  is chosen to keep the most draws (76% at 30x30).
+- The filter: a bitboard BFS from S (many mazes at once, see :mod:`bitboard`) counts the
+  cells farther than ``min_path`` (n_far). Drawing G uniformly among the F-1 other free cells
+  and keeping the maze when G is far accepts (walls, S) with probability n_far / (F-1) and,
+  given that, gives a uniform far G. The sampler does exactly this with one uniform number,
+  without drawing the (mostly rejected) G's: the same law, one BFS per (walls, S).
+- The label: the shortest path of the tie rule in :mod:`bfs` (BFS scanning Down, Left, Right,
+  Up; first discoverer is the parent); the rating is its length in moves.
+
+The notes' faster recipe (keep every (walls, S) that has any far cell, then pick G among
+those) would weight (walls, S) by 1 instead of n_far and so favour mazes with few far goals;
+it is not used.
+
+**Determinism.** Candidates come in chunks of a fixed size (a function of S only); chunk i of
+a split draws from ``numpy.random.default_rng([seed, split key, i])`` and chunks are consumed
+in order, so the output is a pure function of (size, min_path, counts, seed), whatever the
+number of worker processes.
+
+>>> test, train = generate_dataset(size=6, min_path=9, train=3, test=2, seed=0)
+>>> len(train), len(test), bool((train.ratings > 9).all())
+(3, 2, True)
+>>> set(train.layouts()) & set(test.layouts())      # no wall layout in both splits
+set()
+>>> again, _ = generate_dataset(size=6, min_path=9, train=0, test=2, seed=0)
+>>> bool((again.inputs == test.inputs).all())        # the test split ignores the train count
+True
+"""
+
+from __future__ import annotations
+
+import multiprocessing
+from collections import deque
+from collections.abc import Callable, Iterator
+from concurrent.futures import ProcessPoolExecutor
+from dataclasses import dataclass
+from functools import lru_cache
+
+import numpy as np
+import torch
+from tqdm.auto import tqdm
+
+from rimppl.tasks.base import TaskError
+from rimppl.tasks.maze import bitboard as bb
+from rimppl.tasks.maze.bfs import tie_rule_paths
+from rimppl.tasks.maze.encoding import GOAL, OPEN, PATH, START, WALL, Mazes, layout_keys
+
+GENERATOR_VERSION = 1  # part of cache keys: bump when the sampled distribution changes
+SPLIT_KEYS = {"test": 0x7E57, "train": 0x7A1}
+STALL = 1000  # consecutive duplicates after which the maze space counts as exhausted
+
+
+def wall_count_range(cells: int) -> tuple[int, int]:
+    """The integers k with 0.3 C <= k <= 0.5 C."""
+    return -(-3 * cells // 10), cells // 2
+
+
+def longest_possible_path(size: int) -> int:
+    """An upper bound on any shortest-path length (moves) of an S x S maze: a path visits
+    distinct free cells and a maze has at most C - ceil(0.3 C) of them."""
+    cells = size * size
+    return cells - wall_count_range(cells)[0] - 1
+
+
+def check_parameters(size: int, min_path: int, *counts: int) -> None:
+    """Fail early (TaskError) on parameters no maze can satisfy."""
+    if isinstance(size, bool) or not isinstance(size, int) or size < 2:
+        raise TaskError(f"maze size must be an integer >= 2, got {size!r}")
+    if isinstance(min_path, bool) or not isinstance(min_path, int) or min_path < 0:
+        raise TaskError(f"maze min_path must be an integer >= 0, got {min_path!r}")
+    for count in counts:
+        if isinstance(count, bool) or not isinstance(count, int) or count < 0:
+            raise TaskError(f"maze counts must be integers >= 0, got {count!r}")
+    bound = longest_possible_path(size)
+    if min_path >= bound:
+        raise TaskError(
+            f"no {size}x{size} maze has a shortest path longer than {min_path} moves: "
+            f"it has at most {bound + 1} free cells, so paths have at most {bound} moves; "
+            f"choose min_path < {bound} (or a larger size)"
+        )
+
+
+def chunk_size(cells: int) -> int:
+    """Candidates per chunk: about 8 MB of random bytes, 64..8192 (a function of C only)."""
+    return int(np.clip(2**23 // cells, 64, 8192))
+
+
+@dataclass(frozen=True)
+class WallProposal:
+    """Byte thresholds t in [lo, hi] and the acceptance probability of each wall count."""
+
+    lo: int
+    hi: int
+    accept: np.ndarray  # (C,) float64: keep a draw with k walls with probability accept[k]
+    efficiency: float  # the fraction of draws kept
+
+
+@lru_cache(maxsize=16)
+def wall_proposal(cells: int) -> WallProposal:
+    """The window [lo, hi] of byte thresholds that keeps the most draws (module docstring)."""
+    n = cells - 1  # S is never a wall
+    kmin, kmax = wall_count_range(cells)
+    k = np.arange(kmin, kmax + 1)
+    log_fact = np.concatenate([[0.0], np.cumsum(np.log(np.arange(1, n + 1)))])
+    p = np.arange(1, 256)[:, None] / 256  # (255, 1) wall probability of threshold t = 1..255
+    log_pmf = log_fact[n] - log_fact[k] - log_fact[n - k] + k * np.log(p) + (n - k) * np.log1p(-p)
+    pmf = np.exp(log_pmf)  # (255, K): P(k walls | t)
+    csum = np.concatenate([np.zeros((1, len(k))), np.cumsum(pmf, 0)])  # prefix sums over t
+    # the window must straddle the range's wall fractions; search only those ends
+    lo_max = min(255, int(np.ceil(256 * kmin / n)) + 1)
+    hi_min = max(1, int(np.floor(256 * kmax / n)) - 1)
+    best = (-1.0, 1, 255)
+    for lo in range(1, lo_max + 1):
+        his = np.arange(max(lo, hi_min), 256)
+        q = (csum[his] - csum[lo - 1]) / (his - lo + 1)[:, None]  # (H, K) mixture law of k
+        eff = q.min(1) * len(k)
+        j = int(eff.argmax())
+        if eff[j] > best[0]:
+            best = (float(eff[j]), lo, int(his[j]))
+    eff, lo, hi = best
+    q = (csum[hi] - csum[lo - 1]) / (hi - lo + 1)
+    accept = np.zeros(cells)
+    accept[kmin : kmax + 1] = q.min() / q
+    return WallProposal(lo, hi, accept, eff)
+
+
+def _far_cells(open_: np.ndarray, start: np.ndarray, min_path: int):
+    """BFS on bitboards: the rows (indices) with cells farther than ``min_path`` and those
+    cells (rows, S, W) bits. Rows whose search dies out early are dropped as they die."""
+    frontier, unseen = start, open_ & ~start
+    alive = np.arange(len(open_))
+    snapshot = unseen.copy() if min_path == 0 else None  # unseen after level min_path
+    rows, far = [], []
+    level = 0
+    while len(alive):
+        level += 1
+        frontier = bb.expand(frontier, unseen)
+        unseen ^= frontier
+        if level == min_path:
+            snapshot = unseen.copy()
+        if level % 8 == 0 or level >= min_path:
+            dead = ~frontier.reshape(len(alive), -1).any(1)
+            if dead.any():
+                if snapshot is not None:  # cells found after level min_path: the far ones
+                    found = snapshot[dead] & ~unseen[dead]
+                    some = bb.popcount(found) > 0
+                    rows.append(alive[dead][some])
+                    far.append(found[some])
+                live = ~dead
+                frontier, unseen, alive = frontier[live], unseen[live], alive[live]
+                if snapshot is not None:
+                    snapshot = snapshot[live]
+    if not rows:
+        return np.zeros(0, dtype=np.int64), np.zeros((0,) + open_.shape[1:], dtype=open_.dtype)
+    rows_, far_ = np.concatenate(rows), np.concatenate(far)
+    order = np.argsort(rows_)
+    return rows_[order], far_[order]
+
+
+def sample_chunk(size: int, min_path: int, seed: int, split: str, index: int):
+    """Chunk ``index`` of a split: the accepted mazes as (inputs, labels) uint8 tokens
+    (n, C), their ratings (n,), and the number of candidates drawn."""
+    cells = size * size
+    b = chunk_size(cells)
+    rng = np.random.default_rng([seed, SPLIT_KEYS[split], index])
+    prop = wall_proposal(cells)
+    threshold = rng.integers(prop.lo, prop.hi + 1, b).astype(np.uint8)
+    start = rng.integers(0, cells, b)
+    u = rng.random((b, 3))  # wall-count acceptance, far-goal acceptance, goal choice
+    noise = np.frombuffer(rng.bytes(b * cells), dtype=np.uint8).reshape(b, cells)
+    walls = noise < threshold[:, None]  # (b, C)
+    walls[np.arange(b), start] = False
+    num_walls = walls.sum(1)
+    kept = np.nonzero(u[:, 0] < prop.accept[num_walls])[0]  # the wall count is now uniform
+    open_ = bb.pack(~walls.reshape(b, size, size))[kept]
+    rows, far = _far_cells(open_, bb.cell_bits(start[kept], size), min_path)
+    rows = kept[rows]  # back to candidate indices
+    n_far = bb.popcount(far)
+    free = cells - num_walls[rows]
+    keep = u[rows, 1] < n_far / (free - 1)
+    rows, far, n_far = rows[keep], far[keep], n_far[keep]
+    far_cells = bb.unpack(far, size).reshape(len(rows), cells)
+    pick = np.minimum((u[rows, 2] * n_far).astype(np.int64), n_far - 1)  # uniform far cell
+    goal = (np.cumsum(far_cells, 1) > pick[:, None]).argmax(1)
+    inputs = np.where(walls[rows], WALL, OPEN).astype(np.uint8)
+    picked = np.arange(len(rows))
+    inputs[picked, start[rows]] = START
+    inputs[picked, goal] = GOAL
+    labels, ratings = label_mazes(inputs, size)
+    return inputs, labels, ratings, b
+
+
+def label_mazes(inputs: np.ndarray, size: int) -> tuple[np.ndarray, np.ndarray]:
+    """Labels (n, C) uint8 (``o`` on the tie rule's path) and ratings (n,) of input tokens."""
+    if not len(inputs):
+        return inputs.copy(), np.zeros(0, dtype=np.int64)
+    x = torch.from_numpy(inputs.astype(np.int64))
+    open_ = (x != WALL).view(-1, size, size)
+    path, length = tie_rule_paths(
+        open_, (x == START).long().argmax(1), (x == GOAL).long().argmax(1)
+    )
+    labels = np.where(path.flatten(1).numpy(), PATH, inputs).astype(np.uint8)
+    return labels, length.numpy().astype(np.int64)
+
+
+def _single_thread() -> None:
+    torch.set_num_threads(1)
+
+
+def ordered_map(
+    fn: Callable, args: Callable[[int], tuple], workers: int, initializer: Callable | None = None
+) -> Iterator:
+    """fn(*args(0)), fn(*args(1)), ... without end, in order; with workers > 1 computed
+    ahead in that many processes (``initializer`` runs in each), results still in order."""
+    if workers <= 1:
+        i = 0
+        while True:
+            yield fn(*args(i))
+            i += 1
+    # spawn: a fresh interpreter per worker (forking a process with torch threads can hang)
+    context = multiprocessing.get_context("spawn")
+    pool = ProcessPoolExecutor(workers, mp_context=context, initializer=initializer)
+    try:
+        ahead = 2 * workers
+        pending = deque(pool.submit(fn, *args(i)) for i in range(ahead))
+        i = ahead
+        while True:
+            result = pending.popleft().result()
+            pending.append(pool.submit(fn, *args(i)))
+            i += 1
+            yield result
+    finally:
+        pool.shutdown(wait=True, cancel_futures=True)
+
+
+def generate_split(
+    size: int,
+    min_path: int,
+    count: int,
+    *,
+    seed: int = 0,
+    split: str = "train",
+    exclude: set[bytes] | frozenset[bytes] = frozenset(),
+    workers: int = 1,
+    progress: bool = False,
+) -> Mazes:
+    """``count`` distinct mazes of one split (module docstring), none with a wall layout in
+    ``exclude`` (keys of :meth:`Mazes.layouts`)."""
+    check_parameters(size, min_path, count)
+    if split not in SPLIT_KEYS:
+        raise TaskError(f"maze split must be one of {sorted(SPLIT_KEYS)}, got {split!r}")
+    if isinstance(workers, bool) or not isinstance(workers, int) or workers < 1:
+        raise TaskError(f"maze workers must be an integer >= 1, got {workers!r}")
+    cells = size * size
+    inputs, labels, ratings = [], [], []
+    seen: set[bytes] = set()
+    duplicates = proposals = 0
+    bar = tqdm(
+        total=count,
+        desc=f"maze {split} {size}x{size} >{min_path}",
+        unit="maze",
+        disable=not progress or count == 0,
+        dynamic_ncols=True,
+    )
+    chunk_args = lambda i: (size, min_path, seed, split, i)  # noqa: E731
+    chunks = ordered_map(sample_chunk, chunk_args, workers, initializer=_single_thread)
+    try:
+        while len(inputs) < count:
+            x, y, r, drawn = next(chunks)
+            proposals += drawn
+            keys = layout_keys(x)
+            for i in range(len(x)):
+                if len(inputs) == count:
+                    break
+                row = x[i].tobytes()
+                if row in seen or keys[i] in exclude:
+                    duplicates += 1
+                    if duplicates >= STALL:
+                        raise TaskError(
+                            f"only {len(inputs)} distinct {size}x{size} mazes with paths longer "
+                            f"than {min_path} found for the {split} split after {proposals} "
+                            f"candidates ({STALL} duplicates in a row): ask for fewer, or use a "
+                            "larger size or a lower min_path"
+                        )
+                    continue
+                duplicates = 0
+                seen.add(row)
+                inputs.append(x[i])
+                labels.append(y[i])
+                ratings.append(r[i])
+                bar.update(1)
+            bar.set_postfix(candidates=proposals, refresh=False)
+    finally:
+        chunks.close()
+        bar.close()
+    source = f"rimppl-maze-v{GENERATOR_VERSION}:size={size}:min_path={min_path}:seed={seed}"
+    empty = np.zeros((0, cells), dtype=np.uint8)
+    return Mazes(
+        np.stack(inputs) if inputs else empty,
+        np.stack(labels) if labels else empty.copy(),
+        np.array(ratings, dtype=np.int64),
+        (f"{source}:{split}",) * len(inputs),
+    )
+
+
+def generate_dataset(
+    size: int,
+    min_path: int,
+    train: int,
+    test: int,
+    *,
+    seed: int = 0,
+    workers: int = 1,
+    progress: bool = False,
+) -> tuple[Mazes, Mazes]:
+    """(test, train) splits with disjoint wall layouts; the test split depends only on
+    (size, min_path, test, seed)."""
+    check_parameters(size, min_path, train, test)
+    held_out = generate_split(
+        size, min_path, test, seed=seed, split="test", workers=workers, progress=progress
+    )
+    training = generate_split(
+        size,
+        min_path,
+        train,
+        seed=seed,
+        split="train",
+        workers=workers,
+        exclude=frozenset(held_out.layouts()),
+        progress=progress,
+    )
+    return held_out, training
