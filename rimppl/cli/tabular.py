@@ -70,6 +70,9 @@ def add_parser(sub) -> argparse.ArgumentParser:
     model.add_argument("--variant", default="replace", help="replace | symmetric | paper")
     model.add_argument("--rate", default="protocol", help="protocol | em | a number in (0, 1)")
     model.add_argument("--chains", default="1", help="chains per test row")
+    model.add_argument(
+        "--resample", default="never", help="weighted form: never | adaptive | always"
+    )
     model.add_argument("--burn-in", default="5", help="sweeps discarded per chain")
     model.add_argument("--samples", default="10", help="kept sweeps per chain")
     proto = p.add_argument_group("the protocol")
@@ -185,6 +188,7 @@ def config(args: argparse.Namespace):
             variant=choice("--variant", args.variant, VARIANTS),
             rate=rate,
             chains=integer("--chains", args.chains, 1),
+            resample=choice("--resample", args.resample, ("never", "adaptive", "always")),
             burn_in=integer("--burn-in", args.burn_in, 0),
             samples=integer("--samples", args.samples, 1),
             baselines=baselines,

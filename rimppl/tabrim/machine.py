@@ -153,16 +153,26 @@ def tabrim_predict(
     burn_in: int = 5,
     samples: int = 10,
     seed: int | None = None,
+    resample: str = "never",
+    ess_threshold: float = 0.5,
 ) -> tuple[Tensor, rim.GibbsResult]:
     """(B, C) P(Y | e) for noisy rows e (B, F), all rows x chains in one batch; the result.
 
     ``seed`` makes the chains reproducible (the global torch RNG is forked, seeded and left as
-    it was); None draws from the global stream.
+    it was); None draws from the global stream. ``resample`` / ``ess_threshold``: the Gibbs
+    interpreter's resampling of the weighted form's chains between kept sweeps (an SMC
+    sampler; the folded form has no weights, so nothing to resample).
     """
     f = len(fitted.kinds)
     e = as_evidence(e, fitted)
     machine = tabrim_machine(fitted, emission, form)
-    gibbs = rim.Gibbs(chains=chains, burn_in=burn_in, samples=samples)
+    gibbs = rim.Gibbs(
+        chains=chains,
+        burn_in=burn_in,
+        samples=samples,
+        resample=resample if form == "weighted" else "never",
+        ess_threshold=ess_threshold,
+    )
     with _seeded(seed, e.device):
         res = machine.run(gibbs, initial_state(e, fill_vector(fill, f)), e)
     return res.estimate("y"), res

@@ -58,6 +58,7 @@ PAPER = {
 METHODS = ("clean", "direct", "tabrim") + baselines.BASELINES
 FIELDS = ("seed", "noise", "method", "auc_roc", "auc_pr", "rate", "seconds", "ess", "dropped")
 TEST_SIZE = 0.25
+RESAMPLE = ("never", "adaptive", "always")
 
 
 @dataclass
@@ -76,6 +77,7 @@ class Config:
     chains: int = 1
     burn_in: int = 5
     samples: int = 10
+    resample: str = "never"  # the weighted form's chains: never | adaptive | always
     baselines: tuple[str, ...] = baselines.BASELINES
     augment_copies: int = 10
     out: str | None = None  # default: results/tabular/<name>_<backend>_<form>
@@ -118,6 +120,8 @@ def check_config(cfg: Config) -> None:
             raise TaskError(f"{name}: a noise level is a fraction in [0, 1], got {level!r}")
     if cfg.form not in FORMS:
         raise TaskError(f"--form must be one of {list(FORMS)}, got {cfg.form!r}")
+    if cfg.resample not in RESAMPLE:
+        raise TaskError(f"--resample must be one of {list(RESAMPLE)}, got {cfg.resample!r}")
     if cfg.variant not in VARIANTS:
         raise TaskError(f"--variant must be one of {list(VARIANTS)}, got {cfg.variant!r}")
     if cfg.rate not in ("protocol", "em"):
@@ -206,6 +210,7 @@ def run_seed(cfg: Config, table: Table, backend, seed: int) -> tuple[list[dict],
         p, res = tabrim_predict(
             fitted, emission, noisy, fill=train, form=cfg.form, chains=cfg.chains,
             burn_in=cfg.burn_in, samples=cfg.samples, seed=torch_seed(stream(seed, level, 1)),
+            resample=cfg.resample,
         )  # fmt: skip
         ess = float(res.ess.median()) if cfg.form == "weighted" else float("nan")
         add(level, "tabrim", scores(test.y, p[:, 1]), time.perf_counter() - t0, rate, ess)
@@ -410,7 +415,8 @@ def markdown(summary: dict) -> str:
         f"### {name}: backend {cfg['backend']}, {cfg['form']} TabRIM ({cfg['variant']}, rate "
         f"{cfg['rate']}), noise {level:.0%}, {summary['seeds_done']} seeds"
         + (f" ({len(lost)} lost: {', '.join(lost)})" if lost else " (none lost)")
-        + f", {cfg['chains']} chain(s), {cfg['burn_in']} burn-in + {cfg['samples']} kept sweeps",
+        + f", {cfg['chains']} chain(s), {cfg['burn_in']} burn-in + {cfg['samples']} kept sweeps"
+        + (f", resample {cfg['resample']}" if cfg["form"] == "weighted" else ""),
         "",
         "| method | AUC-ROC | AUC-PR | gap recovered (ROC) | paper (TabPFN) ROC / PR |",
         "|---|---|---|---|---|",

@@ -48,7 +48,7 @@ from rimppl.tasks.tabular.uci import DataFormatError
 
 NA_VALUES = ("?", "", "NA", "NaN", "nan")
 _NEGATE = {"=": "!=", "!=": "=", ">": "<=", ">=": "<", "<": ">=", "<=": ">"}
-_TARGET = re.compile(r"^\s*([^=!<>]+?)\s*(!=|>=|<=|=|>|<)\s*(.+?)\s*$")
+_TARGET = re.compile(r"^\s*([^=!<>]+?)\s*(!=|>=|<=|=|>|<)\s*([^=!<>\s].*?)\s*$")
 
 
 @dataclass
