@@ -34,6 +34,15 @@ def _puzzle(task_id, tests, rng):
     return Puzzle(task_id, (demo,), tuple(tests), "-")
 
 
+def _random_puzzles(rng, n, name, in_shape, out_shape, low=0):
+    """n puzzles with 1 or 2 random test pairs each."""
+
+    def pair():
+        return Pair(_g(rng.integers(0, 10, in_shape)), _g(rng.integers(low, 10, out_shape)))
+
+    return [_puzzle(f"{name}{i}", [pair() for _ in range(1 + i % 2)], rng) for i in range(n)]
+
+
 def _split(puzzles, num_aug=6, seed=0):
     build = ARCBuild(tuple(puzzles), ("s",) * len(puzzles), (True,) * len(puzzles), "s", {})
     groups = AugmentedPuzzles.of(build, num_aug=num_aug, seed=seed)
@@ -63,11 +72,7 @@ def _scores(split, predictions, q=None):
 
 def test_perfect_predictor_under_random_augmentations():
     rng = np.random.default_rng(0)
-    puzzles = [
-        _puzzle(f"t{i}", [Pair(_g(rng.integers(0, 10, (2, 3))), _g(rng.integers(1, 10, (3, 4))))
-                          for _ in range(1 + i % 2)], rng)
-        for i in range(6)
-    ]  # fmt: skip
+    puzzles = _random_puzzles(rng, 6, "t", (2, 3), (3, 4), low=1)
     split = _split(puzzles, num_aug=12)
     assert len(np.unique(split.info["dihedral"])) > 4  # the augmentations are really mixed
     # labels equal the per-grid path: encode(apply(answer)) row by row
@@ -212,11 +217,7 @@ def test_vote_refuses_mismatched_inputs():
 
 def test_submission_scores_like_the_vote():
     rng = np.random.default_rng(4)
-    puzzles = [
-        _puzzle(f"s{i}", [Pair(_g(rng.integers(0, 10, (1, 2))), _g(rng.integers(0, 10, (2, 2))))
-                          for _ in range(1 + i % 2)], rng)
-        for i in range(10)
-    ]  # fmt: skip
+    puzzles = _random_puzzles(rng, 10, "s", (1, 2), (2, 2))
     split = _split(puzzles, num_aug=5)
     answers, group = split.info["answers"], split.info["group"]
     wrong = _g([[0]])
