@@ -5,8 +5,10 @@ x_0 ~ N(0, 1), x_t = 0.9 x_{t-1} + N(0, 0.5), y_t = x_t + N(0, 1), 100 steps. Al
 the transition as proposal, resample when ESS < K/2; rimppl and the hand-written filter use
 systematic resampling (SMCFilter has its own). rimppl and the hand-written filter also report
 log Z, printed beside the Kalman filter's exact value; SMCFilter exposes no log-evidence.
-rimppl runs twice: with handlers returning torch.distributions Normal proposals (the natural
-style), and with handlers that sample their proposals themselves (the interpreter's own cost).
+rimppl runs three times: with handlers returning torch.distributions Normal proposals (the
+natural style), with handlers returning ``rim.Gaussian(loc, scale)`` (the lean proposal: no
+Distribution object, one fused draw), and with handlers that sample their proposals themselves
+(the interpreter's own cost).
 
     python benchmarks/smc_ssm.py            # prints median seconds per run and ratios
 """
@@ -46,6 +48,14 @@ MACHINE = rim.Machine(
         "init": lambda x0: Normal(x0, 1.0, validate_args=False),
         "x": lambda x: Normal(A * x, SQ, validate_args=False),
     },
+    reweight=observe,
+)
+
+
+# The same program with rim.Gaussian proposals: two numbers, no Distribution machinery.
+GAUSSIAN = rim.Machine(
+    lgssm,
+    solve={"init": lambda x0: rim.Gaussian(x0, 1.0), "x": lambda x: rim.Gaussian(A * x, SQ)},
     reweight=observe,
 )
 
@@ -113,6 +123,7 @@ def main() -> None:
     ap.add_argument("--steps", type=int, default=100)
     ap.add_argument("--particles", type=int, nargs="+", default=[1000, 10000])
     ap.add_argument("--repeats", type=int, default=7)
+    ap.add_argument("--no-pyro", action="store_true", help="leave SMCFilter out (it is slow)")
     args = parse_with_threads(ap)
     torch.manual_seed(0)
     xs = [torch.randn(())]
@@ -123,26 +134,29 @@ def main() -> None:
     print(f"LGSSM, {args.steps} steps; exact log Z (Kalman) = {exact:.3f}")
     print("median seconds per run; ratios against the hand-written filter")
     print(
-        f"{'particles':>9} {'hand':>8} {'rim(Normal)':>11} {'rim(tensor)':>11} "
-        f"{'SMCFilter':>9} | {'Normal/hand':>11} {'tensor/hand':>11} {'SMCF/Normal':>11} | "
-        f"{'logZ rim':>8} {'logZ hand':>9}"
+        f"{'particles':>9} {'hand':>8} {'rim(Normal)':>11} {'rim(Gauss)':>10} "
+        f"{'rim(tensor)':>11} {'SMCFilter':>9} | {'Normal/hand':>11} {'Gauss/hand':>10} "
+        f"{'tensor/hand':>11} {'SMCF/Normal':>11} | {'logZ rim':>8} {'logZ Gauss':>10} "
+        f"{'logZ hand':>9}"
     )
     for k in args.particles:
-        t = median_times(
-            {
-                "hand": lambda k=k: run_hand(ys, k),
-                "rim": lambda k=k: run_rimppl(ys, k),
-                "rim_tensor": lambda k=k: run_rimppl(ys, k, SAMPLING),
-                "pyro": lambda k=k: run_pyro(ys, k),
-            },
-            repeats=args.repeats,
-        )
+        contenders = {
+            "hand": lambda k=k: run_hand(ys, k),
+            "rim": lambda k=k: run_rimppl(ys, k),
+            "rim_gauss": lambda k=k: run_rimppl(ys, k, GAUSSIAN),
+            "rim_tensor": lambda k=k: run_rimppl(ys, k, SAMPLING),
+        }
+        if not args.no_pyro:
+            contenders["pyro"] = lambda k=k: run_pyro(ys, k)
+        t = median_times(contenders, repeats=args.repeats)
+        t.setdefault("pyro", math.nan)
         lz_rim, lz_hand = run_rimppl(ys, k).item(), run_hand(ys, k).item()
+        lz_gauss = run_rimppl(ys, k, GAUSSIAN).item()
         print(
-            f"{k:>9} {t['hand']:>8.4f} {t['rim']:>11.4f} {t['rim_tensor']:>11.4f} "
-            f"{t['pyro']:>9.4f} | {t['rim'] / t['hand']:>11.2f} "
-            f"{t['rim_tensor'] / t['hand']:>11.2f} {t['pyro'] / t['rim']:>11.2f} | "
-            f"{lz_rim:>8.2f} {lz_hand:>9.2f}"
+            f"{k:>9} {t['hand']:>8.4f} {t['rim']:>11.4f} {t['rim_gauss']:>10.4f} "
+            f"{t['rim_tensor']:>11.4f} {t['pyro']:>9.4f} | {t['rim'] / t['hand']:>11.2f} "
+            f"{t['rim_gauss'] / t['hand']:>10.2f} {t['rim_tensor'] / t['hand']:>11.2f} "
+            f"{t['pyro'] / t['rim']:>11.2f} | {lz_rim:>8.2f} {lz_gauss:>10.2f} {lz_hand:>9.2f}"
         )
 
 

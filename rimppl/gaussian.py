@@ -4,9 +4,10 @@ A handler that returns ``Normal(loc, scale)`` pays for building a Distribution o
 every site (broadcasting, argument checks, the rsample path: about 15-30 us on a CPU); the
 interpreter only needs ``loc`` and ``scale``. ``Gaussian`` is those two numbers in a slot
 class. Every interpreter understands it: Unroll and Gibbs' generate sites take its mean
-``loc``; SMC samples it with one fused ``torch.normal`` (``loc + scale * eps`` when
-``grad=True``, so gradients reach both); Gibbs' solve sites sample it. ``scale`` is not
-checked (it must be positive); ``to_distribution()`` gives the validated ``Normal``.
+``loc``; SMC samples it (one fused ``torch.normal`` for a number scale, ``loc + scale * eps``
+otherwise and when ``grad=True``, so gradients reach both); Gibbs' solve sites sample it.
+``scale`` is not checked (it must be positive); ``to_distribution()`` gives the validated
+``Normal``.
 
 >>> import torch, rimppl as rim
 >>> g = rim.Gaussian(torch.zeros(3), 2.0)
@@ -53,11 +54,12 @@ class Gaussian:
         return self.stddev.square()
 
     def sample(self) -> torch.Tensor:
-        """One draw, no gradient: a single ``torch.normal`` call."""
+        """One draw, no gradient: one fused ``torch.normal`` when the scale is a number."""
         with torch.no_grad():
-            if isinstance(self.loc, torch.Tensor) or isinstance(self.scale, torch.Tensor):
-                return torch.normal(self.loc, self.scale)
-            return torch.normal(float(self.loc), float(self.scale), size=())
+            loc, scale = self.loc, self.scale
+            if isinstance(loc, torch.Tensor) and not isinstance(scale, torch.Tensor):
+                return torch.normal(loc, float(scale))
+            return self.rsample()
 
     def rsample(self) -> torch.Tensor:
         """One reparameterised draw ``loc + scale * eps``: gradients reach loc and scale."""

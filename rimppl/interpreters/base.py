@@ -243,8 +243,7 @@ def shift_by_max(inc: torch.Tensor) -> tuple[torch.Tensor, torch.Tensor]:
     Adding the shifted increments to normalised log-weights keeps their precision whatever
     the increments' size; m goes to the log-evidence.
     """
-    m = inc.amax(-1, keepdim=True)
-    m = torch.where(m.isfinite(), m, 0.0)
+    m = torch.nan_to_num(inc.amax(-1, keepdim=True), nan=0.0, posinf=0.0, neginf=0.0)
     return inc - m, m
 
 

@@ -92,14 +92,19 @@ class ParticleMemory:
 
     def __init__(self, n: int):
         self.n = n
-        self.regions: list[Region] = []
+        self.regions: dict[int, Region] = {}  # id(region) -> region, in creation order
         self.by_ptr: dict[int, list[Region]] = {}
-        self.seen: dict[int, Region | None] = {}  # id -> its region (None: constant)
+        # The common case without the region machinery: a tensor that owns its memory alone
+        # (contiguous, offset 0, no view or alias seen yet), by storage pointer.
+        self.plain: dict[int, weakref.ref] = {}
+        self.seen: dict[int, Region | int | None] = {}  # id -> region, plain ptr, None: constant
         self.constant_ptrs: set[int] = set()
 
     def constant(self, t: torch.Tensor) -> None:
         """An input: the same for all particles of a problem, so never re-indexed."""
         self.seen[id(t)] = None
+        if t._base is not None:  # its views' base: views of the input skip straight away
+            self.seen[id(t._base)] = None
         if t.numel():
             self.constant_ptrs.add(t.untyped_storage().data_ptr())
         # Constants live for the whole run (the interpreter holds the inputs): no weakref.
@@ -111,25 +116,40 @@ class ParticleMemory:
         do not line up with its own (the caller clones a value, or refuses an argument).
         """
         key = id(t)
-        if key in self.seen:
+        seen = self.seen
+        if key in seen:
             return True
-        n = self.n
-        if t.dim() == 0 or t.shape[0] != n or t.numel() == 0:
+        n, shape = self.n, t.shape
+        if not shape or shape[0] != n:
             return True  # not particle-batched
         base = t._base
+        if base is None and t.is_contiguous() and t.storage_offset() == 0:
+            ptr = t.data_ptr()
+            if ptr and ptr not in self.plain and ptr not in self.by_ptr:
+                if ptr in self.constant_ptrs:
+                    return True
+                self.plain[ptr] = weakref.ref(t, lambda _, key=key: self._forget(key))
+                seen[key] = ptr
+                return True
         if base is not None and id(base) in self.seen:
             return True  # a view of a tracked or constant tensor: its base's region holds it
         s0 = t.stride(0)
-        if s0 == 0:
-            return True  # expanded along the particles: the same for all of them
+        if s0 == 0 or t.numel() == 0:
+            return True  # expanded along the particles (the same for all of them), or empty
         storage = t.untyped_storage()
         ptr = storage.data_ptr()
         if ptr in self.constant_ptrs:
             return True
+        if ptr in self.plain:
+            self._upgrade(ptr)
         off, itemsize = t.storage_offset(), t.element_size()
-        extent = sum(
-            (size - 1) * stride for size, stride in zip(t.shape[1:], t.stride()[1:], strict=True)
-        )
+        contiguous = t.is_contiguous()
+        if contiguous:
+            extent = s0 - 1  # the rows tile the memory
+        else:
+            extent = sum(
+                (size - 1) * st for size, st in zip(shape[1:], t.stride()[1:], strict=True)
+            )
         regions = self.by_ptr.get(ptr)
         if regions:
             for region in regions:
@@ -140,39 +160,58 @@ class ParticleMemory:
                 return False
         if extent < s0:
             # Full rows of the base's grid: a slice moves the whole row it was cut from.
-            origin = 0 if base is None else base.storage_offset() * base.element_size() // itemsize
-            c = origin + (off - origin) // s0 * s0
-            if c + n * s0 > storage.nbytes() // itemsize:
-                c = off
+            c = off
+            if base is not None or off:
+                origin = 0 if base is None else base.storage_offset() * base.element_size()
+                origin //= itemsize
+                c = origin + (off - origin) // s0 * s0
+                if c + n * s0 > storage.nbytes() // itemsize:
+                    c = off
             region = Region(ptr, c, s0, s0, itemsize)
-            if c == off and extent + 1 == s0 and t.is_contiguous():
+            if contiguous and c == off:
                 region.dense = key
         else:
             if regions:
                 return False
-            region = Region(ptr, off, s0, extent + 1, itemsize, (off, t.shape, t.stride()))
+            region = Region(ptr, off, s0, extent + 1, itemsize, (off, shape, t.stride()))
             region.dense = key
-        self.regions.append(region)
+        self.regions[id(region)] = region
         self.by_ptr.setdefault(ptr, []).append(region)
         self._join(region, t)
         return True
 
+    def _upgrade(self, ptr: int) -> None:
+        """A second tensor on a plain tensor's memory: give the plain one a region."""
+        first = self.plain.pop(ptr)()
+        if first is None:
+            return
+        s0 = first.stride(0)
+        region = Region(ptr, 0, s0, s0, first.element_size())
+        region.dense = id(first)
+        self.regions[id(region)] = region
+        self.by_ptr[ptr] = [region]
+        self._join(region, first)
+
     def _join(self, region: Region, t: torch.Tensor) -> None:
         key = id(t)
-        wregion = weakref.ref(region)
-        region.members[key] = weakref.ref(t, lambda _, key=key: self._forget(key, wregion))
+        # The callback finds the region through ``seen``: no reference cycle to collect.
+        region.members[key] = weakref.ref(t, lambda _, key=key: self._forget(key))
         self.seen[key] = region
 
-    def _forget(self, key: int, wregion: weakref.ref) -> None:
-        self.seen.pop(key, None)
-        region = wregion()
+    def _forget(self, key: int) -> None:
+        region = self.seen.pop(key, None)
         if region is None:
+            return
+        if type(region) is int:  # a plain tensor (unless its pointer moved to a region)
+            ref = self.plain.get(region)
+            if ref is not None and ref() is None:
+                del self.plain[region]
             return
         region.members.pop(key, None)
         if region.dense == key:
             region.dense = None
         if not region.members:
-            self.regions.remove(region)
+            del self.regions[id(region)]
             siblings = self.by_ptr.get(region.ptr)
             if siblings is not None:
                 siblings.remove(region)
@@ -182,7 +221,11 @@ class ParticleMemory:
     def reindex(self, flat: torch.Tensor) -> None:
         """Row i of every region takes row flat[i] (flat: (N,) ancestor rows)."""
         n = self.n
-        for region in list(self.regions):
+        for ref in list(self.plain.values()):
+            t = ref()
+            if t is not None:
+                t.copy_(t.index_select(0, flat))
+        for region in list(self.regions.values()):
             rows = region.view(n)
             if rows is not None:
                 rows.copy_(rows.index_select(0, flat))

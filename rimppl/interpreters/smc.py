@@ -2,7 +2,7 @@
 
 Every tensor input is repeated ``particles`` times along dim 0 (problem-major: row b*K + k), so
 handlers see one ordinary batch of B*K rows. Distributions returned by solve/generate handlers
-are proposals and get sampled (``rim.Gaussian`` and ``Normal`` with one fused draw); reweight
+are proposals and get sampled (``rim.Gaussian`` and ``Normal`` on a short path); reweight
 handlers that return a :class:`~rimppl.Weighted` value add log-weight increments (scaled by
 Pyro's ``scale`` and ``mask``), and so do observed ``pyro.sample`` sites. After each weighted
 site the per-problem ESS is checked and the problems below the threshold are resampled (or
@@ -160,6 +160,7 @@ class SMCMessenger(WeighingMessenger):
         self.inv_threshold = 1.0 / thr if thr > 0 else math.inf
         self.log_uniform = -math.log(state.K)
         self.all_resampled = torch.ones(state.B, dtype=torch.bool, device=state.log_w.device)
+        self.exact_below = 1e-4 / torch.finfo(state.dtype).eps  # see step()
 
     @property
     def problems(self) -> int:
@@ -200,9 +201,16 @@ class SMCMessenger(WeighingMessenger):
         if kind is torch.Tensor:
             pass
         elif kind is Gaussian:
-            value = value.rsample() if self.grad else value.sample()
+            loc, scale = value.loc, value.scale
+            if self.grad:
+                value = value.rsample()
+            elif type(scale) is float and isinstance(loc, torch.Tensor):
+                value = torch.normal(loc, scale)  # one fused draw (autograd is off)
+            else:
+                value = value.sample()
         elif kind is Normal and not self.grad:
-            value = torch.normal(value.loc, value.scale)  # the same law, one fused draw
+            loc = value.loc  # the same law as rsample, without its shape bookkeeping
+            value = loc + value.scale * torch.randn_like(loc)
         elif isinstance(value, Distribution):
             # Same law either way; rsample lets gradients reach the proposal parameters
             # when grad=True.
@@ -229,16 +237,21 @@ class SMCMessenger(WeighingMessenger):
     def step(self, inc: torch.Tensor) -> None:
         """Add log-weight increments (B, K); update log Z; resample where the ESS is low."""
         st, mode = self.state, self.interp.resample
-        d, m = shift_by_max(inc)  # d <= 0: exact whatever the increments' size
-        # In place (d and w are fresh) unless autograd records the step.
-        w = d + st.log_w if self.grad else d.add_(st.log_w)
-        lse = torch.logsumexp(w, -1, keepdim=True)  # log sum_k W_k exp(inc_k - m)
-        if self.sync_free or st.any_failed or not math.isfinite(float(lse.detach().sum())):
-            log_w = self._fail(w, lse, m)
-        else:  # every problem alive (the common case on the CPU): no masking needed
-            st.log_z = st.log_z + (m + lse)
+        # The common step: w = log W + inc, normalised by its per-problem maximum (the
+        # logsumexp is spelled out so that its exponentials give the weights too).
+        w = st.log_w + inc
+        lse, e, total = _normalise(w, safe=False)
+        if self.sync_free or st.any_failed:
+            clean = False
+        else:  # on the CPU one scalar read decides whether every problem is plain
+            big = lse if st.B == 1 else torch.linalg.vector_norm(lse, math.inf)
+            clean = abs(float(big.detach())) <= self.exact_below  # False for NaN and inf too
+        if clean:
+            st.log_z = st.log_z + lse
             log_w = w - lse if self.grad else w.sub_(lse)
-        weights = log_w.exp()  # (B, K), normalised: in [0, 1], so squaring cannot overflow
+            weights = e / total if self.grad else e.div_(total)
+        else:
+            log_w, weights = self._exact(inc, w, lse, e, total)
         sum_sq = torch.linalg.vecdot(weights, weights)  # (B,) ESS = 1 / sum_k W_k^2
         alive = None
         if self.sync_free or st.any_failed:
@@ -278,18 +291,29 @@ class SMCMessenger(WeighingMessenger):
         st.log_w = torch.where(need[:, None], self.log_uniform, log_w)
         self.reindex(anc)
 
-    def _fail(self, w: torch.Tensor, lse: torch.Tensor, m: torch.Tensor) -> torch.Tensor:
-        """The step with failure bookkeeping: problems whose normaliser is not finite fail;
-        failed problems keep uniform weights (so nothing downstream sees NaN) and their
-        log-evidence (-inf or NaN) from the step they failed at."""
+    def _exact(self, inc, w, lse, e, total) -> tuple[torch.Tensor, torch.Tensor]:
+        """The step problem by problem. A problem whose weights grew large against the dtype's
+        resolution (a huge constant in its increments) is redone with the increments shifted
+        by their maximum first, so that log W keeps its digits (log Z gets the shift); a
+        problem whose normaliser is not finite fails: it keeps uniform weights (nothing
+        downstream sees NaN) and the log-evidence (-inf or NaN) of the step it failed at.
+        Every other problem computes exactly what the common step computes."""
         st = self.state
-        ok = lse.isfinite() & ~st.failed  # (B, 1)
+        risky = ~(lse.abs() <= self.exact_below)  # (B, 1): large, infinite or NaN
+        d, m = shift_by_max(inc)
+        w2 = d + st.log_w
+        lse2, e2, total2 = _normalise(w2, safe=True)
+        step_z = torch.where(risky, m + lse2, lse)  # (B, 1) log sum_k W_k exp(inc_k)
+        ok = step_z.isfinite() & ~st.failed
         st.log_z = torch.where(
-            st.failed, st.log_z, torch.where(ok, st.log_z + m + lse, failure_value(lse))
+            st.failed, st.log_z, torch.where(ok, st.log_z + step_z, failure_value(step_z))
         )
+        if self.sync_free or not bool(ok.all()):
+            st.any_failed = True
         st.failed = ~ok
-        st.any_failed = True
-        return torch.where(ok, w - lse, self.log_uniform)
+        log_w = torch.where(risky, w2 - lse2, w - lse)
+        weights = torch.where(risky, e2 / total2, e / total)
+        return torch.where(ok, log_w, self.log_uniform), torch.where(ok, weights, 1.0 / st.K)
 
     def reindex(self, anc: torch.Tensor) -> None:
         st = self.state
@@ -298,6 +322,20 @@ class SMCMessenger(WeighingMessenger):
         st.ancestors = st.ancestors.gather(1, anc)
         if self.interp.record_ancestry:
             st.ancestry.append(anc)
+
+
+def _normalise(w: torch.Tensor, safe: bool) -> tuple[torch.Tensor, torch.Tensor, torch.Tensor]:
+    """(lse (B, 1), e, total) with e = exp(w - max), total = sum_k e: logsumexp spelled out.
+
+    ``safe`` sets a non-finite maximum to 0 (a problem all -inf gives lse -inf, not NaN); for
+    finite rows both ways compute the same numbers.
+    """
+    top = w.amax(-1, keepdim=True)
+    if safe:
+        top = torch.nan_to_num(top, nan=0.0, posinf=0.0, neginf=0.0)
+    e = (w - top).exp()
+    total = e.sum(-1, keepdim=True)
+    return total.log() + top, e, total
 
 
 def _shared_layout(msg: dict) -> SiteShapeError:
