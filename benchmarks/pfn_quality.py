@@ -1,14 +1,17 @@
-"""Quality of the shipped PFN against logistic regression and gradient boosting (ROC AUC).
+"""Quality of PFN checkpoints against logistic regression and gradient boosting (ROC AUC).
 
-``python benchmarks/pfn_quality.py [--checkpoint PATH] [--seeds 5] [--synthetic 16]``
+    python benchmarks/pfn_quality.py                                   # the shipped checkpoint
+    python benchmarks/pfn_quality.py --checkpoint old.safetensors new.safetensors --seeds 10
 
 Real tables: Cleveland heart disease and Ljubljana breast cancer, stratified 75/25 splits over
-``--seeds`` seeds (the split's seed), ROC AUC mean +- std over seeds. Synthetic: ``--synthetic``
-held-out tables from the PFN prior (a seed never used in training), 150 training and 100 test
-rows, binary targets only, mean +- std over tables. Baselines see the same splits: logistic
-regression on standardised, median-imputed features with categoricals one-hot (synthetic
-tables: the raw codes), and scikit-learn's HistGradientBoostingClassifier (NaN native,
-categoricals marked as such on the real tables).
+``--seeds`` seeds (the split's seed), ROC AUC mean ± std over seeds; the PFN sees missing
+cells as NaN in training *and* query rows (its missing marker), as the TabRIM backend does.
+Synthetic: ``--synthetic`` held-out binary tables from the current prior (a seed never used
+in training), 150 training and 100 test rows, mean ± std over tables. Baselines see the same
+splits: logistic regression on standardised, median-imputed features with categoricals
+one-hot (synthetic tables: the raw codes), and scikit-learn's HistGradientBoostingClassifier
+(NaN native, categoricals marked as such on the real tables). Several checkpoints are
+compared on the very same splits and tables.
 """
 
 from __future__ import annotations
@@ -27,18 +30,12 @@ from sklearn.preprocessing import StandardScaler
 
 from rimppl.models.tabular.pfn import PFN, load_pfn
 from rimppl.models.tabular.pfn_prior import sample_tables
+from rimppl.tabrim.datasets import Source, load
 from rimppl.tasks.tabular.table import Table, stratified_split
-from rimppl.tasks.tabular.uci import load_breast_cancer, load_cleveland
-
-DATA = Path("/work/shared/data")
-DATASETS = {
-    "cleveland": lambda: load_cleveland(DATA / "uci-heart-disease"),
-    "ljubljana": lambda: load_breast_cancer(DATA / "uci-breast-cancer-ljubljana"),
-}
 
 
 def pfn_scores(model: PFN, x_train: np.ndarray, y_train: np.ndarray, x_test: np.ndarray):
-    """P(class 1) of the test rows, in context of the training rows."""
+    """P(class 1) of the test rows, in context of the training rows (NaN kept)."""
     x = torch.as_tensor(np.r_[x_train, x_test], dtype=torch.float32)[None]
     y = torch.as_tensor(y_train, dtype=torch.long)[None]
     with torch.no_grad():
@@ -46,7 +43,7 @@ def pfn_scores(model: PFN, x_train: np.ndarray, y_train: np.ndarray, x_test: np.
 
 
 def one_hot(x: np.ndarray, cats: list[int], card: np.ndarray) -> np.ndarray:
-    """Median-imputed numerics, mode-imputed categoricals one-hot (all codes)."""
+    """Numerics as they are, categoricals one-hot (all codes; missing: all zeros)."""
     cols = []
     for j in range(x.shape[1]):
         col = x[:, j]
@@ -61,7 +58,7 @@ def one_hot(x: np.ndarray, cats: list[int], card: np.ndarray) -> np.ndarray:
 def baseline_scores(name: str, x_tr, y_tr, x_te, cats: list[int], card: np.ndarray):
     if name == "logistic":
         z_tr, z_te = one_hot(x_tr, cats, card), one_hot(x_te, cats, card)
-        med = np.nanmedian(z_tr, 0)
+        med = np.nan_to_num(np.nanmedian(z_tr, 0))
         z_tr, z_te = np.where(np.isnan(z_tr), med, z_tr), np.where(np.isnan(z_te), med, z_te)
         model = make_pipeline(StandardScaler(), LogisticRegression(max_iter=2000))
         return model.fit(z_tr, y_tr).predict_proba(z_te)[:, 1]
@@ -71,56 +68,69 @@ def baseline_scores(name: str, x_tr, y_tr, x_te, cats: list[int], card: np.ndarr
     return model.fit(x_tr, y_tr).predict_proba(x_te)[:, 1]
 
 
-def real_table(model: PFN, table: Table, seeds: int) -> dict[str, list[float]]:
-    aucs: dict[str, list[float]] = {"pfn": [], "logistic": [], "boosting": []}
+def real_table(models: dict[str, PFN], table: Table, seeds: int) -> dict[str, list[float]]:
+    aucs: dict[str, list[float]] = {name: [] for name in models} | {"logistic": [], "boosting": []}
     cats, card = table.categorical_indices(), table.cardinalities()
     for seed in range(seeds):
         train, test = stratified_split(table, 0.25, seed=seed)
-        aucs["pfn"].append(roc_auc_score(test.y, pfn_scores(model, train.x, train.y, test.x)))
+        for name, model in models.items():
+            p = pfn_scores(model, train.x, train.y, test.x)
+            aucs[name].append(roc_auc_score(test.y, p))
         for name in ("logistic", "boosting"):
             p = baseline_scores(name, train.x, train.y, test.x, cats, card)
             aucs[name].append(roc_auc_score(test.y, p))
     return aucs
 
 
-def synthetic_tables(model: PFN, n_tables: int, seed: int = 12345) -> dict[str, list[float]]:
-    aucs: dict[str, list[float]] = {"pfn": [], "logistic": [], "boosting": []}
+def synthetic_tables(models: dict[str, PFN], n_tables: int, seed: int = 12345):
+    aucs: dict[str, list[float]] = {name: [] for name in models} | {"logistic": [], "boosting": []}
     g = torch.Generator().manual_seed(seed)
-    while len(aucs["pfn"]) < n_tables:
+    done = 0
+    while done < n_tables:
         n_features = int(torch.randint(2, 13, (1,), generator=g))
         batch = sample_tables(8, 250, n_features, generator=g)
         for x, y, c in zip(batch.x.numpy(), batch.y.numpy(), batch.n_classes, strict=True):
             tr, te = slice(0, 150), slice(150, None)
             if c != 2 or len(set(y[tr])) < 2 or len(set(y[te])) < 2:
                 continue
-            aucs["pfn"].append(roc_auc_score(y[te], pfn_scores(model, x[tr], y[tr], x[te])))
+            for name, model in models.items():
+                aucs[name].append(roc_auc_score(y[te], pfn_scores(model, x[tr], y[tr], x[te])))
             for name in ("logistic", "boosting"):
                 p = baseline_scores(name, x[tr], y[tr], x[te], [], np.zeros(n_features))
                 aucs[name].append(roc_auc_score(y[te], p))
-            if len(aucs["pfn"]) == n_tables:
+            done += 1
+            if done == n_tables:
                 break
     return aucs
 
 
 def main(argv: list[str] | None = None) -> None:
     p = argparse.ArgumentParser(description=__doc__.split("\n")[0])
-    p.add_argument("--checkpoint", default=None, help="default: the shipped checkpoint")
+    p.add_argument("--checkpoint", nargs="*", default=[], help="default: the shipped one")
     p.add_argument("--seeds", type=int, default=5)
     p.add_argument("--synthetic", type=int, default=16, help="held-out prior tables")
+    p.add_argument("--datasets", default="cleveland,ljubljana")
     p.add_argument("--threads", type=int, default=1)
     args = p.parse_args(argv)
     torch.set_num_threads(args.threads)
-    model, meta = load_pfn(args.checkpoint)
-    print(f"checkpoint: {meta.get('progress')}")
+    models = {}
+    for path in args.checkpoint or [None]:
+        model, meta = load_pfn(path)
+        name = "pfn" if path is None else Path(path).parent.name or Path(path).stem
+        models[name] = model
+        print(f"{name}: {path or 'shipped'}: {meta.get('progress')}")
     start = time.time()
-    rows = {name: real_table(model, load(), args.seeds) for name, load in DATASETS.items()}
+    rows = {}
+    for dataset in args.datasets.split(","):
+        rows[dataset] = real_table(models, load(Source(dataset=dataset))[0], args.seeds)
     if args.synthetic:
-        rows[f"synthetic x{args.synthetic}"] = synthetic_tables(model, args.synthetic)
-    print(f"\nROC AUC, mean +- std ({args.seeds} split seeds; synthetic: over tables)")
-    print(f"{'table':<16}" + "".join(f"{m:>18}" for m in ("pfn", "logistic", "boosting")))
-    for name, aucs in rows.items():
-        cells = "".join(f"{np.mean(a):>11.3f} +- {np.std(a):.3f}" for a in aucs.values())
-        print(f"{name:<16}{cells}")
+        rows[f"synthetic x{args.synthetic}"] = synthetic_tables(models, args.synthetic)
+    names = list(next(iter(rows.values())))
+    print(f"\nROC AUC, mean ± std ({args.seeds} split seeds; synthetic: over tables)")
+    print(f"{'table':<16}" + "".join(f"{m:>20}" for m in names))
+    for table, aucs in rows.items():
+        cells = "".join(f"{np.mean(a):>12.3f} ± {np.std(a):.3f}" for a in aucs.values())
+        print(f"{table:<16}{cells}")
     print(f"\n({time.time() - start:.0f} s)")
 
 

@@ -166,10 +166,13 @@ def test_cleveland_end_to_end_with_sklearn():
     clean = direct_predict(fitted, test.x, fill=train)[:, 1].numpy()
     assert roc_auc_score(test.y, clean) > 0.75
     noisy, _ = corrupt(test, 0.25, rng=0, domain=train.domain())
+    from rimppl.tabrim.machine import DegenerateWeightsError
+
+    emission = Emission.from_table(train, 0.25)
+    with pytest.raises(DegenerateWeightsError, match=r"median ESS \d\.\d of 10 kept states"):
+        tabrim_predict(fitted, emission, noisy, fill=train, form="weighted", chains=1)
     for form in ("folded", "weighted"):
-        probs, _ = tabrim_predict(
-            fitted, Emission.from_table(train, 0.25), noisy, fill=train, form=form
-        )
+        probs, _ = tabrim_predict(fitted, emission, noisy, fill=train, form=form, min_ess=0)
         assert probs.shape == (len(test), 2) and torch.isfinite(probs).all()
         assert torch.allclose(probs.sum(-1), torch.ones(len(test)), atol=1e-5)
         assert roc_auc_score(test.y, probs[:, 1].numpy()) > 0.6
@@ -242,3 +245,18 @@ def test_direct_prediction_keeps_missing_cells_for_backends_that_read_nan():
     direct_predict(fitted, EVIDENCE, fill=torch.zeros(3), keep_missing=False)
     assert not fitted.seen.isnan().any()
     torch.testing.assert_close(fitted.seen, EVIDENCE.nan_to_num(0.0))
+
+
+def test_weighted_runs_below_min_ess_are_refused_and_min_ess_zero_accepts():
+    from rimppl.tabrim.machine import DegenerateWeightsError
+
+    fitted = NetworkConditionals(True)
+    opts = dict(fill=torch.zeros(3), form="weighted", chains=4, seed=0)
+    probs, res = tabrim_predict(fitted, EMISSION, EVIDENCE, min_ess=0, **opts)
+    assert torch.isfinite(probs).all() and (res.ess > 1).all()
+    ess = float(res.ess.median())
+    with pytest.raises(DegenerateWeightsError, match="use the folded form"):
+        tabrim_predict(fitted, EMISSION, EVIDENCE, min_ess=ess + 1e-3, **opts)
+    tabrim_predict(fitted, EMISSION, EVIDENCE, min_ess=ess - 1e-3, **opts)  # same seed: passes
+    # the folded form has no weights to collapse: min_ess does not apply
+    tabrim_predict(fitted, EMISSION, EVIDENCE, fill=torch.zeros(3), chains=2, min_ess=1e9)

@@ -252,3 +252,15 @@ def test_source_requires_a_spec_for_csv_and_knows_layouts(tmp_path):
     odd.write_text("1,2\n")
     with pytest.raises(TaskError, match="--format heart|breast-cancer|csv"):
         Source(data=str(odd)).layout()
+
+
+def test_degenerate_weights_stop_the_run_instead_of_losing_every_seed(tmp_path):
+    from rimppl.tabrim.machine import DegenerateWeightsError
+
+    data = write_csv(tmp_path / "t.csv")
+    with pytest.raises(DegenerateWeightsError, match="use the folded form"):
+        run(csv_config(data, tmp_path / "w", form="weighted", min_ess=1e9))
+    assert not (tmp_path / "w" / "seed-000.lost").exists()
+    res = run(csv_config(data, tmp_path / "w", form="weighted", min_ess=0))  # resumes: same run
+    assert not res.lost and res.summary["tabrim_median_ess"]["mean"] > 1
+    assert "median ESS" in (tmp_path / "w" / "summary.md").read_text()

@@ -69,9 +69,12 @@ def add_parser(sub) -> argparse.ArgumentParser:
     model.add_argument("--form", default="folded", help="folded | weighted")
     model.add_argument("--variant", default="replace", help="replace | symmetric | paper")
     model.add_argument("--rate", default="protocol", help="protocol | em | a number in (0, 1)")
-    model.add_argument("--chains", default="1", help="chains per test row")
+    model.add_argument("--chains", default="4", help="chains per test row")
     model.add_argument(
         "--resample", default="never", help="weighted form: never | adaptive | always"
+    )
+    model.add_argument(
+        "--min-ess", default="5", help="weighted form: refuse a lower median ESS (0: accept)"
     )
     model.add_argument("--burn-in", default="5", help="sweeps discarded per chain")
     model.add_argument("--samples", default="10", help="kept sweeps per chain")
@@ -125,6 +128,15 @@ def config(args: argparse.Namespace):
         if not ok:
             span = "(0, 1)" if open_interval else "[0, 1]"
             raise UsageError(f"{flag}: {value:g} is outside {span}")
+        return value
+
+    def number(flag, text):
+        try:
+            value = float(text)
+        except ValueError:
+            raise UsageError(f"{flag}: {text!r} is not a number") from None
+        if not value >= 0:
+            raise UsageError(f"{flag} must be >= 0, got {text}")
         return value
 
     def json_object(flag, text):
@@ -189,6 +201,7 @@ def config(args: argparse.Namespace):
             rate=rate,
             chains=integer("--chains", args.chains, 1),
             resample=choice("--resample", args.resample, ("never", "adaptive", "always")),
+            min_ess=number("--min-ess", args.min_ess),
             burn_in=integer("--burn-in", args.burn_in, 0),
             samples=integer("--samples", args.samples, 1),
             baselines=baselines,

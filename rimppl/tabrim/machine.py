@@ -69,6 +69,10 @@ class EvidenceError(TaskError):
     """Noisy rows that do not fit the fitted table: a code outside a feature's domain, inf."""
 
 
+class DegenerateWeightsError(TaskError):
+    """The weighted form's importance weights collapsed onto a few kept states."""
+
+
 def fill_vector(fill: Table | np.ndarray | Tensor, n_features: int) -> Tensor:
     """(F,) values that replace missing evidence in the initial state (mode / median)."""
     v = column_fill(fill) if isinstance(fill, Table) else torch.as_tensor(fill)
@@ -149,12 +153,13 @@ def tabrim_predict(
     *,
     fill: Table | np.ndarray | Tensor,
     form: str = "folded",
-    chains: int = 1,
+    chains: int = 4,
     burn_in: int = 5,
     samples: int = 10,
     seed: int | None = None,
     resample: str = "never",
     ess_threshold: float = 0.5,
+    min_ess: float = 5.0,
 ) -> tuple[Tensor, rim.GibbsResult]:
     """(B, C) P(Y | e) for noisy rows e (B, F), all rows x chains in one batch; the result.
 
@@ -162,6 +167,13 @@ def tabrim_predict(
     it was); None draws from the global stream. ``resample`` / ``ess_threshold``: the Gibbs
     interpreter's resampling of the weighted form's chains between kept sweeps (an SMC
     sampler; the folded form has no weights, so nothing to resample).
+
+    The weighted form samples P(X) and weighs by P(e | x): with many features and a peaked
+    channel almost all the weight falls on one or two kept states (on Cleveland at 25% noise,
+    a median ESS of 1.6 of 10 with one chain, 2.6 of 160 with 16; see
+    benchmarks/tabrim_chains.py), and the estimate is worse than no denoising at all. So a
+    weighted run whose median ESS over rows is below ``min_ess`` raises
+    :class:`DegenerateWeightsError`; ``min_ess=0`` accepts any weights (to measure them).
     """
     f = len(fitted.kinds)
     e = as_evidence(e, fitted)
@@ -175,6 +187,14 @@ def tabrim_predict(
     )
     with _seeded(seed, e.device):
         res = machine.run(gibbs, initial_state(e, fill_vector(fill, f)), e)
+    if form == "weighted" and len(e) and float(res.ess.median()) < min_ess:
+        kept = chains * samples
+        raise DegenerateWeightsError(
+            f"the weighted form's importance weights are degenerate: median ESS "
+            f"{float(res.ess.median()):.1f} of {kept} kept states per row (below min_ess="
+            f"{min_ess:g}); use the folded form (exact, no weights), or accept them with "
+            "min_ess=0 (--min-ess 0)"
+        )
     return res.estimate("y"), res
 
 

@@ -45,7 +45,13 @@ from rimppl.models.tabular.emission import VARIANTS, Emission
 from rimppl.models.tabular.extras import require
 from rimppl.tabrim import baselines
 from rimppl.tabrim.datasets import Source, load
-from rimppl.tabrim.machine import FORMS, direct_predict, estimate_rate, tabrim_predict
+from rimppl.tabrim.machine import (
+    FORMS,
+    DegenerateWeightsError,
+    direct_predict,
+    estimate_rate,
+    tabrim_predict,
+)
 from rimppl.tabrim.runfolder import RunFolder, atomic_write_text, check_writable
 from rimppl.tasks.base import TaskError
 from rimppl.tasks.tabular.table import Table, corrupt, stratified_split
@@ -74,10 +80,11 @@ class Config:
     form: str = "folded"
     variant: str = "replace"
     rate: str | float = "protocol"  # "protocol", "em" or a number in (0, 1)
-    chains: int = 1
+    chains: int = 4  # benchmarks/tabrim_chains.py: 1 chain is noisier, 16 hardly better
     burn_in: int = 5
     samples: int = 10
     resample: str = "never"  # the weighted form's chains: never | adaptive | always
+    min_ess: float = 5.0  # the weighted form: refuse a median ESS per row below this
     baselines: tuple[str, ...] = baselines.BASELINES
     augment_copies: int = 10
     out: str | None = None  # default: results/tabular/<name>_<backend>_<form>
@@ -132,6 +139,8 @@ def check_config(cfg: Config) -> None:
     for name in ("chains", "samples"):
         if not isinstance(getattr(cfg, name), int) or getattr(cfg, name) < 1:
             raise TaskError(f"--{name} must be an integer >= 1")
+    if not isinstance(cfg.min_ess, (int, float)) or cfg.min_ess < 0:
+        raise TaskError(f"--min-ess must be a number >= 0, got {cfg.min_ess!r}")
     if not isinstance(cfg.burn_in, int) or cfg.burn_in < 0:
         raise TaskError("--burn-in must be an integer >= 0")
     unknown = sorted(set(cfg.baselines) - set(baselines.BASELINES))
@@ -210,7 +219,7 @@ def run_seed(cfg: Config, table: Table, backend, seed: int) -> tuple[list[dict],
         p, res = tabrim_predict(
             fitted, emission, noisy, fill=train, form=cfg.form, chains=cfg.chains,
             burn_in=cfg.burn_in, samples=cfg.samples, seed=torch_seed(stream(seed, level, 1)),
-            resample=cfg.resample,
+            resample=cfg.resample, min_ess=cfg.min_ess,
         )  # fmt: skip
         ess = float(res.ess.median()) if cfg.form == "weighted" else float("nan")
         add(level, "tabrim", scores(test.y, p[:, 1]), time.perf_counter() - t0, rate, ess)
@@ -261,8 +270,10 @@ def run(cfg: Config) -> Results:
     say = print
     for note in notes:
         say(f"note: {note}")
-    # More (or fewer) seeds extend (or show part of) the same run: each seed stands alone.
-    with RunFolder(cfg.out_dir, record, overwrite=cfg.overwrite, ignore=("seeds",)) as folder:
+    # More (or fewer) seeds extend (or show part of) the same run: each seed stands alone;
+    # min_ess decides whether to refuse, not what a finished seed holds.
+    ignore = ("seeds", "min_ess")
+    with RunFolder(cfg.out_dir, record, overwrite=cfg.overwrite, ignore=ignore) as folder:
         rows, lost = [], {}
         bar = tqdm(total=cfg.seeds, desc=f"{name}/{cfg.backend}/{cfg.form}", unit="seed",
                    disable=not cfg.progress)  # fmt: skip
@@ -275,6 +286,8 @@ def run(cfg: Config) -> Results:
                 continue
             try:
                 seed_rows, seed_notes = run_seed(cfg, table, backend, seed)
+            except DegenerateWeightsError:
+                raise  # the configuration, not the seed: every seed would fail alike
             except Exception as err:  # noqa: BLE001 - a lost seed is reported, not fatal
                 lost[seed] = f"{type(err).__name__}: {' '.join(str(err).split())}"
                 folder.write_text(failed.name, lost[seed] + "\n\n" + traceback.format_exc())

@@ -1,4 +1,4 @@
-"""Full conditionals from the in-project PFN (models/pfn.py), used in context.
+"""Full conditionals from the in-project PFN (models/tabular/pfn.py), used in context.
 
 Every conditional is one in-context classification task on D_train:
 
