@@ -5,7 +5,9 @@ program's data-flow graph: an edge from site A to site B when a value A produced
 of B. The graph is a networkx DiGraph; ``to_dot`` writes Graphviz DOT.
 
 The trace holds references to the values (as Pyro's traces do): under SMC they show the state
-after any later in-place resampling. Keep traces short-lived on long runs.
+after any later in-place resampling. Keep traces short-lived on long runs. A machine run nested
+in a handler is its own interpreter's alone, so a trace outside that handler does not record
+its sites; enter a trace inside the handler to see them (numbered from 0 in each inner run).
 
 >>> import torch, rimppl as rim
 >>> @rim.program
