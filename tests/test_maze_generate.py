@@ -14,7 +14,7 @@ from test_maze_bfs import queue_bfs
 from rimppl.tasks.base import TaskError
 from rimppl.tasks.maze import generate as gen
 from rimppl.tasks.maze.encoding import GOAL, PATH, START, WALL
-from rimppl.tasks.maze.verify import verify
+from rimppl.tasks.maze.verifier import verify
 
 
 def _bfs(open_, s, size):

@@ -25,7 +25,7 @@ from rimppl.tasks.maze.io import (
     read_maze_csv,
     write_maze_csv,
 )
-from rimppl.tasks.maze.verify import verify
+from rimppl.tasks.maze.verifier import verify
 
 DATA = Path(__file__).resolve().parents[1].parent / "shared" / "data" / "maze-30x30-hard-1k"
 

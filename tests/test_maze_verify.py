@@ -10,7 +10,7 @@ import torch
 from rimppl.tasks.base import TaskError
 from rimppl.tasks.maze.encoding import GOAL, OPEN, PATH, START, decode, encode
 from rimppl.tasks.maze.generate import generate_dataset
-from rimppl.tasks.maze.verify import defects, pieces, valid_path, verify
+from rimppl.tasks.maze.verifier import defects, pieces, valid_path, verify
 
 
 def grid(*rows):
@@ -147,13 +147,19 @@ def test_batched_rows_do_not_leak_into_each_other():
     assert torch.equal(together, alone) and (together[1::2] == 0).all()
 
 
-def test_pieces_match_networkx_components():
-    rng = np.random.default_rng(5)
-    cells = torch.as_tensor(rng.random((30, 6, 6)) < 0.5)
+@pytest.mark.parametrize("size, density", [(6, 0.5), (20, 0.45), (20, 0.6), (31, 0.55)])
+def test_pieces_match_networkx_components(size, density):
+    rng = np.random.default_rng(size)
+    cells = torch.as_tensor(rng.random((12, size, size)) < density)
+    snake = torch.zeros(size, size, dtype=torch.bool)  # one long serpentine piece
+    snake[::2] = True
+    snake[1::4, -1] = snake[3::4, 0] = True
+    cells = torch.cat([cells, snake[None]])
     got = pieces(cells).tolist()
     for c, n in zip(cells, got, strict=True):
-        g = nx.grid_2d_graph(6, 6).subgraph([tuple(v) for v in torch.nonzero(c).tolist()])
+        g = nx.grid_2d_graph(size, size).subgraph([tuple(v) for v in torch.nonzero(c).tolist()])
         assert n == nx.number_connected_components(g)
+    assert got[-1] == 1
 
 
 def test_unreachable_goal_has_no_valid_prediction():

@@ -5,7 +5,7 @@ The pieces, one concept per module: :mod:`~rimppl.tasks.maze.encoding` (``# SGo`
 :mod:`~rimppl.tasks.maze.bitboard` (bit-packed BFS for the generator),
 :mod:`~rimppl.tasks.maze.generate` (Lehnert et al.'s mazes conditioned on the path length,
 sampled exactly), :mod:`~rimppl.tasks.maze.io` (the reference CSV format),
-:mod:`~rimppl.tasks.maze.verify` (valid / optimal path checks) and
+:mod:`~rimppl.tasks.maze.verifier` (valid / optimal path checks) and
 :mod:`~rimppl.tasks.maze.task` (``MazeTask``, registered as ``"maze"``).
 
 >>> from rimppl.tasks import maze
@@ -13,7 +13,6 @@ sampled exactly), :mod:`~rimppl.tasks.maze.io` (the reference CSV format),
 >>> x, y = torch.as_tensor(test.inputs).long(), torch.as_tensor(test.labels).long()
 >>> maze.verify(x, y).tolist(), maze.valid_path(x, x).tolist()   # labels pass; bare mazes do not
 ([0, 0, 0, 0], [False, False, False, False])
->>> print("\\n".join(maze.decode(x[:1])[0][r * 5 : r * 5 + 5] for r in range(5)))  # doctest: +SKIP
 """
 
 from __future__ import annotations
@@ -44,7 +43,7 @@ from rimppl.tasks.maze.generate import (
     longest_possible_path,
 )
 from rimppl.tasks.maze.io import MazeFormatError, format_maze_csv, read_maze_csv, write_maze_csv
-from rimppl.tasks.maze.verify import Defects, defects, valid_path, verify
+from rimppl.tasks.maze.verifier import Defects, defects, valid_path, verify
 
 __all__ = [
     "CHARSET",

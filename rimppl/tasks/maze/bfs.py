@@ -90,7 +90,7 @@ def distances(
     With ``goal`` (N,), the search stops at the first level by which every row has found its
     goal or run out of cells (farther cells stay -1): :func:`shortest_distance` needs no more.
     """
-    _check(open_, start) if goal is None else _check(open_, start, goal)
+    _check(open_, start, *([] if goal is None else [goal]))
     frontier = _one_hot(start, open_) & open_  # (N, S, S)
     seen = frontier.clone()
     dist = torch.where(frontier, 0, -1)

@@ -182,12 +182,22 @@ def _far_cells(open_: np.ndarray, start: np.ndarray, min_path: int):
     return rows_[order], far_[order]
 
 
-def sample_chunk(size: int, min_path: int, seed: int, split: str, index: int):
-    """Chunk ``index`` of a split: the accepted mazes as (inputs, labels) uint8 tokens
-    (n, C), their ratings (n,), and the number of candidates drawn."""
+@dataclass(frozen=True)
+class Candidates:
+    """(walls, S) draws of a chunk that passed the wall-count step: uniform wall count,
+    uniform walls, uniform S among the free cells; ``u`` (n, 2) are their uniform numbers for
+    the far-goal acceptance and the goal choice."""
+
+    walls: np.ndarray  # (n, C) bool
+    start: np.ndarray  # (n,) flat cell
+    u: np.ndarray  # (n, 2)
+    drawn: int  # draws before the wall-count step
+
+
+def draw_candidates(rng: np.random.Generator, size: int) -> Candidates:
+    """One chunk of candidates (module docstring: S first, walls as thresholded bytes)."""
     cells = size * size
     b = chunk_size(cells)
-    rng = np.random.default_rng([seed, SPLIT_KEYS[split], index])
     prop = wall_proposal(cells)
     threshold = rng.integers(prop.lo, prop.hi + 1, b).astype(np.uint8)
     start = rng.integers(0, cells, b)
@@ -195,24 +205,31 @@ def sample_chunk(size: int, min_path: int, seed: int, split: str, index: int):
     noise = np.frombuffer(rng.bytes(b * cells), dtype=np.uint8).reshape(b, cells)
     walls = noise < threshold[:, None]  # (b, C)
     walls[np.arange(b), start] = False
-    num_walls = walls.sum(1)
-    kept = np.nonzero(u[:, 0] < prop.accept[num_walls])[0]  # the wall count is now uniform
-    open_ = bb.pack(~walls.reshape(b, size, size))[kept]
-    rows, far = _far_cells(open_, bb.cell_bits(start[kept], size), min_path)
-    rows = kept[rows]  # back to candidate indices
+    kept = u[:, 0] < prop.accept[walls.sum(1)]  # the wall count is now uniform
+    return Candidates(walls[kept], start[kept], u[kept, 1:], b)
+
+
+def sample_chunk(size: int, min_path: int, seed: int, split: str, index: int):
+    """Chunk ``index`` of a split: the accepted mazes as (inputs, labels) uint8 tokens
+    (n, C), their ratings (n,), and the number of candidates drawn."""
+    cells = size * size
+    cand = draw_candidates(np.random.default_rng([seed, SPLIT_KEYS[split], index]), size)
+    walls, start, u = cand.walls, cand.start, cand.u
+    open_ = bb.pack(~walls.reshape(-1, size, size))
+    rows, far = _far_cells(open_, bb.cell_bits(start, size), min_path)
     n_far = bb.popcount(far)
-    free = cells - num_walls[rows]
-    keep = u[rows, 1] < n_far / (free - 1)
+    free = cells - walls[rows].sum(1)
+    keep = u[rows, 0] < n_far / (free - 1)  # = P(a uniform G among the others is far)
     rows, far, n_far = rows[keep], far[keep], n_far[keep]
     far_cells = bb.unpack(far, size).reshape(len(rows), cells)
-    pick = np.minimum((u[rows, 2] * n_far).astype(np.int64), n_far - 1)  # uniform far cell
+    pick = np.minimum((u[rows, 1] * n_far).astype(np.int64), n_far - 1)  # uniform far cell
     goal = (np.cumsum(far_cells, 1) > pick[:, None]).argmax(1)
     inputs = np.where(walls[rows], WALL, OPEN).astype(np.uint8)
     picked = np.arange(len(rows))
     inputs[picked, start[rows]] = START
     inputs[picked, goal] = GOAL
     labels, ratings = label_mazes(inputs, size)
-    return inputs, labels, ratings, b
+    return inputs, labels, ratings, cand.drawn
 
 
 def label_mazes(inputs: np.ndarray, size: int) -> tuple[np.ndarray, np.ndarray]:

@@ -42,7 +42,7 @@ import torch
 from rimppl.checkpoint import atomic_write
 from rimppl.tasks.base import TaskError
 from rimppl.tasks.maze.encoding import CHARSET, PATH, Mazes, decode, encode, grid_size
-from rimppl.tasks.maze.verify import defects
+from rimppl.tasks.maze.verifier import defects
 
 HEADER = ["source", "q", "a", "rating"]
 

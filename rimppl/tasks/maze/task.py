@@ -58,13 +58,13 @@ from rimppl.tasks.maze.bfs import shortest_distance
 from rimppl.tasks.maze.encoding import VOCAB_SIZE, Mazes, layout_keys, maze_parts
 from rimppl.tasks.maze.generate import GENERATOR_VERSION, check_parameters, generate_dataset
 from rimppl.tasks.maze.io import read_maze_csv, write_maze_csv
-from rimppl.tasks.maze.verify import defects
+from rimppl.tasks.maze.verifier import defects
 
 
 @dataclass(frozen=True)
 class MazeOptions:
     size: int = 30  # S: S x S grids (with data_dir: must match the files)
-    min_path: int = 110  # generated mazes have shortest paths longer than this (moves)
+    min_path: int = 110  # generated mazes' shortest paths are longer than this (moves)
     train_size: int = 1000  # training mazes (with data_dir: first rows, 0 = all)
     test_size: int = 1000  # held-out mazes (with data_dir: first rows, 0 = all)
     data_seed: int = 0  # seed of the generated data

@@ -71,25 +71,36 @@ def _check(inputs: torch.Tensor, predictions: torch.Tensor) -> int:
 def pieces(cells: torch.Tensor) -> torch.Tensor:
     """(N,) number of 4-connected pieces of ``cells`` (N, S, S) bool.
 
-    Min-label propagation with pointer jumping: every cell takes the least cell index among
-    itself and its neighbours, then the label of that label; at the fixpoint each piece
-    carries the index of its first cell.
+    Label propagation with hooking and pointer jumping (as in Shiloach-Vishkin): every cell
+    points to a cell of its piece with an index no larger than its own (first: itself). Each
+    round, the least pointer among a cell's neighbours is written into the cell *and* into
+    the cell it points to, then pointers are followed (pointer = pointer's pointer) until
+    they stop changing. Pointers only decrease and stay inside their piece; at the fixpoint
+    every piece points to its first cell, after a few rounds (about log of its size) rather
+    than one round per cell of its length.
     """
     n, size, _ = cells.shape
-    index = torch.arange(size * size, device=cells.device).view(1, size, size).expand(n, -1, -1)
-    none = size * size
-    label = torch.where(cells, index, none)
+    none = size * size  # pointer of cells outside every piece: a sink column
+    index = torch.arange(none + 1, device=cells.device).expand(n, -1)  # (N, C + 1)
+    inside = torch.cat([cells.reshape(n, none), cells.new_zeros(n, 1)], 1)
+    pointer = torch.where(inside, index, none)
     while True:
-        least = label
+        grid = pointer[:, :none].view(n, size, size)
+        least = grid
         for side in _SIDES:
-            least = torch.minimum(least, neighbour(label, side, none))
-        least = torch.where(cells, least, none)
-        flat = least.view(n, -1)
-        jumped = torch.where(flat < none, flat.gather(1, flat.clamp(max=none - 1)), none)
-        new = jumped.view_as(least)
-        if torch.equal(new, label):
-            return (cells & (label == index)).sum((1, 2))
-        label = new
+            least = torch.minimum(least, neighbour(grid, side, none))
+        least = torch.where(inside[:, :none], least.reshape(n, none), none)
+        new = pointer.clone()
+        new[:, :none] = torch.minimum(new[:, :none], least)
+        new.scatter_reduce_(1, pointer[:, :none], least, reduce="amin")  # hook the pointee
+        while True:  # pointer jumping
+            jumped = new.gather(1, new)
+            if torch.equal(jumped, new):
+                break
+            new = jumped
+        if torch.equal(new, pointer):
+            return (inside & (pointer == index)).sum(1)
+        pointer = new
 
 
 def defects(
@@ -113,6 +124,7 @@ def defects(
     bad_degree = (cells & (degree != wanted)).sum((1, 2))
     if shortest is None:
         shortest = shortest_distance(open_, start, goal)
+    shortest = shortest.to(inputs.device)
     length = cells.sum((1, 2)) - 1
     excess = torch.where(shortest >= 0, (length - shortest).clamp(min=0), 0)
     return Defects(changed, bad_degree, pieces(cells) - 1, excess)
