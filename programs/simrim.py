@@ -12,7 +12,7 @@ each other only where the paper says the models differ:
   f_H call only).
 
 The Reweighter sites are there in both, so RIMA (an EMA Reweighter) is SimRIM-S with other
-reweight handlers bound: see :mod:`programs.rima`.
+reweight handlers bound: see :mod:`rimppl.programs.rima`.
 
 >>> import torch, rimppl as rim
 >>> f = lambda h, injection: torch.tanh(h + injection)

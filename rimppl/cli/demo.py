@@ -1,9 +1,17 @@
-"""``rimppl demo``: the language end to end on two problems with exact answers.
+"""``rimppl demo``: a recursive reasoner trained and run under SMC in about a minute, then the
+interpreters against exact answers.
 
-1. SMC on a linear-Gaussian state-space model: the log-evidence and the filtering mean against
+1. A Tiny Recursive Model (TRM) learns 4x4 Sudoku under Unroll for a short budget, then the
+   same trained weights run as particles: the deterministic unroll (with as many network
+   calls as the particles use), 16 independent noisy runs picked by the verifier or by vote,
+   and SMC that weighs every particle's answer by the Sudoku verifier after each
+   supervision step and resamples.
+2. SMC on a linear-Gaussian state-space model: the log-evidence and the filtering mean against
    the Kalman filter, for every resampling scheme.
-2. Gibbs on a small Bayesian network observed through noisy channels (TabRIM's semantics):
+3. Gibbs on a small Bayesian network observed through noisy channels (TabRIM's semantics):
    P(Y | e) by the weighted chain, by the folded chain and by exact enumeration.
+
+``rimppl demo --out runs/demo`` keeps the trained run; ``--skip-exact`` stops after part 1.
 """
 
 from __future__ import annotations
@@ -134,10 +142,65 @@ def gibbs_demo(chains: int = 2000) -> None:
         )
 
 
+def reasoner_demo(out=None, train_steps: int = 200, particles: int = 16, test_size: int = 256):
+    """Part 1: train a 4x4 Sudoku TRM, then compare it with particles at equal calls."""
+    import tempfile
+    from dataclasses import replace
+
+    from rimppl.training.particles import ParticleConfig, compare
+    from rimppl.training.presets import PRESETS
+    from rimppl.training.trainer import Trainer
+
+    base = PRESETS.build("sudoku4-cpu")
+    cfg = replace(base, train_steps=train_steps, eval_every=0, checkpoint_every=0, threads=0,
+                  task_options={**base.task_options, "test_size": test_size})  # fmt: skip
+    print(f"Training TRM on 4x4 Sudoku ({cfg.task_options['num_blanks']} blanks) for "
+          f"{train_steps} steps under Unroll...")  # fmt: skip
+    t0 = time.perf_counter()
+    with tempfile.TemporaryDirectory() as tmp:
+        trainer = Trainer(cfg, out or tmp)
+        summary = trainer.fit()
+    print(f"  trained in {time.perf_counter() - t0:.0f} s; held-out exact match "
+          f"{summary['eval']['exact'][-1]:.3f} after {cfg.max_sup_steps} supervision "
+          "steps")  # fmt: skip
+    pcfg = ParticleConfig(particles=particles, weight="verifier", noise=0.3)
+    t0 = time.perf_counter()
+    rows = compare(trainer.eval_model, trainer.task, trainer.test, pcfg,
+                   sup_steps=cfg.max_sup_steps, progress=True)  # fmt: skip
+    dt = time.perf_counter() - t0
+    print(f"\nThe same weights on {test_size} held-out puzzles ({dt:.0f} s)")
+    print(f"  {'how':<44} {'network calls':>13} {'exact match':>12}")
+    labels = {
+        ("unroll", f"{cfg.max_sup_steps} steps"): "deterministic unroll",
+        ("unroll", f"{particles * cfg.max_sup_steps} steps"): "deterministic unroll, K x the steps",
+        ("independent", "verifier"): f"{particles} noisy runs, best by the verifier",
+        ("independent", "vote"): f"{particles} noisy runs, majority vote",
+        ("independent", "qhalt"): f"{particles} noisy runs, best by q_halt",
+        ("smc", "verified"): f"SMC, {particles} particles, verifier weights",
+    }
+    for r in rows:
+        label = labels.get((r["method"], r["decoder"]))
+        if label:
+            print(f"  {label:<44} {r['calls']:>13} {r['exact']:>12.3f}")
+    if out:
+        print(f"  the run is in {out}: rimppl eval --checkpoint {out}/checkpoint.safetensors "
+              "--interpreter smc --baselines")  # fmt: skip
+    print()
+
+
 def add_parser(sub):
-    return sub.add_parser("demo", help="SMC and Gibbs on problems with exact answers")
+    p = sub.add_parser(
+        "demo", help="train a small reasoner, run it under SMC, check the interpreters"
+    )
+    p.add_argument("--out", default=None, help="keep the trained run in this folder")
+    p.add_argument("--train-steps", type=int, default=200, help="optimizer steps of part 1")
+    p.add_argument("--skip-exact", action="store_true", help="only part 1")
+    return p
 
 
 def run(args=None) -> None:
-    smc_demo()
-    gibbs_demo()
+    torch.manual_seed(0)
+    reasoner_demo(getattr(args, "out", None), getattr(args, "train_steps", 200))
+    if not getattr(args, "skip_exact", False):
+        smc_demo()
+        gibbs_demo()

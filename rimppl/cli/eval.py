@@ -3,6 +3,8 @@
 rimppl eval --checkpoint runs/s4/checkpoint.safetensors                 # EMA weights
 rimppl eval --checkpoint runs/s4/checkpoint.safetensors --weights both --steps 8
 rimppl eval --checkpoint C --set task.test_size=2000 --device cuda
+rimppl eval --checkpoint C --interpreter smc --particles 16 --weight verifier --noise 0.3
+rimppl eval --checkpoint C --interpreter smc --particles 16 --weight qhalt --baselines
 
 The task is rebuilt from the checkpoint's config alone; ``--set task.<key>=value`` changes
 evaluation-side options (a test file, its size), never the network's shape. The results
@@ -67,7 +69,42 @@ def add_parser(sub):
     p.add_argument("--overwrite", action="store_true", help="replace results in --out")
     p.add_argument("--no-progress", action="store_true", help="no progress bar")
     p.add_argument("--plot", action="store_true", help="also write accuracy_per_step.png")
+    g = p.add_argument_group("particles (--interpreter smc)")
+    g.add_argument("--interpreter", choices=["unroll", "smc"], default="unroll",
+                   help="unroll: the deterministic reasoner; smc: particles with noisy "
+                        "proposals, weighed after each supervision step")  # fmt: skip
+    g.add_argument("--particles", type=_positive, default=16, help="K per problem")
+    g.add_argument("--weight", choices=["verifier", "qhalt", "both", "none"], default="verifier",
+                   help="what weighs a particle's answer (qhalt: learned only)")  # fmt: skip
+    g.add_argument("--noise", type=_non_negative, default=0.3,
+                   help="sigma of the Gaussian around every output of f")  # fmt: skip
+    g.add_argument("--init-noise", type=_non_negative, default=None,
+                   help="sigma around z0 (default: --noise)")  # fmt: skip
+    g.add_argument("--noise-decay", type=float, default=1.0, help="sigma factor per step")
+    g.add_argument("--form", choices=["increment", "potential"], default="increment")
+    g.add_argument("--lam", type=_non_negative, default=1.0, help="verifier inverse temperature")
+    g.add_argument("--resample", choices=["adaptive", "always", "never"], default="adaptive")
+    g.add_argument("--ess-threshold", type=float, default=0.5)
+    g.add_argument("--resampler", default="systematic")
+    g.add_argument("--baselines", action="store_true",
+                   help="also the unroll with K x the steps and K independent noisy runs "
+                        "(best-of-K, vote, top-1, halt-first) at equal network calls")  # fmt: skip
+    g.add_argument("--problems-per-batch", type=_positive, default=16,
+                   help="problems run at once (x K particle rows)")  # fmt: skip
     return p
+
+
+def _non_negative(text: str) -> float:
+    import argparse
+    import math
+
+    try:
+        value = float(text)
+    except ValueError:
+        raise argparse.ArgumentTypeError(f"{text!r} is not a number") from None
+    if not (value >= 0 and math.isfinite(value)):
+        raise argparse.ArgumentTypeError(f"must be a finite number >= 0, got {text}")
+    return value
 
 
 def load_for_eval(args):
@@ -142,6 +179,8 @@ def run(args) -> None:
         f"{args.cycles or config.cycles} recursions x {args.latent_steps or config.steps} "
         f"latent updates; device {device}"
     )
+    if args.interpreter == "smc":
+        return _run_particles(args, config, task, split, state, kinds, sup_steps, device, out)
     results = {}
     for kind in kinds:
         model = build_reasoner(config, task.meta).to(device)
@@ -212,3 +251,58 @@ def _print_table(results: dict) -> None:
     for s in range(len(results[kinds[0]][metrics[0]])):
         values = [results[k][m][s] for k in kinds for m in metrics]
         print(f"{s + 1:8d}  " + "  ".join(f"{v:12.4f}" for v in values))
+
+
+def _run_particles(args, config, task, split, state, kinds, sup_steps, device, out) -> None:
+    from rimppl.checkpoint import atomic_write
+    from rimppl.training.particles import ParticleConfig, compare, run_particles, score_particles
+    from rimppl.training.trainer import build_reasoner
+
+    cfg = ParticleConfig(
+        particles=args.particles, weight=args.weight, form=args.form, lam=args.lam or 1.0,
+        noise=args.noise, noise_decay=args.noise_decay, init_noise=args.init_noise,
+        resample=args.resample, ess_threshold=args.ess_threshold, resampler=args.resampler,
+    ).validate(task)  # fmt: skip
+    print(f"  particles: K={cfg.particles}, weight {cfg.weight} ({cfg.form}), noise "
+          f"{cfg.noise} (z0 {cfg.sigma0}), resample {cfg.resample} at ESS < "
+          f"{cfg.ess_threshold} K")  # fmt: skip
+    payload = {"checkpoint": str(args.checkpoint), "step": int(state["step"]),
+               "task": config.task, "particles": cfg.__dict__,
+               "sup_steps": sup_steps, "results": {}}  # fmt: skip
+    for kind in kinds:
+        model = build_reasoner(config, task.meta).to(device)
+        model.load_state_dict(state["ema"] if kind == "ema" else state["model"])
+        common = dict(sup_steps=sup_steps, cycles=args.cycles, steps=args.latent_steps,
+                      batch_size=args.problems_per_batch)  # fmt: skip
+        progress = not args.no_progress
+        if args.baselines:
+            eval_batch = args.batch_size or config.eval_batch_size
+            rows = compare(
+                model, task, split, cfg, eval_batch_size=eval_batch, progress=progress, **common
+            )
+        else:
+            res = run_particles(model, task, split, cfg, progress=progress, **common)
+            rows = [dict(method="smc", decoder=d, particles=cfg.particles, weight=cfg.weight,
+                         calls=res.calls_per_problem, **m)
+                    for d, m in score_particles(task, split, res).items()]  # fmt: skip
+        payload["results"][kind] = rows
+        print(f"weights: {_describe(kind, config)}")
+        _print_rows(rows, task)
+    path = out / "results.json"
+    atomic_write(path, (json.dumps(payload, indent=2) + "\n").encode())
+    print(f"wrote {path}")
+
+
+def _print_rows(rows: list[dict], task) -> None:
+    skip = {"method", "decoder", "particles", "weight", "calls"}
+    metrics = [k for k in rows[0] if k not in skip]
+    extra = sorted({k for r in rows for k in r} - skip - set(metrics))
+    metrics += extra
+    head = f"{'method':>11} {'decoder':>10} {'K':>4} {'weight':>8} {'calls':>7}  "
+    print(head + "  ".join(f"{m[:12]:>12}" for m in metrics))
+    for r in rows:
+        cells = "  ".join(
+            f"{r[m]:12.4f}" if isinstance(r.get(m), float) else f"{'':>12}" for m in metrics
+        )
+        print(f"{r['method']:>11} {r['decoder']:>10} {r['particles']:>4} {r['weight']:>8} "
+              f"{r['calls']:>7}  " + cells)  # fmt: skip

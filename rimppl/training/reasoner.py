@@ -116,6 +116,11 @@ class Reasoner(nn.Module):
     def config(self) -> TRMConfig:
         return self.trm.config
 
+    def machine_reweighters(self) -> dict[str, nn.Module]:
+        """The Reweighter bound to each reweight site ("z", "y"); absent sites: identity."""
+        handlers = getattr(self.machine, "reweight_handlers", None)
+        return dict(handlers.items()) if handlers is not None else {}
+
     def puzzle_embedding_parameters(self) -> list[nn.Parameter]:
         return [self.trm.puzzle_emb.weight]
 

@@ -1,0 +1,107 @@
+"""Weights on a reasoner's decoded answer, for the episode's "answer" reweight site.
+
+After every supervision step the handler decodes the answer of the new solution state y
+(argmax of the LM head) and scores it. Signals, chosen by name:
+
+=============  ========================================================================
+weight         log-weight of a particle after supervision step t
+=============  ========================================================================
+none           0 (K independent runs; selection happens after the run)
+verifier       the task's verifier: -lambda * V_t, V_t = defects of the decoded answer
+               (Sudoku: duplicate pairs + blanks + changed givens; Maze: path defects)
+qhalt          the learned halting head: log sigmoid(q_halt_t) (verifier off: a
+               learned-weight-only mode, so comparisons are not won by the verifier)
+both           the sum of the two
+=============  ========================================================================
+
+``form="increment"`` (default) weighs each step by the change of the potential, e.g.
+-lambda (V_t - V_{t-1}): the increments telescope, so the final target is the proposal's
+path measure times exp(-lambda V_T), with exp(-lambda V_t) as intermediate twists (Feynman-Kac
+steering with potential differences). ``form="potential"`` weighs each step by the potential
+itself (the product over steps favours trajectories that are good early as well).
+
+The handler also advances the episode's :class:`~rimppl.models.proposals.StepClock`.
+
+>>> import torch
+>>> class Toy:                       # a one-token task whose answer 2 is right
+...     def verify(self, inputs, answers):
+...         return (answers != 2).long().sum(-1)
+>>> logits = lambda y: y                          # y is (N, L, V) logits already
+>>> q = lambda y: torch.zeros(y.shape[0], 2)
+>>> w = AnswerWeight(logits, q, Toy(), weight="verifier", lam=1.0)
+>>> y_prev = torch.tensor([[[0., 5., 0.]], [[0., 5., 0.]]])  # both answer 1: V = 1
+>>> y = torch.tensor([[[0., 0., 5.]], [[0., 5., 0.]]])       # now 2 (V = 0) and 1 (V = 1)
+>>> w(y, y_prev, torch.zeros(2, 1, dtype=torch.long)).log_weight
+tensor([1., 0.])
+"""
+
+from __future__ import annotations
+
+from collections.abc import Callable
+
+import torch
+import torch.nn.functional as F
+
+import rimppl as rim
+
+WEIGHTS = ("none", "verifier", "qhalt", "both")
+FORMS = ("increment", "potential")
+
+
+class AnswerWeight:
+    """Reweight handler ``(y, y_previous, tokens) -> Weighted(y, log_weight)``.
+
+    Args:
+        logits: y (N, P + L, D) -> token logits (N, L, V) (the reasoner's LM head).
+        q_logits: y -> (N, 2) halting logits (q_halt first).
+        task: anything with ``verify(inputs, answers) -> (N,) defects`` (for the verifier).
+        weight: a name from ``WEIGHTS``.
+        form: "increment" or "potential" (see the module docstring).
+        lam: lambda, the verifier's inverse temperature.
+        clock: advanced once per call (the episode's supervision step).
+    """
+
+    def __init__(
+        self,
+        logits: Callable[[torch.Tensor], torch.Tensor],
+        q_logits: Callable[[torch.Tensor], torch.Tensor],
+        task=None,
+        *,
+        weight: str = "verifier",
+        form: str = "increment",
+        lam: float = 1.0,
+        clock=None,
+    ):
+        if weight not in WEIGHTS:
+            raise ValueError(f"unknown answer weight {weight!r}; choose one of {WEIGHTS}")
+        if form not in FORMS:
+            raise ValueError(f"unknown weight form {form!r}; choose one of {FORMS}")
+        if weight in ("verifier", "both") and (task is None or not getattr(task, "verify", None)):
+            raise ValueError(f"weight {weight!r} needs a task with a verifier")
+        if not lam > 0:
+            raise ValueError(f"the verifier's lambda must be > 0, got {lam}")
+        self.logits, self.q_logits, self.task = logits, q_logits, task
+        self.weight, self.form, self.lam, self.clock = weight, form, float(lam), clock
+
+    def potential(self, y: torch.Tensor, tokens: torch.Tensor) -> torch.Tensor:
+        """(N,) log-potential of the answer decoded from y (float32)."""
+        out = torch.zeros(y.shape[0], device=y.device)
+        if self.weight in ("verifier", "both"):
+            answers = self.logits(y).argmax(-1)  # (N, L)
+            out = out - self.lam * self.task.verify(tokens, answers).float()
+        if self.weight in ("qhalt", "both"):
+            out = out + F.logsigmoid(self.q_logits(y)[:, 0].float())
+        return out
+
+    def __call__(self, y: torch.Tensor, y_previous: torch.Tensor, tokens: torch.Tensor):
+        if self.clock is not None:
+            self.clock.advance()
+        if self.weight == "none":
+            return y
+        lw = self.potential(y, tokens)
+        if self.form == "increment":
+            lw = lw - self.potential(y_previous, tokens)
+        return rim.Weighted(y, lw)
+
+
+__all__ = ["FORMS", "WEIGHTS", "AnswerWeight"]

@@ -1,0 +1,47 @@
+"""A whole deep-supervision episode as one program: the time axis of SMC over a reasoner.
+
+Training runs one supervision step per call and carries (y, z) between calls; evaluation runs
+``sup_steps`` of them from (y0, z0). Written as one program, the episode is what a particle
+interpreter can weigh and resample *between* supervision steps: after each step the
+"answer" reweight site scores the new solution state against the previous one (with the
+puzzle tokens as context), and SMC re-indexes y, z and everything else that passed a site.
+
+Sites, beyond those of the inner reasoner program (``inner``: TRM, HRM, RIMA, RIMformer):
+
+- ``solve("y0", y)``, ``solve("z0", z)``: the initial states (identity handlers for the
+  deterministic reasoner; a Gaussian around them for noisy initial states);
+- ``reweight("answer", y, y_previous, tokens)``: once per supervision step, after the inner
+  program; its handler decodes the answer and returns a log-weight (a verifier's potential,
+  the halting head's confidence, ...), or the identity.
+
+>>> import torch, rimppl as rim
+>>> from rimppl.programs import simrim_s
+>>> f = lambda h, injection: torch.tanh(h + injection)
+>>> keep = lambda v: v
+>>> m = rim.Machine(deep_supervision, solve={"z": f, "y0": keep, "z0": keep}, generate=f)
+>>> x, y, z = torch.randn(3, 2, 5, 8).unbind(0)                   # (B, L, D) each
+>>> tokens = torch.zeros(2, 5, dtype=torch.long)
+>>> y1, z1 = m(x, y, z, tokens, inner=simrim_s, sup_steps=3, cycles=2, steps=2)
+>>> y1.shape
+torch.Size([2, 5, 8])
+"""
+
+from __future__ import annotations
+
+import rimppl as rim
+
+
+@rim.program
+def deep_supervision(x, y, z, tokens, *, inner, sup_steps, **inner_kwargs):
+    """``sup_steps`` supervision steps of ``inner(x, y, z, **inner_kwargs) -> (y, z)`` from
+    the initial states, each followed by the "answer" reweight site; returns the last (y, z)."""
+    y = rim.solve("y0", y)
+    z = rim.solve("z0", z)
+    for _ in range(sup_steps):
+        previous = y
+        y, z = inner(x, y, z, **inner_kwargs)
+        y = rim.reweight("answer", y, previous, tokens)
+    return y, z
+
+
+__all__ = ["deep_supervision"]
