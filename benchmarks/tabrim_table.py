@@ -7,10 +7,11 @@
 Each (dataset, backend, form) is one ``rimppl tabular`` run in ``<out>/<dataset>_<backend>_
 <form>`` (resumable: rerunning reuses the seeds already done), at the main noise level only
 unless ``--levels`` says more; the weighted form runs with ``--weighted-chains`` chains,
-resampled adaptively. Printed: one markdown table per dataset with AUC-ROC and AUC-PR (mean ±
-std over seeds), the share of the noise gap each method recovers, the paired difference
-TabRIM − direct (± its standard error) and the seconds per TabRIM run, beside the paper's
-TabPFN row. The tabpfn backend needs TabPFN weights, which are not available offline.
+resampled adaptively, its weights measured rather than refused (``min_ess=0``). Printed:
+one markdown table per dataset with AUC-ROC and AUC-PR (mean ± std over seeds), the share of
+the noise gap each method recovers, the paired difference TabRIM − direct (± its standard
+error) and the seconds per TabRIM run, beside the paper's TabPFN row. The tabpfn backend
+needs TabPFN weights, which are not available offline.
 """
 
 from __future__ import annotations
@@ -36,15 +37,21 @@ def main(argv: list[str] | None = None) -> None:
     p.add_argument("--backend-options", default="{}", help="JSON, for every backend")
     p.add_argument("--data", default=None)
     p.add_argument("--out", default="results/tabrim-table")
+    p.add_argument("--from-results", action="store_true", help="only print the runs in --out")
     args = p.parse_args(argv)
     levels = tuple(float(v) for v in args.levels.split(",") if v.strip())
     summaries = []
+    if args.from_results:  # print the table of runs already in --out, computing nothing
+        for path in sorted(Path(args.out).glob("*/summary.json")):
+            summaries.append(json.loads(path.read_text()))
+        print(table(summaries))
+        return
     for dataset in args.datasets.split(","):
         for backend in args.backends.split(","):
             for form in args.forms.split(","):
                 opts = {}
-                if form == "weighted":
-                    opts = dict(chains=args.weighted_chains, resample=args.resample)
+                if form == "weighted":  # measured, not refused: min_ess=0
+                    opts = dict(chains=args.weighted_chains, resample=args.resample, min_ess=0.0)
                 elif args.chains is not None:
                     opts = dict(chains=args.chains)
                 cfg = Config(
@@ -63,7 +70,8 @@ def main(argv: list[str] | None = None) -> None:
 
 
 def table(summaries: list[dict]) -> str:
-    """One markdown table per dataset: baselines once, then TabRIM per backend and form."""
+    """One markdown table per dataset: clean and direct once per backend, baselines once (the
+    same splits and noisy rows in every run), TabRIM per backend and form."""
     out = []
     for dataset in dict.fromkeys(s["dataset"] for s in summaries):
         rows = [s for s in summaries if s["dataset"] == dataset]
@@ -75,11 +83,13 @@ def table(summaries: list[dict]) -> str:
             "| s / run | paper ROC / PR |",
             "|---|---|---|---|---|---|---|---|",
         ]
-        seen_baselines = False
+        seen_baselines, seen_backends = False, set()
         for s in rows:
             cfg, methods = s["config"], s["methods"]
             backend = cfg["backend"]
-            shown = ["clean", "direct", "tabrim"]
+            shown = [] if backend in seen_backends else ["clean", "direct"]
+            shown.append("tabrim")
+            seen_backends.add(backend)
             if not seen_baselines:
                 shown += [m for m in ("logreg", "logreg-aug", "impute-mask") if m in methods]
                 seen_baselines = True

@@ -16,7 +16,7 @@ from rimppl.models.tabular.pfn import PFN, PFNConfig, default_checkpoint, load_p
 from rimppl.models.tabular.pfn_prior import sample_tables
 from rimppl.tasks.tabular.table import Table, stratified_split
 
-CLEVELAND = Path("/work/shared/data/uci-heart-disease")
+CLEVELAND = Path(__file__).resolve().parents[1].parent / "shared" / "data" / "uci-heart-disease"
 
 
 @pytest.fixture

@@ -26,7 +26,7 @@ def add_parser(sub) -> argparse.ArgumentParser:
     p = sub.add_parser(
         "pretrain-pfn",
         help="pretrain the in-project PFN on synthetic tables (resumable)",
-        description=__doc__.split("\n\n")[0],
+        description=__doc__.split("\n\n")[0].replace("``", ""),
     )
     return add_arguments(p)
 

@@ -34,7 +34,7 @@ def add_parser(sub) -> argparse.ArgumentParser:
     p = sub.add_parser(
         "tabular",
         help="TabRIM vs direct prediction and baselines on a noisy table",
-        description=__doc__.split("\n\n")[0],
+        description=__doc__.split("\n\n")[0].replace("``", ""),
         formatter_class=argparse.RawDescriptionHelpFormatter,
     )
     data = p.add_argument_group("the table")
