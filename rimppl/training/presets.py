@@ -16,6 +16,11 @@ sudoku_quality.py, ...), not here.
 - ``sudoku6-cpu``: 6x6 Sudoku (2x3 boxes), 18 of 36 blank; MLP-T D=96, T=2, n=3, N_sup=6,
   batch 64, lr 1e-3, EMA 0.995 with warm-up, 1200 steps.
 - ``tiny``: seconds; for tests and smoke runs only (it does not learn much).
+- ``arc1-paper`` / ``arc2-paper``: ARC-AGI-1 / ARC-AGI-2 as TRM trains them (attention with
+  RoPE, T=3, n=4, 1000 augmentations per puzzle, one puzzle identifier per augmented puzzle
+  trained by sparse SignSGD at lr 1e-2, wd 0.1). GPU work.
+- ``arc-cpu``: the ARC-AGI-1 pipeline end to end on a CPU: the tasks whose grids fit 10x10
+  on a 10x10 canvas, 16 augmentations per puzzle; attention D=64, T=2, n=2, N_sup=4.
 
 >>> sorted(PRESETS.names())[:3]
 ['paper', 'sudoku-paper', 'sudoku4-cpu']
@@ -149,4 +154,43 @@ preset(
     log_every=1,
     threads=1,
     progress=False,
+)
+preset(
+    "arc1-paper",
+    "paper",
+    "ARC-AGI-1 as in the TRM paper (attention, T=3, n=4, 1000 augmentations)",
+    task="arc",
+    task_options={"version": "arc1", "num_aug": 1000},
+    mixer="attention",
+    pos_encoding="rope",
+    cycles=3,
+    steps=4,
+    emb_lr=1e-2,
+    weight_decay=0.1,
+    emb_weight_decay=0.1,
+    sparse_puzzle_emb=True,
+)
+preset(
+    "arc2-paper",
+    "arc1-paper",
+    "ARC-AGI-2 as in the TRM paper",
+    task_options={"version": "arc2"},
+)
+preset(
+    "arc-cpu",
+    "arc1-paper",
+    "ARC-AGI-1, tasks that fit 10x10, 16 augmentations: minutes on 2 cores",
+    default_for="arc",
+    **{**_CPU, "emb_lr": 1e-2, "puzzle_emb_len": 4},
+    dim=64,
+    cycles=2,
+    steps=2,
+    task_options={"canvas": 10, "num_aug": 16},
+    max_sup_steps=4,
+    warmup=100,
+    ema_rate=0.99,
+    train_steps=600,
+    eval_every=200,
+    eval_batch_size=256,
+    checkpoint_every=200,
 )
