@@ -116,7 +116,9 @@ def main(argv: list[str] | None = None) -> None:
     models = {}
     for path in args.checkpoint or [None]:
         model, meta = load_pfn(path)
-        name = "pfn" if path is None else Path(path).parent.name or Path(path).stem
+        name = "shipped" if path is None else Path(path).stem
+        if name == "pfn" and path is not None:  # a run folder's pfn.safetensors: the run's name
+            name = Path(path).resolve().parent.name
         models[name] = model
         print(f"{name}: {path or 'shipped'}: {meta.get('progress')}")
     start = time.time()

@@ -21,8 +21,8 @@ from _timing import median_times, parse_with_threads  # noqa: E402
 
 from rimppl.models.tabular.conditionals import get_backend  # noqa: E402
 from rimppl.models.tabular.emission import Emission  # noqa: E402
+from rimppl.tabrim.datasets import Source, load  # noqa: E402
 from rimppl.tabrim.machine import tabrim_predict  # noqa: E402
-from rimppl.tabrim.protocol import load  # noqa: E402
 from rimppl.tasks.tabular.table import corrupt, stratified_split  # noqa: E402
 
 
@@ -36,12 +36,13 @@ def main() -> None:
     parser.add_argument("--data", default=None)
     args = parse_with_threads(parser)
 
-    train, test = stratified_split(load(args.dataset, args.data), 0.25, seed=0)
+    table = load(Source(dataset=args.dataset, data=args.data))[0]
+    train, test = stratified_split(table, 0.25, seed=0)
     fitted = get_backend(args.backend).fit(train)
     noisy, _ = corrupt(test, 0.25, rng=0, domain=train.domain())
     noisy = torch.tensor(noisy, dtype=torch.float32)
     emission = Emission.from_table(train, 0.25)
-    opts = dict(fill=train, form=args.form, chains=args.chains)
+    opts = dict(fill=train, form=args.form, chains=args.chains, min_ess=0.0)
 
     def batched():
         return tabrim_predict(fitted, emission, noisy, **opts)[0]
