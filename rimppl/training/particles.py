@@ -370,8 +370,10 @@ def compare(
     batch_size: int = 16,
     eval_batch_size: int = 256,
     progress: bool = False,
+    baselines: bool = True,
 ) -> list[dict[str, Any]]:
-    """SMC against its baselines at equal network calls, on one split.
+    """SMC against its baselines at equal network calls, on one split (``baselines=False``:
+    the SMC rows only).
 
     Rows: the deterministic unroll (``sup_steps``, and K x ``sup_steps`` supervision steps:
     the same calls as K particles), K independent noisy runs with every selection rule, and
@@ -384,7 +386,7 @@ def compare(
     cycles, steps = cycles or reasoner.cycles, steps or reasoner.steps
     K = cfg.particles
     rows: list[dict[str, Any]] = []
-    for mult in sorted({1, K}):
+    for mult in sorted({1, K}) if baselines else ():
         preds, q = predict(reasoner, split, sup_steps=mult * sup_steps,
                            batch_size=eval_batch_size, cycles=cycles, steps=steps)  # fmt: skip
         rows.append(dict(method="unroll", decoder=f"{mult * sup_steps} steps", particles=1,
@@ -392,7 +394,7 @@ def compare(
                          **task.score(split, preds[-1], q[-1])))  # fmt: skip
     runs = [("independent", ParticleConfig(**{**asdict(cfg), "weight": "none",
                                                "resample": "never"}))]  # fmt: skip
-    runs.append(("smc", cfg))
+    runs = (runs if baselines else []) + [("smc", cfg)]
     for method, c in runs:
         res = run_particles(reasoner, task, split, c, sup_steps=sup_steps, cycles=cycles,
                             steps=steps, batch_size=batch_size, progress=progress)  # fmt: skip

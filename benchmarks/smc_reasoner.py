@@ -1,0 +1,125 @@
+"""SMC over a trained reasoner against its baselines at equal network calls, and its overhead.
+
+For each K in ``--particles`` and each weight in ``--weights``: the deterministic unroll (and
+with K x the supervision steps), K independent noisy runs picked by the verifier, q_halt,
+majority vote, mean top-1 probability and halt-first, and SMC (weights after every
+supervision step, adaptive resampling) decoded by its best particle, weighted vote and first
+verified particle; held-out exact match on the checkpoint's task with evaluation-side task
+options (``--set task.num_blanks=21``: harder puzzles than training's, so the unroll leaves
+headroom). ``--overhead`` times SMC per network call against the same batched network calls in
+a plain loop.
+
+    python benchmarks/smc_reasoner.py --checkpoint runs/s6/checkpoint.safetensors \\
+        --set task.num_blanks=21 task.test_size=256 --particles 4 16 --weights verifier qhalt
+    python benchmarks/smc_reasoner.py --checkpoint C --overhead
+"""
+
+from __future__ import annotations
+
+import argparse
+import json
+import sys
+import time
+from pathlib import Path
+
+sys.path.insert(0, str(Path(__file__).parent))
+import torch  # noqa: E402
+from _timing import median_times, parse_with_threads  # noqa: E402
+
+from rimppl.cli.checkpoints import read_training_checkpoint  # noqa: E402
+from rimppl.programs import PROGRAMS  # noqa: E402
+from rimppl.training.config import apply_overrides  # noqa: E402
+from rimppl.training.particles import ParticleConfig, compare, run_particles  # noqa: E402
+from rimppl.training.trainer import build_reasoner  # noqa: E402
+
+
+def load(args):
+    config, state = read_training_checkpoint(args.checkpoint)
+    trained = config.build_task().meta
+    config = apply_overrides(config, args.set)
+    task = config.build_task()
+    assert task.meta == trained, "evaluation options must not change the network's shape"
+    model = build_reasoner(config, task.meta)
+    model.load_state_dict(state["ema"] if state.get("ema") else state["model"])
+    return config, task, task.test_split(), model.eval()
+
+
+def overhead(args, config, task, split, model) -> None:
+    """Seconds per network call: SMC (independent runs, no weights) vs a plain batched loop."""
+    K, S = args.particles[-1], config.eval_sup_steps or config.max_sup_steps
+    b = min(len(split), args.problems_per_batch)
+    rows = slice(0, b)
+    sub = type(split)(split.name, split.inputs[rows], split.labels[rows], split.puzzle_ids[rows])
+    cfg = ParticleConfig(particles=K, weight="none", resample="never", noise=args.noise)
+    calls = K * S * config.cycles * (config.steps + 1) * b
+    inputs = sub.inputs.repeat_interleave(K, 0)
+    ids = sub.puzzle_ids.repeat_interleave(K, 0)
+    net = model.trm.net
+    gen = model.net_h if model.net_h is not None else net
+
+    @torch.no_grad()
+    def plain():
+        x = model.trm.embed(inputs, ids)
+        y, z = model.initial_carry(b * K)
+        z = z + args.noise * torch.randn_like(z)
+        for _ in range(S):
+            for _ in range(config.cycles):
+                for _ in range(config.steps):
+                    z = net(z, y + x) + args.noise * torch.randn_like(z)
+                y = gen(y, z) + args.noise * torch.randn_like(y)
+        return model.trm.logits(y).argmax(-1)
+
+    def smc():
+        return run_particles(model, task, sub, cfg, sup_steps=S, batch_size=b)
+
+    assert PROGRAMS.build(config.program).generator in ("shared", "separate")
+    t = median_times({"plain loop": plain, "rimppl SMC": smc}, repeats=args.repeats)
+    print(f"{b} problems x {K} particles x {S} supervision steps = {calls} network calls")
+    for name, sec in t.items():
+        print(f"  {name:>11}: {sec:.3f} s, {1e6 * sec / calls:.1f} us per network call")
+    print(f"  ratio rimppl / plain: {t['rimppl SMC'] / t['plain loop']:.3f}")
+
+
+def main() -> None:
+    parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
+    parser.add_argument("--checkpoint", required=True)
+    parser.add_argument("--set", nargs="*", default=[], metavar="task.KEY=VALUE")
+    parser.add_argument("--particles", nargs="*", type=int, default=[1, 4, 16, 64])
+    parser.add_argument("--weights", nargs="*", default=["verifier", "qhalt"])
+    parser.add_argument("--noise", type=float, default=0.3)
+    parser.add_argument("--lam", type=float, default=1.0)
+    parser.add_argument("--form", default="increment")
+    parser.add_argument("--problems-per-batch", type=int, default=32)
+    parser.add_argument("--overhead", action="store_true")
+    parser.add_argument("--repeats", type=int, default=3)
+    parser.add_argument("--out", default=None, help="write every row as JSON here")
+    args = parse_with_threads(parser)
+    config, task, split, model = load(args)
+    if args.overhead:
+        overhead(args, config, task, split, model)
+        return
+    S = config.eval_sup_steps or config.max_sup_steps
+    print(f"{config.program} on {config.task} {task.options_dict()}: {len(split)} held-out rows, "
+          f"{S} supervision steps, noise {args.noise}")  # fmt: skip
+    all_rows = []
+    for K in args.particles:
+        for weight in args.weights:
+            t = time.perf_counter()
+            cfg = ParticleConfig(particles=K, weight=weight, noise=args.noise, lam=args.lam,
+                                 form=args.form)  # fmt: skip
+            rows = compare(model, task, split, cfg, sup_steps=S, batch_size=args.problems_per_batch,
+                           baselines=weight == args.weights[0])  # fmt: skip
+            for r in rows:
+                r.update(K=K, smc_weight=weight, seconds=time.perf_counter() - t)
+            all_rows += rows
+            print(f"\nK={K}, SMC weight {weight} ({time.perf_counter() - t:.0f} s)")
+            print(f"  {'method':>11} {'decoder':>10} {'calls':>6} {'exact':>7} {'distinct':>8}")
+            for r in rows:
+                print(f"  {r['method']:>11} {r['decoder']:>10} {r['calls']:>6} "
+                      f"{r[task.headline]:7.4f} {r.get('distinct_answers', 1.0):8.2f}")  # fmt: skip
+    if args.out:
+        Path(args.out).write_text(json.dumps(all_rows, indent=2))
+
+
+if __name__ == "__main__":
+    main()
