@@ -200,7 +200,7 @@ class GibbsMessenger(WeighingMessenger):
         if self.keep:  # a copy: the program may update the value in place later
             value = msg["value"]
             self.generated[msg["name"]] = tree_map(
-                lambda t: t.detach().clone() if isinstance(t, torch.Tensor) else t, value
+                lambda t: t.clone() if isinstance(t, torch.Tensor) else t, value
             )
 
     def _pyro_reweight(self, msg: dict) -> None:
