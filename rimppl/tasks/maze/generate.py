@@ -12,7 +12,8 @@
 moves: ``min_path=110`` keeps length > 110 ("difficulty exceeds 110", the HRM filter), and
 an unreachable G never qualifies. The sampler below draws *exactly* that conditional
 distribution; nothing is restricted or reweighted. Rows are then deduplicated (a maze
-identical to an earlier one of its split is skipped), the test split comes first and the
+identical to an earlier one of its split is skipped: at 30x30 a repeat is practically
+impossible, on tiny grids it matters), the test split comes first and the
 training split skips every wall layout of the test split, so no layout is shared between the
 splits. At 30x30 the conditioning keeps about 1.5e-5 of uniform (layout, S, G) triples.
 
@@ -34,8 +35,11 @@ splits. At 30x30 the conditioning keeps about 1.5e-5 of uniform (layout, S, G) t
   Up; first discoverer is the parent); the rating is its length in moves.
 
 The notes' faster recipe (keep every (walls, S) that has any far cell, then pick G among
-those) would weight (walls, S) by 1 instead of n_far and so favour mazes with few far goals;
-it is not used.
+those) would weight (walls, S) by 1 instead of n_far / (F-1) and so favour mazes with few
+far goals; it is not used. ``tests/test_maze_generate.py`` enumerates every 3x3 maze and
+checks the sampler against the exact law (and that the check tells the shortcut apart).
+Cost: 1.5-2 mazes per CPU second at 30x30 with ``min_path=110`` (one core), over 100 per
+second at 10x10 with 26 (``benchmarks/maze_generation.py``).
 
 **Determinism.** Candidates come in chunks of a fixed size (a function of S only); chunk i of
 a split draws from ``numpy.random.default_rng([seed, split key, i])`` and chunks are consumed
