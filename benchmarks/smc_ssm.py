@@ -148,7 +148,12 @@ def main() -> None:
         }
         if not args.no_pyro:
             contenders["pyro"] = lambda k=k: run_pyro(ys, k)
-        t = median_times(contenders, repeats=args.repeats)
+        try:
+            t = median_times(contenders, repeats=args.repeats)
+        except IndexError as err:  # SMCFilter's own resampler can index past K (float32 cdf)
+            print(f"{k:>9} SMCFilter failed ({err}); timing without it")
+            contenders.pop("pyro", None)
+            t = median_times(contenders, repeats=args.repeats)
         t.setdefault("pyro", math.nan)
         lz_rim, lz_hand = run_rimppl(ys, k).item(), run_hand(ys, k).item()
         lz_gauss = run_rimppl(ys, k, GAUSSIAN).item()
