@@ -47,7 +47,6 @@ def mixed_table(n: int = 120, seed: int = 0) -> Table:
 
 def test_registry_resolves_names_and_rejects_unknown(monkeypatch):
     from rimppl.models.tabular import conditionals
-
     from rimppl.registry import Registry, UnknownNameError
 
     assert isinstance(conditionals.BACKENDS, Registry)

@@ -4,9 +4,9 @@ Categorical features, three channels (``variant``):
 
 - ``"replace"`` (default): with probability ``rate`` the value is replaced by a uniform draw
   from the feature's V codes, else kept: P(e | x) = (1 - rate) [e = x] + rate / V. This *is*
-  the paper's noise protocol (:func:`rimppl.tasks.tabular.table.corrupt`), so with the protocol's rate the
-  posterior is exact Bayes under the true noise; it is the normalised symmetric channel with a
-  per-feature eps_i = rate (V_i - 1) / V_i.
+  the paper's noise protocol (:func:`rimppl.tasks.tabular.table.corrupt`), so with the
+  protocol's rate the posterior is exact Bayes under the true noise; it is the normalised
+  symmetric channel with a per-feature eps_i = rate (V_i - 1) / V_i.
 - ``"symmetric"``: P(e | x) = 1 - eps if e = x else eps / (V - 1) (normalised over e).
 - ``"paper"``: w = 1 - eps if e = x else eps, the paper's Reweighter. Not normalised over e for
   V > 2; as a function of x it is the symmetric channel with a smaller match/mismatch ratio
