@@ -16,14 +16,20 @@ sudoku_quality.py, ...), not here.
 - ``sudoku6-cpu``: 6x6 Sudoku (2x3 boxes), 18 of 36 blank; MLP-T D=96, T=2, n=3, N_sup=6,
   batch 64, lr 1e-3, EMA 0.995 with warm-up, 1200 steps.
 - ``tiny``: seconds; for tests and smoke runs only (it does not learn much).
+- ``maze-paper``: Maze-Hard as TRM trains it: 30x30 mazes whose shortest path exceeds 110
+  moves, 1000 train / 1000 test, attention with RoPE, T=3, n=4. GPU work (set
+  ``task.data_dir`` to a folder from ``rimppl data maze`` or the published CSVs; otherwise the
+  data is generated once, about 20 CPU minutes, and cached).
+- ``maze-cpu``: a 10x10 proxy whose shortest paths exceed 24 moves (the 99.8th percentile of
+  random 10x10 mazes), 2000 train / 500 test; attention D=64, T=2, n=2, N_sup=4.
 - ``arc1-paper`` / ``arc2-paper``: ARC-AGI-1 / ARC-AGI-2 as TRM trains them (attention with
   RoPE, T=3, n=4, 1000 augmentations per puzzle, one puzzle identifier per augmented puzzle
   trained by sparse SignSGD at lr 1e-2, wd 0.1). GPU work.
 - ``arc-cpu``: the ARC-AGI-1 pipeline end to end on a CPU: the tasks whose grids fit 10x10
   on a 10x10 canvas, 16 augmentations per puzzle; attention D=64, T=2, n=2, N_sup=4.
 
->>> sorted(PRESETS.names())[:3]
-['paper', 'sudoku-paper', 'sudoku4-cpu']
+>>> [n for n in PRESETS.names() if n.startswith("sudoku")]
+['sudoku-paper', 'sudoku4-cpu', 'sudoku6-cpu']
 >>> cfg = PRESETS.build("sudoku4-cpu")
 >>> cfg.task, cfg.task_options["grid"], cfg.dim, preset_task("sudoku4-cpu")
 ('sudoku', '4x4', 64, 'sudoku')
@@ -192,5 +198,34 @@ preset(
     train_steps=600,
     eval_every=200,
     eval_batch_size=256,
+    checkpoint_every=200,
+)
+preset(
+    "maze-paper",
+    "paper",
+    "Maze-Hard 30x30 as in the TRM paper (attention, T=3, n=4)",
+    task="maze",
+    task_options={"size": 30, "min_path": 110, "train_size": 1000, "test_size": 1000},
+    mixer="attention",
+    pos_encoding="rope",
+    cycles=3,
+    steps=4,
+)
+preset(
+    "maze-cpu",
+    "maze-paper",
+    "10x10 Maze proxy (paths > 24 moves): about 20 minutes on 2 cores",
+    default_for="maze",
+    **_CPU,
+    dim=64,
+    cycles=2,
+    steps=2,
+    task_options={"size": 10, "min_path": 24, "train_size": 2000, "test_size": 500},
+    max_sup_steps=4,
+    warmup=100,
+    ema_rate=0.99,
+    train_steps=600,
+    eval_every=200,
+    eval_batch_size=250,
     checkpoint_every=200,
 )
