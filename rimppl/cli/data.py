@@ -33,7 +33,7 @@ def add_parser(sub) -> argparse.ArgumentParser:
     m = kinds.add_parser(
         "maze",
         help="Maze-Hard style mazes: train.csv and test.csv",
-        description="Random mazes (30-50%% walls) whose shortest start-goal path is longer than "
+        description="Random mazes (30-50% walls) whose shortest start-goal path is longer than "
         "--min-path moves, in the reference CSV format (source,q,a,rating).",
     )
     m.add_argument("--size", type=int, default=30, help="S: S x S grids (default 30)")
