@@ -155,8 +155,8 @@ def test_tabpfn_backend_runs_the_whole_pipeline_offline(tmp_path, monkeypatch):
     em = Emission.from_table(train, 0.25)
     for form in ("folded", "weighted"):
         probs, _ = tabrim_predict(
-            fitted, em, noisy, fill=train, form=form, chains=2, burn_in=1, samples=2
-        )
+            fitted, em, noisy, fill=train, form=form, chains=2, burn_in=1, samples=2, min_ess=0
+        )  # wiring, not quality: 4 kept states cannot reach the default min_ess
         assert probs.shape == (len(test), 2)
         assert torch.allclose(probs.sum(-1), torch.ones(len(test)), atol=1e-5)
     assert direct_predict(fitted, noisy, fill=train).shape == (len(test), 2)
