@@ -42,8 +42,11 @@ def main(argv: list[str] | None = None) -> None:
     levels = tuple(float(v) for v in args.levels.split(",") if v.strip())
     summaries = []
     if args.from_results:  # print the table of runs already in --out, computing nothing
-        for path in sorted(Path(args.out).glob("*/summary.json")):
+        for path in Path(args.out).glob("*/summary.json"):
             summaries.append(json.loads(path.read_text()))
+        order = {"sklearn": 0, "pfn": 1, "tabpfn": 2, "folded": 0, "weighted": 1}
+        summaries.sort(key=lambda s: (s["dataset"], order.get(s["config"]["backend"], 9),
+                                      order.get(s["config"]["form"], 9)))  # fmt: skip
         print(table(summaries))
         return
     for dataset in args.datasets.split(","):
@@ -80,42 +83,53 @@ def table(summaries: list[dict]) -> str:
             f"### {dataset}: noise {rows[0]['noise']:.0%}, {rows[0]['seeds_done']} seeds",
             "",
             "| method | backend | AUC-ROC | AUC-PR | gap recovered (ROC) | vs direct (ROC, paired) "
-            "| s / run | paper ROC / PR |",
-            "|---|---|---|---|---|---|---|---|",
+            "| vs best baseline (ROC, paired) | s / run | paper ROC / PR |",
+            "|---|---|---|---|---|---|---|---|---|",
         ]
-        seen_baselines, seen_backends = False, set()
+        seen_backends: set[str] = set()
+        entries = []  # (summary, method): each backend's runs, then the baselines once
         for s in rows:
+            backend = s["config"]["backend"]
+            if backend not in seen_backends:
+                entries += [(s, "clean"), (s, "direct")]
+                seen_backends.add(backend)
+            entries.append((s, "tabrim"))
+        entries += [(rows[0], m) for m in ("logreg", "logreg-aug", "impute-mask")]
+        for s, method in entries:
             cfg, methods = s["config"], s["methods"]
-            backend = cfg["backend"]
-            shown = [] if backend in seen_backends else ["clean", "direct"]
-            shown.append("tabrim")
-            seen_backends.add(backend)
-            if not seen_baselines:
-                shown += [m for m in ("logreg", "logreg-aug", "impute-mask") if m in methods]
-                seen_baselines = True
-            for method in shown:
-                if method not in methods:
-                    continue
-                st = methods[method]
-                label = LABELS.get(method, method)
-                if method == "tabrim":
-                    label = f"TabRIM {cfg['form']} ({cfg['chains']} chains)"
-                which = backend if method in ("clean", "direct", "tabrim") else "-"
-                gap = (st.get("gap_recovered") or {}).get("auc_roc")
-                gap = "-" if gap is None or method in ("clean", "direct") else f"{gap:+.0%}"
-                paired = "-"
-                if method == "tabrim" and "paired" in s:
-                    pr = s["paired"]["auc_roc"]
-                    paired = f"{pr['mean']:+.3f} ± {pr['se']:.3f}"
-                secs = s["tabrim_seconds"]["mean"] if method == "tabrim" else None
-                ref = paper.get(method) if method != "clean" else None
-                out.append(
-                    f"| {label} | {which} | {_pm(st['auc_roc'])} | {_pm(st['auc_pr'])} | {gap} | "
-                    f"{paired} | {'-' if secs is None else f'{secs:.2f}'} | "
-                    f"{f'{ref[0]:.2f} / {ref[1]:.2f}' if ref else '-'} |"
-                )
+            if method not in methods:
+                continue
+            st = methods[method]
+            label = LABELS.get(method, method)
+            if method == "tabrim":
+                label = f"TabRIM {cfg['form']} ({cfg['chains']} chains)"
+            which = cfg["backend"] if method in ("clean", "direct", "tabrim") else "-"
+            gap = (st.get("gap_recovered") or {}).get("auc_roc")
+            gap = "-" if gap is None or method in ("clean", "direct") else f"{gap:+.0%}"
+            paired = best = "-"
+            if method == "tabrim" and "paired" in s:
+                pr = s["paired"]["auc_roc"]
+                paired = f"{pr['mean']:+.3f} ± {pr['se']:.3f}"
+                base = [m for m in ("logreg", "logreg-aug", "impute-mask") if m in methods]
+                if base and "paired_vs" in s:
+                    top = max(base, key=lambda m: methods[m]["auc_roc"]["mean"])
+                    d = s["paired_vs"][top]
+                    best = f"{d['mean']:+.3f} ± {d['se']:.3f} ({top})"
+            secs = s["tabrim_seconds"]["mean"] if method == "tabrim" else None
+            ref = paper.get(method) if method != "clean" else None
+            out.append(
+                f"| {label} | {which} | {_pm(st['auc_roc'])} | {_pm(st['auc_pr'])} | {gap} | "
+                f"{paired} | {best} | {'-' if secs is None else f'{secs:.2f}'} | "
+                f"{f'{ref[0]:.2f} / {ref[1]:.2f}' if ref else '-'} |"
+            )
         lost = sum(len(s["seeds_lost"]) for s in rows)
-        out += ["", f"Seeds lost: {lost}.", ""]
+        out += [
+            "",
+            f"Seeds lost: {lost}. Gap recovered: (method − direct) / (clean − direct) with the "
+            f"clean and direct rows of the method's backend (the baselines: "
+            f"{rows[0]['config']['backend']}'s). Baselines use the same splits and noisy rows.",
+            "",
+        ]
     return "\n".join(out)
 
 

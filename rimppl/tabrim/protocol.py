@@ -376,6 +376,18 @@ def summarise(
                 stats.setdefault("gap_recovered", {})[m] = (
                     float((stats[m]["mean"] - per["direct"][m]["mean"]) / gap) if gap > 0 else None
                 )
+    if "tabrim" in per:  # TabRIM against every other method, paired over the same seeds
+        out["paired_vs"] = {}
+        for method in per:
+            if method in ("tabrim", "clean"):
+                continue
+            t, o = (
+                _by_seed(rows, "tabrim", level, "auc_roc"),
+                _by_seed(rows, method, level, "auc_roc"),
+            )
+            diff = np.array([t[s] - o[s] for s in sorted(set(t) & set(o))])
+            se = float(diff.std(ddof=1) / np.sqrt(len(diff))) if len(diff) > 1 else float("nan")
+            out["paired_vs"][method] = {"mean": float(diff.mean()), "se": se, "n": len(diff)}
     seconds = [
         r["seconds"] for r in rows if r["method"] == "tabrim" and np.isclose(r["noise"], level)
     ]
@@ -452,6 +464,10 @@ def markdown(summary: dict) -> str:
             f"{roc['mean']:+.3f} ± {roc['se']:.3f}, AUC-PR {pr['mean']:+.3f} ± {pr['se']:.3f} "
             f"(n = {roc['n']}). Gap recovered: (method − direct) / (clean − direct).",
         ]
+    vs = {m: d for m, d in summary.get("paired_vs", {}).items() if m != "direct"}
+    if vs:
+        parts = [f"{m} {d['mean']:+.3f} ± {d['se']:.3f}" for m, d in vs.items()]
+        lines.append("TabRIM − baseline, AUC-ROC paired over seeds: " + ", ".join(parts) + ".")
     if summary.get("tabrim_seconds"):
         s = summary["tabrim_seconds"]
         lines.append(f"TabRIM time per run: {s['mean']:.2f} ± {s['std']:.2f} s.")
