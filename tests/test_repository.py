@@ -32,8 +32,10 @@ def test_quickstart_example_runs():
 
 
 def test_demo_command_runs_and_matches_exact_answers():
+    # the README's main job, on a smaller budget (the full one takes about a minute)
+    args = ["--train-steps", "30", "--particles", "4", "--test-size", "32"]
     out = subprocess.run(
-        [sys.executable, "-m", "rimppl.cli", "demo"],
+        [sys.executable, "-m", "rimppl.cli", "demo", *args],
         cwd=ROOT,
         capture_output=True,
         text=True,
@@ -41,6 +43,7 @@ def test_demo_command_runs_and_matches_exact_answers():
     )
     assert out.returncode == 0, out.stderr
     assert "Kalman filter" in out.stdout and "exact P(Y|e)" in out.stdout
+    assert "SMC, 4 particles, verifier weights" in out.stdout
 
 
 def test_readme_tour_runs():

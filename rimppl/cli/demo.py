@@ -142,7 +142,7 @@ def gibbs_demo(chains: int = 2000) -> None:
         )
 
 
-def reasoner_demo(out=None, train_steps: int = 200, particles: int = 16, test_size: int = 256):
+def reasoner_demo(out=None, train_steps: int = 200, particles: int = 16, test_size: int = 128):
     """Part 1: train a 4x4 Sudoku TRM, then compare it with particles at equal calls."""
     import tempfile
     from dataclasses import replace
@@ -152,7 +152,7 @@ def reasoner_demo(out=None, train_steps: int = 200, particles: int = 16, test_si
     from rimppl.training.trainer import Trainer
 
     base = PRESETS.build("sudoku4-cpu")
-    cfg = replace(base, train_steps=train_steps, eval_every=0, checkpoint_every=0, threads=0,
+    cfg = replace(base, train_steps=train_steps, eval_every=0, checkpoint_every=0,
                   task_options={**base.task_options, "test_size": test_size})  # fmt: skip
     print(f"Training TRM on 4x4 Sudoku ({cfg.task_options['num_blanks']} blanks) for "
           f"{train_steps} steps under Unroll...")  # fmt: skip
@@ -193,14 +193,27 @@ def add_parser(sub):
         "demo", help="train a small reasoner, run it under SMC, check the interpreters"
     )
     p.add_argument("--out", default=None, help="keep the trained run in this folder")
-    p.add_argument("--train-steps", type=int, default=200, help="optimizer steps of part 1")
+    p.add_argument("--train-steps", type=_positive, default=200, help="optimizer steps of part 1")
+    p.add_argument("--particles", type=_positive, default=16, help="K of part 1")
+    p.add_argument("--test-size", type=_positive, default=128, help="held-out puzzles of part 1")
     p.add_argument("--skip-exact", action="store_true", help="only part 1")
     return p
 
 
+def _positive(text: str) -> int:
+    from rimppl.cli.eval import _positive as positive
+
+    return positive(text)
+
+
 def run(args=None) -> None:
     torch.manual_seed(0)
-    reasoner_demo(getattr(args, "out", None), getattr(args, "train_steps", 200))
+    reasoner_demo(
+        getattr(args, "out", None),
+        getattr(args, "train_steps", 200),
+        getattr(args, "particles", 16),
+        getattr(args, "test_size", 128),
+    )
     if not getattr(args, "skip_exact", False):
         smc_demo()
         gibbs_demo()

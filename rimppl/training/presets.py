@@ -101,7 +101,10 @@ _CPU = dict(
     emb_lr=1e-3,
     emb_weight_decay=0.1,
     ema_warmup=True,
-    threads=2,
+    # One thread: with other work on the cores, torch's spinning worker threads can make a
+    # step 20x slower (measured: 0.2 s with 1 thread, 4.4 s with 2, on a loaded 2-core CPU);
+    # on an idle machine pass --threads 2.
+    threads=1,
 )
 preset(
     "sudoku4-cpu",
