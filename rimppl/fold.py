@@ -24,10 +24,18 @@ import torch
 from torch.distributions import Categorical, Distribution, Normal, OneHotCategorical
 
 from rimppl.errors import SiteShapeError, UnsupportedSiteError
+from rimppl.gaussian import Gaussian
 
 
 def fold(conditional: Distribution, likelihood: torch.Tensor | Normal) -> Distribution:
-    """The normalised product of a conditional and an emission likelihood (see module doc)."""
+    """The normalised product of a conditional and an emission likelihood (see module doc).
+
+    ``rim.Gaussian`` counts as a Normal on either side.
+    """
+    if isinstance(conditional, Gaussian):
+        conditional = conditional.to_distribution()
+    if isinstance(likelihood, Gaussian):
+        likelihood = likelihood.to_distribution()
     if isinstance(conditional, (Categorical, OneHotCategorical)):
         if not isinstance(likelihood, torch.Tensor):
             raise UnsupportedSiteError(

@@ -38,3 +38,10 @@ def test_fold_rejects_what_it_cannot_do():
         rim.fold(Normal(0.0, 1.0), torch.zeros(1))
     with pytest.raises(rim.UnsupportedSiteError, match="log-likelihood table"):
         rim.fold(Categorical(logits=torch.zeros(1, 2)), Normal(0.0, 1.0))
+
+
+def test_fold_takes_the_lean_gaussian_on_either_side():
+    a = rim.fold(Normal(torch.tensor([1.0]), 2.0), rim.Gaussian(3.0, 1.0))
+    b = rim.fold(rim.Gaussian(torch.tensor([1.0]), 2.0), Normal(3.0, 1.0))
+    assert torch.allclose(a.loc, b.loc) and torch.allclose(a.scale, b.scale)
+    assert torch.allclose(a.loc, torch.tensor([(1 / 4 + 3) / (1 / 4 + 1)]))
