@@ -11,8 +11,11 @@ Sites, beyond those of the inner reasoner program (``inner``: TRM, HRM, RIMA, RI
 - ``solve("y0", y)``, ``solve("z0", z)``: the initial states (identity handlers for the
   deterministic reasoner; a Gaussian around them for noisy initial states);
 - ``reweight("answer", y, y_previous, tokens)``: once per supervision step, after the inner
-  program; its handler decodes the answer and returns a log-weight (a verifier's potential,
-  the halting head's confidence, ...), or the identity.
+  program (or, with ``per_recursion=True``, after each of its ``cycles`` recursions: the inner
+  program then runs one recursion at a time, the same computation for TRM, RIMA and HRM; a
+  program with a history restarts it per call, so it is refused); its handler decodes the
+  answer and returns a log-weight (a verifier's potential, the halting head's confidence,
+  ...), or the identity.
 
 >>> import torch, rimppl as rim
 >>> from rimppl.programs import simrim_s
@@ -32,11 +35,20 @@ import rimppl as rim
 
 
 @rim.program
-def deep_supervision(x, y, z, tokens, *, inner, sup_steps, **inner_kwargs):
+def deep_supervision(x, y, z, tokens, *, inner, sup_steps, per_recursion=False, **inner_kwargs):
     """``sup_steps`` supervision steps of ``inner(x, y, z, **inner_kwargs) -> (y, z)`` from
     the initial states, each followed by the "answer" reweight site; returns the last (y, z)."""
     y = rim.solve("y0", y)
     z = rim.solve("z0", z)
+    if per_recursion:
+        if "k" in inner_kwargs:
+            raise ValueError("per_recursion would restart the history of a lookback program")
+        cycles = inner_kwargs.pop("cycles")
+        for _ in range(sup_steps * cycles):
+            previous = y
+            y, z = inner(x, y, z, cycles=1, **inner_kwargs)
+            y = rim.reweight("answer", y, previous, tokens)
+        return y, z
     for _ in range(sup_steps):
         previous = y
         y, z = inner(x, y, z, **inner_kwargs)

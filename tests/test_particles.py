@@ -161,3 +161,20 @@ def test_calls_are_counted_per_problem():
                      sup_steps=2)  # fmt: skip
     calls = {(row["method"], row["decoder"]): row["calls"] for row in rows}
     assert calls[("unroll", "8 steps")] == calls[("smc", "best")] == calls[("independent", "vote")]
+
+
+def test_weighing_per_recursion_runs_the_same_computation():
+    """One recursion at a time is the same deterministic computation as all of them."""
+    r = _reasoner()
+    split = TASK.test_split()
+    per_step = P.ParticleConfig(particles=1, weight="none", noise=0.0, resample="never")
+    per_rec = P.ParticleConfig(particles=1, weight="none", noise=0.0, resample="never",
+                               every="recursion")  # fmt: skip
+    a = P.run_particles(r, TASK, split, per_step, sup_steps=2).answers["qhalt"]
+    b = P.run_particles(r, TASK, split, per_rec, sup_steps=2).answers["qhalt"]
+    assert torch.equal(a, b)
+    res = P.run_particles(r, TASK, split, P.ParticleConfig(particles=4, every="recursion"),
+                          sup_steps=2)  # fmt: skip
+    assert res.ess.shape == (2 * 2, len(split))  # one weighted step per recursion
+    with pytest.raises(P.ParticleError, match="history"):
+        P.run_particles(_reasoner("rimformer"), TASK, split, per_rec, sup_steps=1)

@@ -84,6 +84,8 @@ def add_parser(sub):
     g.add_argument("--form", choices=["increment", "potential"], default="increment")
     g.add_argument("--lam", type=_non_negative, default=1.0, help="verifier inverse temperature")
     g.add_argument("--resample", choices=["adaptive", "always", "never"], default="adaptive")
+    g.add_argument("--every", choices=["step", "recursion"], default="step",
+                   help="weigh and resample per supervision step or per recursion")  # fmt: skip
     g.add_argument("--ess-threshold", type=float, default=0.5)
     g.add_argument("--resampler", default="systematic")
     g.add_argument("--baselines", action="store_true",
@@ -262,6 +264,7 @@ def _run_particles(args, config, task, split, state, kinds, sup_steps, device, o
         particles=args.particles, weight=args.weight, form=args.form, lam=args.lam or 1.0,
         noise=args.noise, noise_decay=args.noise_decay, init_noise=args.init_noise,
         resample=args.resample, ess_threshold=args.ess_threshold, resampler=args.resampler,
+        every=args.every,
     ).validate(task)  # fmt: skip
     print(f"  particles: K={cfg.particles}, weight {cfg.weight} ({cfg.form}), noise "
           f"{cfg.noise} (z0 {cfg.sigma0}), resample {cfg.resample} at ESS < "

@@ -68,6 +68,8 @@ class ParticleConfig:
     Gaussian around every output of f; noise_decay: its factor per supervision step.
     init_noise: sigma around z0 (default: ``noise``). resample: "adaptive" | "always" |
     "never"; ess_threshold; resampler: a scheme of ``rim.interpreters.resampling``.
+    every: "step" (weigh and resample after every supervision step) or "recursion" (after
+    every recursion; the noise decay then counts recursions).
     """
 
     particles: int = 16
@@ -80,6 +82,7 @@ class ParticleConfig:
     resample: str = "adaptive"
     ess_threshold: float = 0.5
     resampler: str = "systematic"
+    every: str = "step"
 
     def validate(self, task) -> ParticleConfig:
         if not isinstance(self.particles, int) or self.particles < 1:
@@ -99,6 +102,8 @@ class ParticleConfig:
                 raise ParticleError(f"{key} must be a finite number >= 0, got {v}")
         if self.init_noise is not None and not self.init_noise >= 0:
             raise ParticleError(f"init_noise must be >= 0, got {self.init_noise}")
+        if self.every not in ("step", "recursion"):
+            raise ParticleError(f"every must be 'step' or 'recursion', got {self.every!r}")
         if not 0 < self.noise_decay <= 1:
             raise ParticleError(f"noise_decay must lie in (0, 1], got {self.noise_decay}")
         if self.particles > 1 and self.noise == 0 and (self.init_noise or 0) == 0:
@@ -202,6 +207,12 @@ def run_particles(
     kwargs: dict[str, Any] = dict(cycles=cycles, steps=steps)
     if reasoner.history:
         kwargs["k"] = reasoner.k
+        if cfg.every == "recursion":
+            raise ParticleError(
+                f"every='recursion' would restart {reasoner.program_name}'s history at every "
+                "recursion: weigh per supervision step (every='step')"
+            )
+    kwargs["per_recursion"] = cfg.every == "recursion"
     inner = PROGRAMS.build(reasoner.program_name).program
     interp = rim.SMC(particles=cfg.particles, resample=cfg.resample,
                      ess_threshold=cfg.ess_threshold, resampler=cfg.resampler)  # fmt: skip
