@@ -146,3 +146,18 @@ def test_python_dash_m_rimppl_works():
     out = subprocess.run([sys.executable, "-m", "rimppl", "--help"], cwd=root,
                          capture_output=True, text=True, timeout=120)  # fmt: skip
     assert out.returncode == 0 and "train" in out.stdout and "eval" in out.stdout
+
+
+def test_asking_for_tensorboard_without_it_is_one_line(tmp_path, capsys, monkeypatch):
+    import builtins
+
+    real = builtins.__import__
+
+    def no_tensorboard(name, *args, **kwargs):
+        if name.startswith("torch.utils.tensorboard"):
+            raise ImportError("No module named 'tensorboard'")
+        return real(name, *args, **kwargs)
+
+    monkeypatch.setattr(builtins, "__import__", no_tensorboard)
+    _fails(capsys, ["train", "--out", str(tmp_path / "tb"), *TINY, "tensorboard=true"],
+           "pip install 'rimppl[tensorboard]'")  # fmt: skip
