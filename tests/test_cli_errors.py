@@ -161,3 +161,4 @@ def test_asking_for_tensorboard_without_it_is_one_line(tmp_path, capsys, monkeyp
     monkeypatch.setattr(builtins, "__import__", no_tensorboard)
     _fails(capsys, ["train", "--out", str(tmp_path / "tb"), *TINY, "tensorboard=true"],
            "pip install 'rimppl[tensorboard]'")  # fmt: skip
+    assert not (tmp_path / "tb" / "config.json").exists()  # refused before any work

@@ -114,6 +114,16 @@ def config_from_checkpoint(state: dict, where: str) -> TrainConfig:
     return TrainConfig.from_dict(d, where)
 
 
+def check_tensorboard() -> None:
+    try:
+        import torch.utils.tensorboard  # noqa: F401
+    except ImportError:
+        raise RimError(
+            "tensorboard=true needs TensorBoard: pip install 'rimppl[tensorboard]' "
+            "(the CSV and JSONL metrics are written without it)"
+        ) from None
+
+
 def use_bf16(config: TrainConfig, device: torch.device) -> bool:
     choice = str(config.bf16).lower()
     if choice == "auto":
@@ -182,6 +192,8 @@ class Trainer:
                 "unrolled program; run other interpreters at evaluation "
                 "(rimppl eval --checkpoint C --interpreter smc)"
             )
+        if config.tensorboard:
+            check_tensorboard()  # before any work, so a mistake leaves no half-made run
         if config.threads:
             torch.set_num_threads(config.threads)
         self.ctx = ctx or dist.init_distributed(config.device or None)
