@@ -143,6 +143,10 @@ def test_particle_settings_that_cannot_run_are_refused():
         P.ParticleConfig(particles=8, noise=0.0, init_noise=0.0).validate(TASK)
     with pytest.raises(P.ParticleError, match="unknown weight"):
         P.ParticleConfig(weight="oracle").validate(TASK)
+    with pytest.raises(rim.RimError, match="nope"):
+        P.ParticleConfig(resampler="nope").validate(TASK)
+    with pytest.raises(rim.RimError, match="ess_threshold"):
+        P.ParticleConfig(ess_threshold=2.0).validate(TASK)
 
     class NoVerifier:
         name, has_verifier = "arc", False

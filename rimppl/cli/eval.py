@@ -154,6 +154,7 @@ def run(args) -> None:
         args.weights = "raw"
     check_device(args.device)
     config, task, split, state = load_for_eval(args)
+    particles = particle_config(args, task) if args.interpreter == "smc" else None
     step = int(state["step"])
     out = (
         Path(args.out) if args.out else Path(args.checkpoint).resolve().parent / f"eval-step{step}"
@@ -182,7 +183,8 @@ def run(args) -> None:
         f"latent updates; device {device}"
     )
     if args.interpreter == "smc":
-        return _run_particles(args, config, task, split, state, kinds, sup_steps, device, out)
+        return _run_particles(args, config, task, split, state, kinds, sup_steps, device, out,
+                              particles)  # fmt: skip
     results = {}
     for kind in kinds:
         model = build_reasoner(config, task.meta).to(device)
@@ -255,17 +257,23 @@ def _print_table(results: dict) -> None:
         print(f"{s + 1:8d}  " + "  ".join(f"{v:12.4f}" for v in values))
 
 
-def _run_particles(args, config, task, split, state, kinds, sup_steps, device, out) -> None:
-    from rimppl.checkpoint import atomic_write
-    from rimppl.training.particles import ParticleConfig, compare, run_particles, score_particles
-    from rimppl.training.trainer import build_reasoner
+def particle_config(args, task):
+    """The particle settings of the flags, checked against the task (before any work)."""
+    from rimppl.training.particles import ParticleConfig
 
-    cfg = ParticleConfig(
+    return ParticleConfig(
         particles=args.particles, weight=args.weight, form=args.form, lam=args.lam or 1.0,
         noise=args.noise, noise_decay=args.noise_decay, init_noise=args.init_noise,
         resample=args.resample, ess_threshold=args.ess_threshold, resampler=args.resampler,
         every=args.every,
     ).validate(task)  # fmt: skip
+
+
+def _run_particles(args, config, task, split, state, kinds, sup_steps, device, out, cfg) -> None:
+    from rimppl.checkpoint import atomic_write
+    from rimppl.training.particles import compare, run_particles, score_particles
+    from rimppl.training.trainer import build_reasoner
+
     print(f"  particles: K={cfg.particles}, weight {cfg.weight} ({cfg.form}), noise "
           f"{cfg.noise} (z0 {cfg.sigma0}), resample {cfg.resample} at ESS < "
           f"{cfg.ess_threshold} K")  # fmt: skip

@@ -106,12 +106,17 @@ class ParticleConfig:
             raise ParticleError(f"every must be 'step' or 'recursion', got {self.every!r}")
         if not 0 < self.noise_decay <= 1:
             raise ParticleError(f"noise_decay must lie in (0, 1], got {self.noise_decay}")
+        self.interpreter()  # the SMC options (resampler, resample, ess_threshold) are valid
         if self.particles > 1 and self.noise == 0 and (self.init_noise or 0) == 0:
             raise ParticleError(
                 f"{self.particles} particles without noise are {self.particles} copies of one "
                 "deterministic run: set noise > 0 (e.g. 0.3)"
             )
         return self
+
+    def interpreter(self) -> rim.SMC:
+        return rim.SMC(particles=self.particles, resample=self.resample,
+                       ess_threshold=self.ess_threshold, resampler=self.resampler)  # fmt: skip
 
     @property
     def sigma0(self) -> float:
@@ -214,8 +219,7 @@ def run_particles(
             )
     kwargs["per_recursion"] = cfg.every == "recursion"
     inner = PROGRAMS.build(reasoner.program_name).program
-    interp = rim.SMC(particles=cfg.particles, resample=cfg.resample,
-                     ess_threshold=cfg.ess_threshold, resampler=cfg.resampler)  # fmt: skip
+    interp = cfg.interpreter()
     decoders = INDEPENDENT_DECODERS if independent else SMC_DECODERS
     if not task.has_verifier:
         decoders = tuple(d for d in decoders if d not in ("verifier", "verified"))
