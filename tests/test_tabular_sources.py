@@ -85,8 +85,10 @@ def test_zero_heavy_physiological_columns_are_warned_about():
 def test_a_file_without_a_known_hash_loads_with_a_warning(tmp_path):
     path = heart_file(tmp_path)
     shutil.copy(HEART / "heart-disease.names", tmp_path)  # the original names file
-    with pytest.warns(DataWarning, match="no reference sha256 is known for processed.switzerland"):
+    with pytest.warns(DataWarning) as caught:
         assert len(load_heart(path)) == 6
+    assert any("no reference sha256 is known for processed.switzerland" in str(w.message)
+               for w in caught)  # fmt: skip
 
 
 @pytest.mark.skipif(
