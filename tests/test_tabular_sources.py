@@ -45,7 +45,8 @@ def heart_file(tmp_path, name="processed.switzerland.data", rows=SWISS) -> Path:
 def test_a_heart_layout_file_loads_with_its_warnings(tmp_path):
     path = heart_file(tmp_path)
     with pytest.raises(ChecksumError, match="heart-disease.names: sha256"):
-        load_heart(path)  # the names file is verified, whatever the data file
+        with pytest.warns(DataWarning, match="no reference sha256 is known"):
+            load_heart(path)  # the names file is verified, whatever the data file
     with pytest.warns(DataWarning) as caught:
         t = load_heart(path, verify=False)
     messages = [str(w.message) for w in caught]
