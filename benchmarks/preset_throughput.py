@@ -39,7 +39,7 @@ def main() -> None:
     for name in args.presets:
         trainers = {}
         for bf16 in args.precisions:
-            cfg = replace(PRESETS.build(name), threads=0, progress=False, bf16=bf16)
+            cfg = replace(PRESETS.build(name), threads=args.threads, progress=False, bf16=bf16)
             trainers[bf16] = Trainer(cfg, None)
             for _ in range(args.warmup):
                 trainers[bf16].train_step()

@@ -31,7 +31,6 @@ from __future__ import annotations
 import json
 import os
 import random
-import tempfile
 from collections import OrderedDict
 from typing import Any
 
@@ -41,6 +40,7 @@ import safetensors.torch
 import torch
 
 from rimppl.errors import RimError
+from rimppl.files import atomic_write
 
 __all__ = [
     "CheckpointError",
@@ -53,7 +53,6 @@ __all__ = [
 
 FORMAT = "rimppl.checkpoint/1"
 _STATE_KEY, _META_KEY, _FORMAT_KEY = "rimppl.state", "rimppl.meta", "rimppl.format"
-_CHUNK = 64 << 20  # bytes per write call: large writes in pieces, so no giant syscall
 
 
 class CheckpointError(RimError, ValueError):
@@ -156,56 +155,6 @@ def _decode(node: Any, tensors: dict[str, torch.Tensor]) -> Any:
     if "metadata" in node:
         out._metadata = _decode(node["metadata"], tensors)
     return out
-
-
-# --- durable, atomic file replacement --------------------------------------------------------
-
-
-def _write_all(f, data: bytes) -> None:
-    """Write ``data`` to the open file ``f`` in chunks (a separate function so tests can crash
-    it halfway)."""
-    view = memoryview(data)
-    for start in range(0, len(view), _CHUNK):
-        f.write(view[start : start + _CHUNK])
-
-
-def _fsync_dir(directory: str) -> None:
-    # The rename lives in the directory entry: without this a power cut may forget it.
-    if not hasattr(os, "O_DIRECTORY"):
-        return  # Windows: directories cannot be opened for fsync
-    fd = os.open(directory, os.O_RDONLY | os.O_DIRECTORY)
-    try:
-        os.fsync(fd)
-    finally:
-        os.close(fd)
-
-
-def atomic_write(path, data: bytes) -> None:
-    """Write ``data`` to ``path`` atomically: a temporary file in the same folder, flushed and
-    fsynced, then replaced onto ``path`` (and the folder fsynced)."""
-    path = os.fspath(path)
-    directory, name = os.path.split(os.path.abspath(path))
-    fd, tmp = tempfile.mkstemp(prefix=f".{name}.", suffix=".tmp", dir=directory)
-    try:
-        with os.fdopen(fd, "wb") as f:
-            _write_all(f, data)
-            f.flush()
-            os.fsync(f.fileno())
-        _umask_permissions(tmp)
-        os.replace(tmp, path)
-    except BaseException:
-        # Ctrl-C or a full disk: drop the partial temporary; the old checkpoint is untouched.
-        if os.path.exists(tmp):
-            os.unlink(tmp)
-        raise
-    _fsync_dir(directory)
-
-
-def _umask_permissions(tmp: str) -> None:
-    # mkstemp creates 0600; give the checkpoint the mode a plain open() would.
-    umask = os.umask(0)
-    os.umask(umask)
-    os.chmod(tmp, 0o666 & ~umask)
 
 
 # --- public API ------------------------------------------------------------------------------

@@ -18,7 +18,7 @@ import safetensors
 import safetensors.torch
 import torch
 
-from rimppl import checkpoint
+from rimppl import checkpoint, files
 from rimppl.checkpoint import load_checkpoint, rng_state, save_checkpoint, set_rng_state
 from rimppl.training.optim import AdamATan2
 
@@ -175,7 +175,7 @@ def test_failed_write_leaves_previous_checkpoint(path, monkeypatch, where):
     save_checkpoint(path, {"w": torch.zeros(1000), "step": 1})
     before = path.read_bytes()
     if where == "write":
-        monkeypatch.setattr(checkpoint, "_write_all", _crash_halfway)
+        monkeypatch.setattr(files, "_write_all", _crash_halfway)
     else:
 
         def crash_replace(src, dst):

@@ -13,6 +13,7 @@ import numpy as np
 import pytest
 
 from rimppl.cli import main
+from rimppl.files import FolderError
 from rimppl.tabrim import datasets, protocol
 from rimppl.tabrim.datasets import Source
 from rimppl.tabrim.protocol import Config, run, stream
@@ -96,7 +97,7 @@ def test_a_busy_folder_is_refused(tmp_path):
     data = write_csv(tmp_path / "t.csv")
     cfg = csv_config(data, tmp_path / "a")
     with RunFolder(tmp_path / "a", cfg.record()):  # another process holds the lock
-        with pytest.raises(RunFolderError, match="in use by another running job"):
+        with pytest.raises(FolderError, match="in use by a run"):
             run(cfg)
 
 
@@ -218,7 +219,7 @@ def test_an_unwritable_output_folder_is_refused_first(tmp_path, capsys, monkeypa
     blocker = tmp_path / "file"
     blocker.write_text("x")
     assert main(["tabular", "--out", str(blocker / "sub"), "--no-plot"]) == 2
-    assert "cannot write to" in capsys.readouterr().err
+    assert "not writable" in capsys.readouterr().err
 
 
 def test_a_missing_optional_dependency_is_one_line_naming_the_extra(capsys, monkeypatch, tmp_path):

@@ -20,9 +20,9 @@ unless ``--overwrite``; each file is written atomically.
 from __future__ import annotations
 
 import argparse
-import os
-import tempfile
 from pathlib import Path
+
+from rimppl.files import check_writable
 
 
 def add_parser(sub) -> argparse.ArgumentParser:
@@ -64,22 +64,6 @@ def run(args: argparse.Namespace) -> None:
         write_maze(args)
 
 
-def _check_writable(folder: Path) -> None:
-    from rimppl.cli.app import UsageError
-
-    if folder.exists() and not folder.is_dir():
-        raise UsageError(f"--out {folder} is a file, not a folder")
-    try:
-        folder.mkdir(parents=True, exist_ok=True)
-        fd, probe = tempfile.mkstemp(prefix=".rimppl-write-test.", dir=folder)
-        os.close(fd)
-        os.unlink(probe)
-    except OSError as err:
-        raise UsageError(
-            f"--out {folder} is not writable ({err.strerror or err}); choose another folder"
-        ) from None
-
-
 def write_maze(args: argparse.Namespace) -> None:
     from rimppl.cli.app import UsageError
     from rimppl.tasks.base import TaskError
@@ -110,7 +94,7 @@ def write_maze(args: argparse.Namespace) -> None:
     existing = [str(f) for f in files.values() if f.exists()]
     if existing and not args.overwrite:
         raise UsageError(f"{', '.join(existing)} already exist(s); pass --overwrite to replace")
-    _check_writable(folder)
+    check_writable(folder, "--out")
     test, train = generate_dataset(
         args.size,
         args.min_path,

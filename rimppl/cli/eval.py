@@ -145,9 +145,9 @@ def run(args) -> None:
 
     from rimppl.cli.app import UsageError
     from rimppl.cli.devices import check_device
+    from rimppl.files import check_writable
     from rimppl.training.config import resolve_device
     from rimppl.training.evaluate import predict, score_steps
-    from rimppl.training.rundir import check_writable
     from rimppl.training.trainer import build_reasoner
 
     if args.raw:

@@ -22,21 +22,15 @@ from __future__ import annotations
 
 import json
 import os
-import tempfile
 from pathlib import Path
 
-from rimppl.errors import RimError
-
-try:
-    import fcntl
-except ImportError:  # pragma: no cover - Windows: no flock, the lock is advisory only
-    fcntl = None
+from rimppl.files import FolderError, FolderLock, atomic_write_text, check_writable
 
 CONFIG = "config.json"
 LOCK = ".lock"
 
 
-class RunFolderError(RimError):
+class RunFolderError(FolderError):
     """An output folder that cannot be used: not writable, busy, or another run's."""
 
 
@@ -60,13 +54,13 @@ class RunFolder:
     ):
         self.path, self.config = Path(path), json.loads(json.dumps(config))
         self.overwrite, self.ignore = overwrite, tuple(ignore)
-        self._lock_fd: int | None = None
+        self._lock = FolderLock(self.path, LOCK)
         self.resumed = False
 
     def open(self) -> RunFolder:
         """Create, check writable, lock, compare configurations; returns self."""
         check_writable(self.path)
-        self._lock()
+        self._lock.acquire()
         try:
             self._check_config()
         except BaseException:
@@ -75,9 +69,7 @@ class RunFolder:
         return self
 
     def close(self) -> None:
-        if self._lock_fd is not None:
-            os.close(self._lock_fd)  # closing the descriptor releases the flock
-            self._lock_fd = None
+        self._lock.release()
 
     def __enter__(self) -> RunFolder:
         return self.open()
@@ -91,19 +83,6 @@ class RunFolder:
     def write_text(self, name: str, text: str) -> None:
         """Replace ``<folder>/name`` atomically (readers see the old or the new file)."""
         atomic_write_text(self.path / name, text)
-
-    def _lock(self) -> None:
-        fd = os.open(self.path / LOCK, os.O_RDWR | os.O_CREAT, 0o644)
-        if fcntl is not None:
-            try:
-                fcntl.flock(fd, fcntl.LOCK_EX | fcntl.LOCK_NB)
-            except BlockingIOError:
-                os.close(fd)
-                raise RunFolderError(
-                    f"{self.path} is in use by another running job (it holds {self.path / LOCK}); "
-                    "wait for it to finish, or choose another --out"
-                ) from None
-        self._lock_fd = fd
 
     def _check_config(self) -> None:
         recorded_path = self.path / CONFIG
@@ -135,37 +114,6 @@ class RunFolder:
         for p in self.path.iterdir():
             if p.is_file() and p.name != LOCK:
                 p.unlink()
-
-
-def check_writable(path: str | os.PathLike) -> None:
-    """Create ``path`` if needed and prove a file can be written there, before any work."""
-    path = Path(path)
-    try:
-        path.mkdir(parents=True, exist_ok=True)
-        fd, probe = tempfile.mkstemp(prefix=".write-test.", dir=path)
-        os.close(fd)
-        os.unlink(probe)
-    except OSError as e:
-        raise RunFolderError(
-            f"cannot write to {path}: {e.strerror or e}; choose another --out"
-        ) from None
-
-
-def atomic_write_text(path: str | os.PathLike, text: str) -> None:
-    """Write ``text`` to a temporary file beside ``path``, fsync, then rename onto ``path``."""
-    path = Path(path)
-    fd, tmp = tempfile.mkstemp(prefix=f".{path.name}.", suffix=".tmp", dir=path.parent)
-    try:
-        with os.fdopen(fd, "w") as f:
-            f.write(text)
-            f.flush()
-            os.fsync(f.fileno())
-        os.chmod(tmp, 0o644)
-        os.replace(tmp, path)
-    except BaseException:
-        if os.path.exists(tmp):
-            os.unlink(tmp)
-        raise
 
 
 def _differences(recorded: dict | None, config: dict, ignore: tuple[str, ...]) -> str:

@@ -19,11 +19,9 @@ rimppl.training.rundir.RunDirError: ... already holds a run (config.json); pass 
 
 from __future__ import annotations
 
-import os
-import socket
 from pathlib import Path
 
-from rimppl.errors import RimError
+from rimppl.files import FolderError, FolderLock, check_writable
 
 RUN_FILES = (
     "config.json", "run.json", "metrics.jsonl", "train.csv", "eval.csv", "summary.json",
@@ -33,29 +31,13 @@ RUN_DIRS = ("tensorboard",)
 LOCK_NAME = ".rimppl.lock"
 
 
-class RunDirError(RimError):
+class RunDirError(FolderError):
     """A run folder that cannot be used as asked (held by another run, not writable...)."""
 
 
 def held_files(path: Path) -> list[str]:
     """The run files present in ``path``."""
     return [n for n in RUN_FILES + RUN_DIRS if (path / n).exists()]
-
-
-def check_writable(path: Path, what: str = "output folder") -> None:
-    """Create ``path`` if needed and prove it writable now (before any work is done)."""
-    try:
-        path.mkdir(parents=True, exist_ok=True)
-    except FileExistsError:
-        raise RunDirError(f"{what} {path} exists and is not a folder") from None
-    except OSError as err:
-        raise RunDirError(f"cannot create {what} {path}: {err.strerror}") from None
-    probe = path / f".rimppl-write-test-{os.getpid()}"
-    try:
-        probe.write_bytes(b"")
-        probe.unlink()
-    except OSError as err:
-        raise RunDirError(f"{what} {path} is not writable: {err.strerror}") from None
 
 
 class RunDir:
@@ -71,13 +53,13 @@ class RunDir:
     def __init__(self, path, *, overwrite: bool = False, resume: bool = False, enabled=True):
         self.path = Path(path)
         self.overwrite, self.resume, self.enabled = overwrite, resume, enabled
-        self._fd: int | None = None
+        self._lock = FolderLock(self.path, LOCK_NAME)
 
     def __enter__(self) -> RunDir:
         if not self.enabled:
             return self
         check_writable(self.path)
-        self._lock()
+        self._lock.acquire()
         try:
             held = held_files(self.path)
             if held and not self.resume:
@@ -88,37 +70,12 @@ class RunDir:
                     )
                 self._remove(held)
         except BaseException:
-            self._unlock()
+            self._lock.release()
             raise
         return self
 
     def __exit__(self, *exc) -> None:
-        self._unlock()
-
-    def _lock(self) -> None:
-        import fcntl
-
-        fd = os.open(self.path / LOCK_NAME, os.O_RDWR | os.O_CREAT, 0o644)
-        try:
-            fcntl.flock(fd, fcntl.LOCK_EX | fcntl.LOCK_NB)
-        except BlockingIOError:
-            holder = os.read(fd, 200).decode(errors="replace").strip() or "another process"
-            os.close(fd)
-            raise RunDirError(
-                f"{self.path} is in use by a run that is still going ({holder}); wait for it, "
-                "or choose another --out"
-            ) from None
-        os.ftruncate(fd, 0)
-        os.write(fd, f"pid {os.getpid()} on {socket.gethostname()}".encode())
-        self._fd = fd
-
-    def _unlock(self) -> None:
-        if self._fd is not None:
-            import fcntl
-
-            fcntl.flock(self._fd, fcntl.LOCK_UN)
-            os.close(self._fd)
-            self._fd = None
+        self._lock.release()
 
     def _remove(self, held: list[str]) -> None:
         import shutil
