@@ -221,7 +221,7 @@ def run(args) -> None:
         "latent_steps": args.latent_steps or config.steps,
         "results": results,
     }
-    from rimppl.checkpoint import atomic_write
+    from rimppl.files import atomic_write
 
     atomic_write(results_path, (json.dumps(payload, indent=2) + "\n").encode())
     print(f"wrote {results_path}")
@@ -270,7 +270,7 @@ def particle_config(args, task):
 
 
 def _run_particles(args, config, task, split, state, kinds, sup_steps, device, out, cfg) -> None:
-    from rimppl.checkpoint import atomic_write
+    from rimppl.files import atomic_write
     from rimppl.training.particles import compare, run_particles, score_particles
     from rimppl.training.trainer import build_reasoner
 

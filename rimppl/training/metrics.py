@@ -117,7 +117,7 @@ class MetricsWriter:
     # -- files -----------------------------------------------------------------------------
     def _rewrite(self, records: list[dict]) -> None:
         """Write the three files from ``records``, each atomically."""
-        from rimppl.checkpoint import atomic_write
+        from rimppl.files import atomic_write
 
         jsonl = "".join(json.dumps(r) + "\n" for r in records)
         train, evals = io.StringIO(), io.StringIO()

@@ -431,7 +431,7 @@ class Trainer:
         self.metrics.log(record)
 
     def _write_run_files(self) -> None:
-        from rimppl.checkpoint import atomic_write
+        from rimppl.files import atomic_write
 
         atomic_write(self.out_dir / "config.json", (self.config.to_json() + "\n").encode())
         runs_path = self.out_dir / "run.json"
@@ -494,7 +494,7 @@ class Trainer:
                    "weights": self.eval_weights, "eval": self.last_eval,
                    "wall_s": time.perf_counter() - t0}  # fmt: skip
         if main:
-            from rimppl.checkpoint import atomic_write
+            from rimppl.files import atomic_write
 
             atomic_write(self.out_dir / "summary.json", json.dumps(summary, indent=2).encode())
         return summary

@@ -39,7 +39,7 @@ import os
 import numpy as np
 import torch
 
-from rimppl.checkpoint import atomic_write
+from rimppl.files import atomic_write
 from rimppl.tasks.base import TaskError
 from rimppl.tasks.maze.encoding import CHARSET, PATH, Mazes, decode, encode, grid_size
 from rimppl.tasks.maze.verifier import defects
