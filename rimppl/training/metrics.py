@@ -45,6 +45,18 @@ class MetricsError(RimError):
     """A metrics file that cannot be read (names the file and the line)."""
 
 
+def summary_writer():
+    """TensorBoard's SummaryWriter class, or a one-line error naming the extra to install."""
+    try:
+        from torch.utils.tensorboard import SummaryWriter
+    except ImportError:
+        raise RimError(
+            "tensorboard=true needs TensorBoard: pip install 'rimppl[tensorboard]' "
+            "(the CSV and JSONL metrics are written without it)"
+        ) from None
+    return SummaryWriter
+
+
 def read_records(path: str | os.PathLike) -> list[dict]:
     """The records of a metrics.jsonl (empty if the file does not exist).
 
@@ -105,14 +117,7 @@ class MetricsWriter:
         self._train = open(self.dir / "train.csv", "a", newline="")
         self._eval = open(self.dir / "eval.csv", "a", newline="")
         if tensorboard:
-            try:
-                from torch.utils.tensorboard import SummaryWriter
-            except ImportError:
-                raise RimError(
-                    "tensorboard=true needs TensorBoard: pip install 'rimppl[tensorboard]' "
-                    "(the CSV and JSONL metrics are written without it)"
-                ) from None
-            self.tb = SummaryWriter(str(self.dir / "tensorboard"))
+            self.tb = summary_writer()(str(self.dir / "tensorboard"))
 
     # -- files -----------------------------------------------------------------------------
     def _rewrite(self, records: list[dict]) -> None:

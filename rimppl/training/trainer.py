@@ -65,7 +65,7 @@ from rimppl.training.config import ConfigError, TrainConfig, resume_changes
 from rimppl.training.ema import EMA
 from rimppl.training.evaluate import evaluate
 from rimppl.training.loss import IGNORE_INDEX, deep_supervision_loss
-from rimppl.training.metrics import MetricsWriter
+from rimppl.training.metrics import MetricsWriter, summary_writer
 from rimppl.training.reasoner import Reasoner
 from rimppl.training.rundir import RunDir
 from rimppl.training.schedule import WarmupConstant, make_optimizers
@@ -112,16 +112,6 @@ def config_from_checkpoint(state: dict, where: str) -> TrainConfig:
         d["task_options"] = {k: d.pop(k) for k in _V1_TASK_KEYS if k in d}
         d.pop("interpreter", None)
     return TrainConfig.from_dict(d, where)
-
-
-def check_tensorboard() -> None:
-    try:
-        import torch.utils.tensorboard  # noqa: F401
-    except ImportError:
-        raise RimError(
-            "tensorboard=true needs TensorBoard: pip install 'rimppl[tensorboard]' "
-            "(the CSV and JSONL metrics are written without it)"
-        ) from None
 
 
 def use_bf16(config: TrainConfig, device: torch.device) -> bool:
@@ -193,7 +183,7 @@ class Trainer:
                 "(rimppl eval --checkpoint C --interpreter smc)"
             )
         if config.tensorboard:
-            check_tensorboard()  # before any work, so a mistake leaves no half-made run
+            summary_writer()  # before any work, so a missing extra leaves no half-made run
         if config.threads:
             torch.set_num_threads(config.threads)
         self.ctx = ctx or dist.init_distributed(config.device or None)
