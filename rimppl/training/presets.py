@@ -20,8 +20,9 @@ sudoku_quality.py, ...), not here.
   moves, 1000 train / 1000 test, attention with RoPE, T=3, n=4. GPU work (set
   ``task.data_dir`` to a folder from ``rimppl data maze`` or the published CSVs; otherwise the
   data is generated once, about 20 CPU minutes, and cached).
-- ``maze-cpu``: a 10x10 proxy whose shortest paths exceed 24 moves (the 99.8th percentile of
-  random 10x10 mazes), 2000 train / 500 test; attention D=64, T=2, n=2, N_sup=4.
+- ``maze-cpu``: an 8x8 proxy whose shortest paths exceed 18 moves (between the 99th and the
+  99.9th percentile of random 8x8 mazes), 2000 train / 500 test; attention D=64, T=2, n=2,
+  N_sup=4, 1500 steps. (A 10x10 proxy with paths > 24 learns about 3x slower per step.)
 - ``arc1-paper`` / ``arc2-paper``: ARC-AGI-1 / ARC-AGI-2 as TRM trains them (attention with
   RoPE, T=3, n=4, 1000 augmentations per puzzle, one puzzle identifier per augmented puzzle
   trained by sparse SignSGD at lr 1e-2, wd 0.1). GPU work.
@@ -217,18 +218,18 @@ preset(
 preset(
     "maze-cpu",
     "maze-paper",
-    "10x10 Maze proxy (paths > 24 moves): about 20 minutes on 2 cores",
+    "8x8 Maze proxy (paths > 18 moves): about 20 minutes on 2 cores",
     default_for="maze",
     **_CPU,
     dim=64,
     cycles=2,
     steps=2,
-    task_options={"size": 10, "min_path": 24, "train_size": 2000, "test_size": 500},
+    task_options={"size": 8, "min_path": 18, "train_size": 2000, "test_size": 500},
     max_sup_steps=4,
     warmup=100,
     ema_rate=0.99,
-    train_steps=600,
-    eval_every=200,
+    train_steps=1500,
+    eval_every=300,
     eval_batch_size=250,
-    checkpoint_every=200,
+    checkpoint_every=300,
 )
