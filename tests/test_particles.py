@@ -182,3 +182,22 @@ def test_weighing_per_recursion_runs_the_same_computation():
     assert res.ess.shape == (2 * 2, len(split))  # one weighted step per recursion
     with pytest.raises(P.ParticleError, match="history"):
         P.run_particles(_reasoner("rimformer"), TASK, split, per_rec, sup_steps=1)
+
+
+def test_a_seed_fixes_every_draw_and_leaves_the_callers_generator_alone():
+    """One seed, one answer (the noise and the resampling draws); the caller's torch random
+    state is the same after the run as before it."""
+    r, split = _reasoner(), TASK.test_split()
+
+    def run(seed):
+        cfg = P.ParticleConfig(particles=4, noise=0.5, resample="always", seed=seed)
+        return P.run_particles(r, TASK, split, cfg, sup_steps=2).q_halt["best"]
+
+    torch.manual_seed(123)
+    before = torch.random.get_rng_state()
+    a, b, c = run(0), run(0), run(1)
+    assert torch.equal(torch.random.get_rng_state(), before)
+    assert torch.equal(a, b)
+    assert not torch.equal(a, c)
+    with pytest.raises(P.ParticleError, match="seed"):
+        P.ParticleConfig(seed=-1).validate(TASK)

@@ -87,6 +87,8 @@ def add_parser(sub):
     g.add_argument("--every", choices=["step", "recursion"], default="step",
                    help="weigh and resample per supervision step or per recursion")  # fmt: skip
     g.add_argument("--ess-threshold", type=float, default=0.5)
+    g.add_argument("--seed", type=_non_negative_int, default=0,
+                   help="seed of the noise and resampling draws")  # fmt: skip
     g.add_argument("--resampler", default="systematic")
     g.add_argument("--baselines", action="store_true",
                    help="also the unroll with K x the steps and K independent noisy runs "
@@ -94,6 +96,18 @@ def add_parser(sub):
     g.add_argument("--problems-per-batch", type=_positive, default=16,
                    help="problems run at once (x K particle rows)")  # fmt: skip
     return p
+
+
+def _non_negative_int(text: str) -> int:
+    import argparse
+
+    try:
+        value = int(text)
+    except ValueError:
+        raise argparse.ArgumentTypeError(f"{text!r} is not an integer") from None
+    if value < 0:
+        raise argparse.ArgumentTypeError(f"must be >= 0, got {value}")
+    return value
 
 
 def _non_negative(text: str) -> float:
@@ -262,10 +276,10 @@ def particle_config(args, task):
     from rimppl.training.particles import ParticleConfig
 
     return ParticleConfig(
-        particles=args.particles, weight=args.weight, form=args.form, lam=args.lam or 1.0,
+        particles=args.particles, weight=args.weight, form=args.form, lam=args.lam,
         noise=args.noise, noise_decay=args.noise_decay, init_noise=args.init_noise,
         resample=args.resample, ess_threshold=args.ess_threshold, resampler=args.resampler,
-        every=args.every,
+        every=args.every, seed=args.seed,
     ).validate(task)  # fmt: skip
 
 
@@ -310,10 +324,12 @@ def _print_rows(rows: list[dict], task) -> None:
     extra = sorted({k for r in rows for k in r} - skip - set(metrics))
     metrics += extra
     head = f"{'method':>11} {'decoder':>10} {'K':>4} {'weight':>8} {'calls':>7}  "
-    print(head + "  ".join(f"{m[:12]:>12}" for m in metrics))
+    widths = [max(8, len(m)) for m in metrics]  # whole names: a cut name reads as a typo
+    print(head + "  ".join(f"{m:>{w}}" for m, w in zip(metrics, widths, strict=True)))
     for r in rows:
         cells = "  ".join(
-            f"{r[m]:12.4f}" if isinstance(r.get(m), float) else f"{'':>12}" for m in metrics
+            f"{r[m]:{w}.4f}" if isinstance(r.get(m), float) else " " * w
+            for m, w in zip(metrics, widths, strict=True)
         )
         print(f"{r['method']:>11} {r['decoder']:>10} {r['particles']:>4} {r['weight']:>8} "
               f"{r['calls']:>7}  " + cells)  # fmt: skip

@@ -69,7 +69,9 @@ class ParticleConfig:
     init_noise: sigma around z0 (default: ``noise``). resample: "adaptive" | "always" |
     "never"; ess_threshold; resampler: a scheme of ``rim.interpreters.resampling``.
     every: "step" (weigh and resample after every supervision step) or "recursion" (after
-    every recursion; the noise decay then counts recursions).
+    every recursion; the noise decay then counts recursions). seed: the noise and the
+    resampling draws, so one command gives one answer (None: torch's global generator as it
+    stands).
     """
 
     particles: int = 16
@@ -83,6 +85,7 @@ class ParticleConfig:
     ess_threshold: float = 0.5
     resampler: str = "systematic"
     every: str = "step"
+    seed: int | None = 0
 
     def validate(self, task) -> ParticleConfig:
         if not isinstance(self.particles, int) or self.particles < 1:
@@ -104,6 +107,8 @@ class ParticleConfig:
             raise ParticleError(f"init_noise must be >= 0, got {self.init_noise}")
         if self.every not in ("step", "recursion"):
             raise ParticleError(f"every must be 'step' or 'recursion', got {self.every!r}")
+        if self.seed is not None and (not isinstance(self.seed, int) or self.seed < 0):
+            raise ParticleError(f"seed must be a non-negative integer or None, got {self.seed!r}")
         if not 0 < self.noise_decay <= 1:
             raise ParticleError(f"noise_decay must lie in (0, 1], got {self.noise_decay}")
         self.interpreter()  # the SMC options (resampler, resample, ess_threshold) are valid
@@ -223,6 +228,20 @@ def run_particles(
     decoders = INDEPENDENT_DECODERS if independent else SMC_DECODERS
     if not task.has_verifier:
         decoders = tuple(d for d in decoders if d not in ("verifier", "verified"))
+    # The draws come from torch's generator, seeded here and restored after, so a run is
+    # reproducible without disturbing the caller's random state.
+    devices = [device] if device.type == "cuda" else []
+    with torch.random.fork_rng(devices=devices, enabled=cfg.seed is not None):
+        if cfg.seed is not None:
+            torch.manual_seed(cfg.seed)
+        return _run_batches(reasoner, task, split, cfg, interp, inner, kwargs, decoders,
+                            sup_steps, batch_size, progress, device)  # fmt: skip
+
+
+def _run_batches(reasoner, task, split, cfg, interp, inner, kwargs, decoders, sup_steps,
+                 batch_size, progress, device) -> ParticleResult:  # fmt: skip
+    cycles, steps = kwargs["cycles"], kwargs["steps"]
+    independent = cfg.weight == "none" and cfg.resample == "never"
     parts: dict[str, list] = {d: [] for d in decoders}
     q_parts: dict[str, list] = {d: [] for d in decoders}
     distinct, verified, ess, resampled = [], [], [], []
