@@ -80,6 +80,21 @@ def test_cli_train_writes_metrics_and_checkpoint_then_eval(tmp_path, capsys):
     assert "sup_step" in text and "step 4" in text and "16 held-out rows" in text
     assert "EMA (rate 0.9, warmed up)" in text and "raw (the trained weights)" in text
 
+    # Particles: their own folder beside the unroll's; one seed, one table; never over a table.
+    ckpt = str(out / "checkpoint.safetensors")
+    assert main(["eval", "--checkpoint", ckpt, "--no-progress"]) == 0
+    smc = ["eval", "--checkpoint", ckpt, "--no-progress", "--interpreter", "smc",
+           "--particles", "3", "--noise", "0.5", "--baselines", "--test-size", "6"]  # fmt: skip
+    assert main(smc) == 0
+    first = out / "eval-step4-smc-K3-verifier" / "results.json"
+    table = json.loads(first.read_text())["results"]
+    assert (out / "eval-step4" / "results.json").exists()
+    assert {r["method"] for r in table["ema"]} == {"unroll", "independent", "smc"}
+    assert main(smc) == 2  # the table is there: refused, not overwritten
+    assert json.loads(first.read_text())["results"] == table
+    assert main([*smc, "--overwrite"]) == 0
+    assert json.loads(first.read_text())["results"] == table
+
 
 def test_rima_and_hrm_train_from_the_cli(tmp_path):
     for program, extra in (("rima", ["--reweighter", "gated_z"]), ("hrm", [])):

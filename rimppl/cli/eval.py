@@ -170,9 +170,10 @@ def run(args) -> None:
     config, task, split, state = load_for_eval(args)
     particles = particle_config(args, task) if args.interpreter == "smc" else None
     step = int(state["step"])
-    out = (
-        Path(args.out) if args.out else Path(args.checkpoint).resolve().parent / f"eval-step{step}"
-    )
+    name = f"eval-step{step}"
+    if particles is not None:  # its own folder: an unroll eval of the same step stays
+        name += f"-smc-K{particles.particles}-{particles.weight}"
+    out = Path(args.out) if args.out else Path(args.checkpoint).resolve().parent / name
     results_path = out / "results.json"
     if results_path.exists() and not args.overwrite:
         raise UsageError(f"{results_path} exists: pass --overwrite or another --out")
