@@ -3,6 +3,7 @@ a run resumed from a checkpoint ends exactly where the uninterrupted run ends.""
 
 import json
 
+import pytest
 import torch
 
 from rimppl.checkpoint import load_checkpoint
@@ -94,6 +95,17 @@ def test_cli_train_writes_metrics_and_checkpoint_then_eval(tmp_path, capsys):
     assert json.loads(first.read_text())["results"] == table
     assert main([*smc, "--overwrite"]) == 0
     assert json.loads(first.read_text())["results"] == table
+
+    # Plots: a run folder (per step and over training), an unroll and a particle results.json.
+    pytest.importorskip("matplotlib")
+    assert main(["plot", str(out)]) == 0
+    assert main(["plot", str(out / "eval-step4" / "results.json")]) == 0
+    assert main(["plot", str(first)]) == 0
+    for name in ("accuracy_per_step.png", "accuracy_over_training.png"):
+        assert (out / name).stat().st_size > 0
+    assert (first.parent / "particles.png").stat().st_size > 0
+    (tmp_path / "bogus.json").write_text('{"rows": 1}')
+    assert main(["plot", str(tmp_path / "bogus.json")]) == 2
 
 
 def test_rima_and_hrm_train_from_the_cli(tmp_path):

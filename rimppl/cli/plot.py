@@ -3,6 +3,7 @@
 rimppl plot runs/s4                       # runs/s4/accuracy_per_step.png and
                                           # runs/s4/accuracy_over_training.png
 rimppl plot runs/s4/eval-step500/results.json
+rimppl plot runs/s4/eval-step500-smc-K16-verifier/results.json   # particles vs baselines
 
 Needs matplotlib (``pip install 'rimppl[plot]'``). The plots name the weights they show (the
 EMA copy or the raw weights) and use integer axes for steps.
@@ -85,6 +86,38 @@ def plot_training(evals: list[dict], path, title: str = "") -> str:
     return f"wrote {path}"
 
 
+def plot_particles(results: dict, path, title: str = "") -> str:
+    """One bar per (method, decoder) row of a particle evaluation: its first metric (exact
+    match) with the network calls per problem, so equal-compute rows are compared at a glance;
+    ``results`` is {weights: rows}."""
+    plt, _ = _pyplot()
+    kinds = list(results)
+    rows = results[kinds[0]]
+    metric = next(k for k in rows[0] if k not in {"method", "decoder", "particles", "weight",
+                                                    "calls"})  # fmt: skip
+    colours = {"unroll": "tab:gray", "independent": "tab:blue", "smc": "tab:red"}
+    fig, axes = plt.subplots(1, len(kinds), figsize=(6.5 * len(kinds), 0.35 * len(rows) + 1.4),
+                             squeeze=False)  # fmt: skip
+    for ax, kind in zip(axes[0], kinds, strict=True):
+        rows = results[kind]
+        labels = [f"{r['method']} {r['decoder']} (K={r['particles']}, {r['calls']} calls)"
+                  for r in rows]  # fmt: skip
+        values = [r[metric] for r in rows]
+        ax.barh(range(len(rows)), values, color=[colours.get(r["method"], "tab:green")
+                                                  for r in rows])  # fmt: skip
+        ax.set_yticks(range(len(rows)), labels, fontsize=8)
+        ax.invert_yaxis()
+        ax.set_xlim(0, 1.02)
+        ax.set_xlabel(f"held-out {metric}")
+        ax.set_title(f"{title} ({_weights_label(kind)})".strip())
+        for i, v in enumerate(values):
+            ax.text(min(v, 0.9) + 0.01, i, f"{v:.3f}", va="center", fontsize=7)
+    fig.tight_layout()
+    fig.savefig(path, dpi=120)
+    plt.close(fig)
+    return f"wrote {path}"
+
+
 def _weights_label(kind: str) -> str:
     return {"ema": "EMA weights", "raw": "raw weights"}.get(kind, kind)
 
@@ -102,7 +135,12 @@ def plot_run(run, out=None) -> list[str]:
         except (ValueError, KeyError, TypeError):
             raise UsageError(f"{run} is not a results.json that rimppl eval wrote") from None
         folder = Path(out) if out else run.parent
-        title = f"{payload.get('program', '')} step {payload.get('step', '?')}"
+        folder.mkdir(parents=True, exist_ok=True)
+        title = f"{payload.get('program', '')} step {payload.get('step', '?')}".strip()
+        if "particles" in payload:  # rimppl eval --interpreter smc: rows, not steps
+            if not results or not all(isinstance(v, list) and v for v in results.values()):
+                raise UsageError(f"{run} holds no particle rows")
+            return [plot_particles(results, folder / "particles.png", title)]
         return [plot_accuracy(results, folder / "accuracy_per_step.png", title)]
     if not run.is_dir():
         raise UsageError(f"{run} is neither a run folder nor an eval results.json")
