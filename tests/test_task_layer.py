@@ -136,7 +136,7 @@ def test_maze_trains_and_scores_through_the_protocol(tmp_path):
 
 
 @pytest.mark.skipif(not (DATA / "arc-agi-1").exists(), reason=f"{DATA / 'arc-agi-1'} absent")
-def test_arc_trains_and_writes_a_submission(tmp_path):
+def test_arc_trains_and_writes_a_submission(tmp_path, capsys):
     from rimppl.cli import main
 
     out = tmp_path / "arc"
@@ -148,3 +148,7 @@ def test_arc_trains_and_writes_a_submission(tmp_path):
                  "--steps", "1"])  # fmt: skip
     assert code == 0
     assert (out / "eval-step2" / "submission.json").exists()
+    capsys.readouterr()  # ARC's held-out rows are its test tasks: a count is refused, by name
+    code = main(["eval", "--checkpoint", str(out / "checkpoint.safetensors"), "--test-size", "4",
+                 "--out", str(tmp_path / "ev")])  # fmt: skip
+    assert code == 2 and "--test-size: task 'arc'" in capsys.readouterr().err

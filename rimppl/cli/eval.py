@@ -139,9 +139,16 @@ def load_for_eval(args):
             f"--set {bad[0]}: rimppl eval takes only task.<key>=value (the model is the "
             "checkpoint's); use --steps/--cycles/--latent-steps for test-time compute"
         )
+    trained = config.build_task()
     if args.test_size:
+        if "test_size" not in trained.options_dict():
+            raise UsageError(
+                f"--test-size: task {trained.name!r} fixes its held-out rows by its own options "
+                f"({', '.join(sorted(trained.options_dict()))}), not by a count: drop "
+                "--test-size, or pass --set task.KEY=VALUE"
+            )
         sets.append(f"task.test_size={args.test_size}")
-    trained_meta = config.build_task().meta
+    trained_meta = trained.meta
     config = apply_overrides(config, sets)
     if args.device is not None:
         config = replace(config, device=args.device)
