@@ -38,6 +38,7 @@ updates + 1), the same count an Unroll of K x as many supervision steps costs.
 
 from __future__ import annotations
 
+from contextlib import contextmanager
 from dataclasses import asdict, dataclass
 from typing import Any
 
@@ -228,20 +229,6 @@ def run_particles(
     decoders = INDEPENDENT_DECODERS if independent else SMC_DECODERS
     if not task.has_verifier:
         decoders = tuple(d for d in decoders if d not in ("verifier", "verified"))
-    # The draws come from torch's generator, seeded here and restored after, so a run is
-    # reproducible without disturbing the caller's random state.
-    devices = [device] if device.type == "cuda" else []
-    with torch.random.fork_rng(devices=devices, enabled=cfg.seed is not None):
-        if cfg.seed is not None:
-            torch.manual_seed(cfg.seed)
-        return _run_batches(reasoner, task, split, cfg, interp, inner, kwargs, decoders,
-                            sup_steps, batch_size, progress, device)  # fmt: skip
-
-
-def _run_batches(reasoner, task, split, cfg, interp, inner, kwargs, decoders, sup_steps,
-                 batch_size, progress, device) -> ParticleResult:  # fmt: skip
-    cycles, steps = kwargs["cycles"], kwargs["steps"]
-    independent = cfg.weight == "none" and cfg.resample == "never"
     parts: dict[str, list] = {d: [] for d in decoders}
     q_parts: dict[str, list] = {d: [] for d in decoders}
     distinct, verified, ess, resampled = [], [], [], []
@@ -250,40 +237,41 @@ def _run_batches(reasoner, task, split, cfg, interp, inner, kwargs, decoders, su
     n = len(split)
     bar = tqdm(total=n, unit="puzzle", desc=f"smc K={cfg.particles}", disable=not progress,
                leave=False)  # fmt: skip
-    try:
-        for start in range(0, n, batch_size):
-            rows = slice(start, min(start + batch_size, n))
-            tokens = split.inputs[rows].to(device)  # (b, L)
-            ids = split.puzzle_ids[rows].to(device)
-            b = tokens.shape[0]
-            record: dict | None = {} if independent else None
-            machine = episode_machine(reasoner, task, cfg, record=record)
-            x = reasoner.trm.embed(tokens, ids)  # (b, P + L, D)
-            y0, z0 = reasoner.initial_carry(b)
-            res = machine.run(interp, x, y0, z0, tokens, inner=inner, sup_steps=sup_steps,
-                              **kwargs)  # fmt: skip
-            y = res.values[0]  # (b, K, P + L, D)
-            K = cfg.particles
-            flat = y.reshape(b * K, *y.shape[2:])
-            answers = reasoner.trm.logits(flat).argmax(-1).view(b, K, -1)  # (b, K, L)
-            q = reasoner.trm.q_logits(flat)[:, 0].float().view(b, K)
-            lw = res.log_weights  # (b, K)
-            defects = None
-            if task.has_verifier:
-                defects = task.verify(tokens.repeat_interleave(K, 0),
-                                      answers.reshape(b * K, -1)).view(b, K)  # fmt: skip
-                verified.append((defects == 0).any(1).cpu())
-            distinct.append(_distinct(answers).cpu())
-            ess.append(res.ess.cpu())
-            resampled.append(res.resampled.cpu())
-            chosen = _decode(decoders, answers, q, lw, defects, record, b, K)
-            for d, (ans, qq) in chosen.items():
-                parts[d].append(ans.cpu())
-                q_parts[d].append(qq.cpu())
-            bar.update(b)
-    finally:
-        bar.close()
-        reasoner.train(was_training)
+    with _seeded(cfg.seed, device):
+        try:
+            for start in range(0, n, batch_size):
+                rows = slice(start, min(start + batch_size, n))
+                tokens = split.inputs[rows].to(device)  # (b, L)
+                ids = split.puzzle_ids[rows].to(device)
+                b = tokens.shape[0]
+                record: dict | None = {} if independent else None
+                machine = episode_machine(reasoner, task, cfg, record=record)
+                x = reasoner.trm.embed(tokens, ids)  # (b, P + L, D)
+                y0, z0 = reasoner.initial_carry(b)
+                res = machine.run(interp, x, y0, z0, tokens, inner=inner, sup_steps=sup_steps,
+                                  **kwargs)  # fmt: skip
+                y = res.values[0]  # (b, K, P + L, D)
+                K = cfg.particles
+                flat = y.reshape(b * K, *y.shape[2:])
+                answers = reasoner.trm.logits(flat).argmax(-1).view(b, K, -1)  # (b, K, L)
+                q = reasoner.trm.q_logits(flat)[:, 0].float().view(b, K)
+                lw = res.log_weights  # (b, K)
+                defects = None
+                if task.has_verifier:
+                    defects = task.verify(tokens.repeat_interleave(K, 0),
+                                          answers.reshape(b * K, -1)).view(b, K)  # fmt: skip
+                    verified.append((defects == 0).any(1).cpu())
+                distinct.append(_distinct(answers).cpu())
+                ess.append(res.ess.cpu())
+                resampled.append(res.resampled.cpu())
+                chosen = _decode(decoders, answers, q, lw, defects, record, b, K)
+                for d, (ans, qq) in chosen.items():
+                    parts[d].append(ans.cpu())
+                    q_parts[d].append(qq.cpu())
+                bar.update(b)
+        finally:
+            bar.close()
+            reasoner.train(was_training)
     return ParticleResult(
         answers={d: torch.cat(v) for d, v in parts.items()},
         q_halt={d: torch.cat(v) for d, v in q_parts.items()},
@@ -296,6 +284,17 @@ def _run_batches(reasoner, task, split, cfg, interp, inner, kwargs, decoders, su
         else torch.zeros(0, n, dtype=torch.bool),
         config={**asdict(cfg), "sup_steps": sup_steps, "cycles": cycles, "steps": steps},
     )
+
+
+@contextmanager
+def _seeded(seed: int | None, device: torch.device):
+    """Torch's generator seeded for the block and restored after it (None: left as it is),
+    so a run is reproducible without disturbing the caller's random state."""
+    with torch.random.fork_rng(devices=[device] if device.type == "cuda" else [],
+                               enabled=seed is not None):  # fmt: skip
+        if seed is not None:
+            torch.manual_seed(seed)
+        yield
 
 
 def _pick(values: torch.Tensor, idx: torch.Tensor) -> torch.Tensor:
