@@ -18,16 +18,25 @@ import json
 from pathlib import Path
 
 
-def _positive(text: str) -> int:
-    import argparse
+def _int_at_least(low: int):
+    """An argparse type: an integer >= low, refused by name otherwise."""
 
-    try:
-        value = int(text)
-    except ValueError:
-        raise argparse.ArgumentTypeError(f"{text!r} is not an integer") from None
-    if value < 1:
-        raise argparse.ArgumentTypeError(f"must be >= 1, got {value}")
-    return value
+    def parse(text: str) -> int:
+        import argparse
+
+        try:
+            value = int(text)
+        except ValueError:
+            raise argparse.ArgumentTypeError(f"{text!r} is not an integer") from None
+        if value < low:
+            raise argparse.ArgumentTypeError(f"must be >= {low}, got {value}")
+        return value
+
+    return parse
+
+
+_positive = _int_at_least(1)
+_non_negative_int = _int_at_least(0)
 
 
 def add_parser(sub):
@@ -96,18 +105,6 @@ def add_parser(sub):
     g.add_argument("--problems-per-batch", type=_positive, default=16,
                    help="problems run at once (x K particle rows)")  # fmt: skip
     return p
-
-
-def _non_negative_int(text: str) -> int:
-    import argparse
-
-    try:
-        value = int(text)
-    except ValueError:
-        raise argparse.ArgumentTypeError(f"{text!r} is not an integer") from None
-    if value < 0:
-        raise argparse.ArgumentTypeError(f"must be >= 0, got {value}")
-    return value
 
 
 def _non_negative(text: str) -> float:
