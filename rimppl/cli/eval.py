@@ -324,7 +324,9 @@ def _run_particles(args, config, task, split, state, kinds, sup_steps, device, o
 
 
 def _print_rows(rows: list[dict], task) -> None:
-    skip = {"method", "decoder", "particles", "weight", "calls"}
+    from rimppl.training.particles import ROW_FIELDS
+
+    skip = set(ROW_FIELDS)
     metrics = [k for k in rows[0] if k not in skip]
     extra = sorted({k for r in rows for k in r} - skip - set(metrics))
     metrics += extra

@@ -93,8 +93,9 @@ def plot_particles(results: dict, path, title: str = "") -> str:
     plt, _ = _pyplot()
     kinds = list(results)
     rows = results[kinds[0]]
-    metric = next(k for k in rows[0] if k not in {"method", "decoder", "particles", "weight",
-                                                    "calls"})  # fmt: skip
+    from rimppl.training.particles import ROW_FIELDS
+
+    metric = next(k for k in rows[0] if k not in ROW_FIELDS)
     colours = {"unroll": "tab:gray", "independent": "tab:blue", "smc": "tab:red"}
     fig, axes = plt.subplots(1, len(kinds), figsize=(6.5 * len(kinds), 0.35 * len(rows) + 1.4),
                              squeeze=False)  # fmt: skip

@@ -391,6 +391,10 @@ def score_particles(task, split, result: ParticleResult) -> dict[str, dict[str, 
     return {d: task.score(split, a, result.q_halt[d]) for d, a in result.answers.items()}
 
 
+# The fields of a result row that say what ran; the rest of a row is the task's metrics.
+ROW_FIELDS = ("method", "decoder", "particles", "weight", "calls")
+
+
 def compare(
     reasoner,
     task,
