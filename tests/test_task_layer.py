@@ -100,7 +100,9 @@ def test_evaluation_passes_the_splits_identifiers(shift_task, monkeypatch):
 
 
 def test_the_embedding_learns_what_only_the_identifier_tells(shift_task, monkeypatch):
-    cfg = _config("shift", batch_size=32, train_steps=150, lr=3e-3, max_sup_steps=2,
+    # 150 steps sat on a knife edge (1 of 12 rows right on this machine, above 0.2 on another);
+    # at 300 steps seeds 0-3 reach 0.75-1.0 with the identifier and stay at 0.0 without it
+    cfg = _config("shift", batch_size=32, train_steps=300, lr=3e-3, max_sup_steps=2,
                   exploration_prob=0.0)  # fmt: skip
     learned = Trainer(cfg).fit()["eval"]["exact"][-1]
     # control: the same run with every identifier hidden (all rows get id 0)
