@@ -11,7 +11,7 @@ from oracles import kalman, kalman_1d
 from torch.distributions import Normal
 
 import rimppl as rim
-from rimppl.interpreters import particles as particles_module
+from rimppl.interpreters import memory_tracking
 from rimppl.interpreters import smc as smc_module
 
 A, Q, R, M0, P0 = 0.9, 0.5, 1.0, 0.0, 1.0
@@ -161,7 +161,7 @@ def test_rim_shaped_model_matches_exact_evidence():
 def test_rim_shaped_check_fails_when_y_keeps_other_ancestors(monkeypatch):
     """Negative control: if y escapes resampling, the check above must fail."""
     stale: set[int] = set()
-    real_own, real_track = smc_module.SMCMessenger._own, particles_module.ParticleMemory.track
+    real_own, real_track = smc_module.SMCMessenger._own, memory_tracking.ParticleMemory.track
 
     def own(self, msg, value):
         if msg["name"] == "y":
@@ -173,7 +173,7 @@ def test_rim_shaped_check_fails_when_y_keeps_other_ancestors(monkeypatch):
         return True if id(t) in stale else real_track(self, t)
 
     monkeypatch.setattr(smc_module.SMCMessenger, "_own", own)
-    monkeypatch.setattr(particles_module.ParticleMemory, "track", track)
+    monkeypatch.setattr(memory_tracking.ParticleMemory, "track", track)
     res, log_z, _, reps = run_coupled()
     est = res.log_evidence.double().view(2, reps)
     se = est.std(1) / math.sqrt(reps)

@@ -68,27 +68,19 @@ from torch.utils._pytree import tree_flatten, tree_map
 
 from rimppl.errors import RimError, SiteShapeError
 from rimppl.gaussian import Gaussian
-from rimppl.interpreters.base import (
-    ON_NAN,
-    Interpreter,
-    WeighingMessenger,
-    batch_size,
+from rimppl.interpreters.batching import batch_size, expand_inputs, unflatten, weight_dtype
+from rimppl.interpreters.messenger import Interpreter
+from rimppl.interpreters.options import (
     bool_option,
     choice_option,
-    expand_inputs,
-    failure_value,
     float_option,
     int_option,
     registry_option,
-    shift_by_max,
-    unflatten,
-    weight_dtype,
-    weighted_mean,
 )
-from rimppl.interpreters.resampling import RESAMPLERS
+from rimppl.interpreters.resampling import RESAMPLE_MODES, RESAMPLERS, ResampleRule
+from rimppl.interpreters.result import weighted_mean
+from rimppl.interpreters.weighing import ON_NAN, WeighingMessenger, failure_value, shift_by_max
 from rimppl.primitives import point_value
-
-RESAMPLE_MODES = ("never", "adaptive", "always")
 
 
 @dataclass
@@ -313,8 +305,7 @@ class _Chains:
         self.ref_rel = torch.zeros(batch, self.C, dtype=dtype, device=device)
         self.ref_off = torch.zeros(batch, dtype=torch.float64, device=device)
         self.log_zref = torch.zeros(batch, dtype=torch.float64, device=device)
-        thr = interp.ess_threshold * self.C
-        self.inv_threshold = 1.0 / thr if thr > 0 else math.inf
+        self.rule = ResampleRule(interp.resample, interp.ess_threshold, self.C, batch, device)
         self.resample_fn = RESAMPLERS.get(interp.resampler)
         self.offsets = (torch.arange(batch, device=device) * self.C)[:, None]
         self.identity = torch.arange(self.C, device=device).expand(batch, self.C)
@@ -334,10 +325,9 @@ class _Chains:
         weights = torch.where(alive[:, None], (rel_w - lse[:, None]).exp(), 1.0 / self.C)
         sum_sq = (weights * weights).sum(-1)
         self.sweep_ess.append(torch.where(alive, sum_sq.reciprocal(), 0.0))
-        mode = self.interp.resample
-        if mode == "never":
+        need = self.rule.need(sum_sq, alive)
+        if need is None:  # resample="never"
             return None
-        need = alive if mode == "always" else alive & (sum_sq > self.inv_threshold)
         # A problem whose chains all died cannot be resampled: its sampler stops (Zhat = 0).
         self.log_zref = torch.where(lse == -math.inf, -math.inf, self.log_zref)
         self.resampled.append(need)

@@ -1,14 +1,26 @@
-"""Batched resampling schemes: normalised weights (B, K) -> ancestor indices (B, K).
+"""Resampling, shared by SMC and Gibbs: *when* a problem's rows are resampled
+(:class:`ResampleRule`) and *how* (batched schemes: normalised weights (B, K) -> ancestor
+indices (B, K)).
 
-Schemes are chosen by name from ``RESAMPLERS`` (a :class:`rimppl.registry.Registry`). Every
+When. ``resample="adaptive"`` resamples a problem when its ESS over its K rows, 1 / sum_k W_k^2,
+falls below ``ess_threshold * K``; ``"always"`` after every weighted step; ``"never"`` keeps
+importance weights. A failed problem (its weights died or turned invalid) is never resampled.
+
+>>> import torch
+>>> rule = ResampleRule("adaptive", ess_threshold=0.5, rows=4, batch=2)
+>>> sum_sq = torch.tensor([1.0, 0.25])        # ESS 1 and 4 (uniform)
+>>> rule.need(sum_sq).tolist(), rule.need(sum_sq, alive=torch.tensor([False, True])).tolist()
+([True, False], [False, False])
+>>> ResampleRule("never", 0.5, 4, 2).need(sum_sq) is None
+True
+
+How. Schemes are chosen by name from ``RESAMPLERS`` (a :class:`rimppl.registry.Registry`). Every
 scheme gives each particle an expected number of offspring K * W_k. Multinomial draws K
 independent ancestors; stratified draws one uniform per stratum [k/K, (k+1)/K); systematic one
 uniform shared by all strata; residual keeps floor(K W_k) copies and draws the rest
 multinomially from the remainders. The inverse-CDF schemes clamp the index to K-1: with float32
 weights whose cumulative sum ends just below 1 a uniform near 1 would otherwise land on K.
 
->>> import torch
->>> from rimppl.interpreters.resampling import systematic
 >>> w = torch.tensor([[0.5, 0.25, 0.25, 0.0]])
 >>> systematic(w, u=torch.tensor([[0.1]]))
 tensor([[0, 0, 1, 2]])
@@ -16,11 +28,49 @@ tensor([[0, 0, 1, 2]])
 
 from __future__ import annotations
 
+import math
 from collections.abc import Callable
 
 import torch
 
 from rimppl.registry import Registry
+
+RESAMPLE_MODES = ("adaptive", "always", "never")
+
+
+class ResampleRule:
+    """When the rows of each of a run's ``batch`` problems (``rows`` each) are resampled.
+
+    Args:
+        mode: one of ``RESAMPLE_MODES`` (see the module docstring).
+        ess_threshold: the adaptive threshold as a fraction of ``rows``.
+    """
+
+    def __init__(
+        self,
+        mode: str,
+        ess_threshold: float,
+        rows: int,
+        batch: int,
+        device: torch.device | str = "cpu",
+    ):
+        self.mode = mode
+        # The adaptive rule ESS < threshold * rows, written on sum_k W_k^2 = 1 / ESS so that
+        # no step takes a reciprocal; a threshold of 0 never resamples.
+        thr = ess_threshold * rows
+        self.inv_threshold = 1.0 / thr if thr > 0 else math.inf
+        self.everyone = torch.ones(batch, dtype=torch.bool, device=device)
+
+    def need(self, sum_sq: torch.Tensor, alive: torch.Tensor | None = None) -> torch.Tensor | None:
+        """(B,) bool: the problems to resample now, given sum_sq (B,) = sum_k W_k^2 of their
+        normalised weights and ``alive`` (B,) the problems not failed (None: all of them);
+        None with ``mode="never"``."""
+        if self.mode == "never":
+            return None
+        if self.mode == "always":
+            return self.everyone if alive is None else alive
+        need = sum_sq > self.inv_threshold
+        return need if alive is None else need & alive
 
 
 def _inverse_cdf(weights: torch.Tensor, u: torch.Tensor) -> torch.Tensor:

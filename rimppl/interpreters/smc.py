@@ -10,7 +10,7 @@ all, every step).
 
 Resampling reaches *all* particle state: every particle-batched tensor that has passed through
 a site, as an argument or an output, alone or inside a tuple, list or dict, is tracked by the
-memory it occupies (:mod:`rimppl.interpreters.particles`: views and aliases are re-indexed
+memory it occupies (:mod:`rimppl.interpreters.memory_tracking`: views and aliases are re-indexed
 once, slices move their whole rows) and re-indexed in place from its ancestors, so inner and
 outer loop state and any history the program keeps all stay on one ancestry. Python values
 computed from sites and kept across a resampling event without passing through a site again
@@ -19,7 +19,7 @@ flat in the number of steps.
 
 Weights are kept in the inputs' floating dtype (float64 inputs: float64 weights and evidence)
 and normalised per problem exactly, whatever a constant shift (see
-:mod:`rimppl.interpreters.base`). A problem whose particles all reach log-weight -inf fails:
+:mod:`rimppl.interpreters.weighing`). A problem whose particles all reach log-weight -inf fails:
 log-evidence -inf, log-weights and estimate NaN, ESS 0, no resampling, ``failed[b]`` True; a
 NaN or +inf log-weight fails its problem likewise (log-evidence NaN) or, with
 ``on_nan="raise"``, raises naming the site and problems. Other problems are unaffected.
@@ -51,27 +51,20 @@ from torch.utils._pytree import tree_flatten
 
 from rimppl.errors import RimError, SiteShapeError
 from rimppl.gaussian import Gaussian
-from rimppl.interpreters.base import (
-    ON_NAN,
-    Interpreter,
-    WeighingMessenger,
-    batch_size,
+from rimppl.interpreters.batching import batch_size, expand_inputs, unflatten, weight_dtype
+from rimppl.interpreters.memory_tracking import ParticleMemory
+from rimppl.interpreters.messenger import Interpreter
+from rimppl.interpreters.options import (
     bool_option,
     choice_option,
-    expand_inputs,
-    failure_value,
     float_option,
     int_option,
     registry_option,
-    shift_by_max,
-    unflatten,
-    weight_dtype,
-    weighted_mean,
 )
-from rimppl.interpreters.particles import ParticleMemory
-from rimppl.interpreters.resampling import RESAMPLERS
+from rimppl.interpreters.resampling import RESAMPLE_MODES, RESAMPLERS, ResampleRule
+from rimppl.interpreters.result import weighted_mean
+from rimppl.interpreters.weighing import ON_NAN, WeighingMessenger, failure_value, shift_by_max
 
-RESAMPLE_MODES = ("adaptive", "always", "never")
 _SCALARS = (int, float, bool, str, type(None))
 
 
@@ -155,11 +148,10 @@ class SMCMessenger(WeighingMessenger):
         self.resample_fn = RESAMPLERS.get(interp.resampler)
         self.sync_free = state.log_w.device.type != "cpu"
         self.grad = interp.grad
-        # Adaptive rule ESS < thr * K, written on sum_k W_k^2 = 1 / ESS.
-        thr = interp.ess_threshold * state.K
-        self.inv_threshold = 1.0 / thr if thr > 0 else math.inf
+        self.rule = ResampleRule(
+            interp.resample, interp.ess_threshold, state.K, state.B, state.log_w.device
+        )
         self.log_uniform = -math.log(state.K)
-        self.all_resampled = torch.ones(state.B, dtype=torch.bool, device=state.log_w.device)
         self.exact_below = 1e-4 / torch.finfo(state.dtype).eps  # see step()
 
     @property
@@ -236,7 +228,7 @@ class SMCMessenger(WeighingMessenger):
 
     def step(self, inc: torch.Tensor) -> None:
         """Add log-weight increments (B, K); update log Z; resample where the ESS is low."""
-        st, mode = self.state, self.interp.resample
+        st, rule = self.state, self.rule
         # The common step: w = log W + inc, normalised by its per-problem maximum (the
         # logsumexp is spelled out so that its exponentials give the weights too).
         w = st.log_w + inc
@@ -258,20 +250,15 @@ class SMCMessenger(WeighingMessenger):
             alive = ~st.failed.squeeze(-1)
             sum_sq = torch.where(alive, sum_sq, math.inf)  # ESS 0 for failed problems
         st.sum_sq.append(sum_sq)
-        if mode == "never":  # the resampled history is filled in once, at the end
+        need = rule.need(sum_sq, alive)
+        if need is None:  # never: the resampled history is filled in once, at the end
             st.log_w = log_w
             return
-        if mode == "always":
-            need = self.all_resampled if alive is None else alive
-        else:
-            need = sum_sq > self.inv_threshold  # ESS < ess_threshold * K
-            if alive is not None:
-                need = need & alive  # resampling a failed problem is a no-op
         st.resampled.append(need)
         if not self.sync_free:
             # On the CPU a tensor -> bool test costs nothing (there is no device queue to
             # drain), so skip the work no problem needs; on accelerators stay sync-free.
-            if mode == "always" and alive is None:
+            if rule.mode == "always" and alive is None:
                 every = True
             elif st.B == 1:
                 every = bool(need)

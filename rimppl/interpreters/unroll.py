@@ -21,7 +21,7 @@ import torch
 from torch.distributions import Distribution
 
 from rimppl.gaussian import Gaussian
-from rimppl.interpreters.base import Interpreter, InterpreterMessenger
+from rimppl.interpreters.messenger import Interpreter, InterpreterMessenger
 from rimppl.primitives import point_value
 
 

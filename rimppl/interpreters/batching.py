@@ -1,0 +1,75 @@
+"""Batched inputs: a run takes a batch of B problems (dim 0 of every tensor input) and gives
+each problem R rows (particles, chains) by repeating the inputs problem-major, row b*R + r.
+
+>>> import torch
+>>> x = torch.tensor([[1.0], [2.0]])
+>>> batch_size((x,), {}, "SMC")
+(2, device(type='cpu'))
+>>> rows = expand_inputs(x, 3)
+>>> rows.flatten().tolist()
+[1.0, 1.0, 1.0, 2.0, 2.0, 2.0]
+>>> unflatten(rows, 2, 3).shape
+torch.Size([2, 3, 1])
+"""
+
+from __future__ import annotations
+
+from typing import Any
+
+import torch
+from torch.utils._pytree import tree_flatten, tree_map
+
+from rimppl.errors import SiteShapeError
+
+
+def batch_size(args: tuple, kwargs: dict, who: str) -> tuple[int, torch.device]:
+    """The batch size B (dim 0 shared by every tensor input) and the inputs' device."""
+    leaves = [t for t in tree_flatten((args, kwargs))[0] if isinstance(t, torch.Tensor)]
+    batched = [t for t in leaves if t.dim() > 0]
+    if not batched:
+        raise SiteShapeError(
+            f"{who} needs at least one tensor input with a batch dimension (dim 0 = problems)"
+        )
+    sizes = {t.shape[0] for t in batched}
+    if len(sizes) != 1:
+        shapes = [tuple(t.shape) for t in batched]
+        raise SiteShapeError(
+            f"{who} expands every tensor input along dim 0 (the batch of problems), but the "
+            f"inputs disagree on it: shapes {shapes}; give every input the same leading size"
+        )
+    return sizes.pop(), batched[0].device
+
+
+def weight_dtype(args: Any) -> torch.dtype:
+    """The dtype of log-weights: the floating inputs' promoted dtype, else the default."""
+    dtype = None
+    for t in tree_flatten(args)[0]:
+        if isinstance(t, torch.Tensor) and t.is_floating_point():
+            dtype = t.dtype if dtype is None else torch.promote_types(dtype, t.dtype)
+    return dtype or torch.get_default_dtype()
+
+
+def expand_inputs(args: Any, copies: int) -> Any:
+    """Repeat every batched tensor ``copies`` times along dim 0, problem-major (b*copies + k).
+
+    With one problem the repeat is a stride-0 view (no copy); treat inputs as read-only.
+    """
+
+    def rep(t: Any) -> Any:
+        if isinstance(t, torch.Tensor) and t.dim() > 0:
+            b, rest = t.shape[0], t.shape[1:]
+            return t.unsqueeze(1).expand(b, copies, *rest).reshape(b * copies, *rest)
+        return t
+
+    return tree_map(rep, args)
+
+
+def unflatten(value: Any, batch: int, copies: int) -> Any:
+    """Reshape every tensor with leading size batch*copies to (batch, copies, ...)."""
+
+    def split(t: Any) -> Any:
+        if isinstance(t, torch.Tensor) and t.dim() > 0 and t.shape[0] == batch * copies:
+            return t.reshape(batch, copies, *t.shape[1:])
+        return t
+
+    return tree_map(split, value)
