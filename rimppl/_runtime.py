@@ -1,4 +1,6 @@
 """The state of the machines running in a thread, and the guard every machine run goes through.
+This is the one module that touches Pyro's internals (its handler stack): everything else asks
+through :func:`pyro_depth` and :func:`apply_stack`.
 
 rimppl keeps two stacks per thread: the handler tables of the Machines executing (innermost
 last) and their site occurrence counters (each Machine execution numbers its sites from 0;
@@ -33,7 +35,9 @@ from collections.abc import Callable, Iterator
 from contextlib import contextmanager
 from typing import Any
 
-from pyro.poutine.runtime import _PYRO_STACK
+from pyro.poutine.runtime import _PYRO_STACK, apply_stack
+
+__all__ = ["LOCAL", "RUN_LOCK", "apply_stack", "bindings", "counters", "pyro_depth", "run_scope"]
 
 RUN_LOCK = threading.RLock()
 
@@ -51,6 +55,11 @@ class _ThreadState(threading.local):
 
 
 LOCAL = _ThreadState()
+
+
+def pyro_depth() -> int:
+    """How many Pyro messengers are active in the process (0: a site would meet none)."""
+    return len(_PYRO_STACK)
 
 
 def bindings() -> list:

@@ -27,7 +27,6 @@ from __future__ import annotations
 from collections.abc import Callable, Mapping
 from typing import Any
 
-from pyro.poutine.runtime import _PYRO_STACK
 from torch import nn
 
 from rimppl import _runtime
@@ -127,7 +126,7 @@ class Machine(nn.Module):
         local = _runtime.LOCAL
         local.bindings.append(self.handler)
         local.counters.append({})
-        local.floor = len(_PYRO_STACK)
+        local.floor = _runtime.pyro_depth()
         try:
             return self.program(*args, **kwargs)
         finally:

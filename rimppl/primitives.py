@@ -24,7 +24,6 @@ from __future__ import annotations
 from typing import Any
 
 import torch
-from pyro.poutine.runtime import _PYRO_STACK, apply_stack
 from torch.distributions import Distribution
 
 from rimppl import _runtime
@@ -119,8 +118,9 @@ def _effect(type_: str, name: str, args: tuple) -> Any:
         key = (type_, name)
         occurrence = counts.get(key, 0)
         counts[key] = occurrence + 1
-    if _PYRO_STACK:
-        local.floor = len(_PYRO_STACK)  # a machine run inside the handler hides these
+    depth = _runtime.pyro_depth()
+    if depth:
+        local.floor = depth  # a machine run inside the handler hides these
         msg = {
             "type": type_,
             "name": name,
@@ -143,7 +143,7 @@ def _effect(type_: str, name: str, args: tuple) -> Any:
             "log_weight": None,
             "interpreter": None,
         }
-        apply_stack(msg)  # type: ignore[arg-type]
+        _runtime.apply_stack(msg)  # type: ignore[arg-type]
         value = msg["value"]
     else:
         value = fn(*args)
