@@ -77,10 +77,6 @@ class Registry:
     def names(self) -> list[str]:
         return sorted(self._entries)
 
-    def describe(self) -> str:
-        """One line per entry ("name: help") for ``--help`` texts."""
-        return "; ".join(f"{n}: {self._help[n]}" if n in self._help else n for n in self.names())
-
     def __contains__(self, name: object) -> bool:
         return name in self._entries
 
