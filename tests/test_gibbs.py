@@ -174,3 +174,38 @@ def test_gibbs_errors_name_the_problem():
     res = WEIGHTED.run(rim.Gibbs(chains=2, burn_in=0, samples=1), EVIDENCE.clone(), EVIDENCE)
     with pytest.raises(rim.RimError, match="no generate site 'z'"):
         res.estimate("z")
+
+
+def test_estimate_without_a_default_site_names_the_problem_and_the_fix():
+    """No generate site: say so and how to add one, not "pass name=, one of []"; several:
+    name them and the argument (fn=) that picks one."""
+
+    @rim.program
+    def no_generate(x):
+        return rim.solve("x", x)
+
+    machine = rim.Machine(no_generate, solve=lambda x: Normal(torch.zeros_like(x), 1.0))
+    res = machine.run(rim.Gibbs(chains=2, burn_in=0, samples=1), torch.zeros(3))
+    for call in (res.estimate, lambda: res.estimate("x")):
+        with pytest.raises(rim.RimError) as err:
+            call()
+        msg = str(err.value)
+        assert "has no generate sites" in msg and "rim.generate(" in msg, msg
+        assert "[]" not in msg and "name=" not in msg, msg
+
+    @rim.program
+    def two_sites(x):
+        x = rim.solve("x", x)
+        rim.generate("a", x)
+        rim.generate("b", x)
+        return x
+
+    machine = rim.Machine(
+        two_sites,
+        solve=lambda x: Normal(torch.zeros_like(x), 1.0),
+        generate={"a": lambda x: x, "b": lambda x: 2 * x},
+    )
+    res = machine.run(rim.Gibbs(chains=2, burn_in=0, samples=1), torch.zeros(3))
+    with pytest.raises(rim.RimError, match=r"generate sites \['a', 'b'\].*pass fn='a'"):
+        res.estimate()
+    assert torch.equal(res.estimate("b"), res.estimate(lambda s: s["b"]))

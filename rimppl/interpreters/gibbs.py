@@ -138,17 +138,33 @@ class GibbsResult:
                     f"chains, ...) tensor, got {type(v).__name__}"
                 )
         else:
-            name = fn
-            if name is None:
-                if len(self.samples) != 1:
-                    raise RimError(
-                        f"GibbsResult.estimate: pass name=, one of {sorted(self.samples)}"
-                    )
-                (name,) = self.samples
-            if name not in self.samples:
-                raise RimError(f"no generate site {name!r} was kept; sites: {sorted(self.samples)}")
-            v = self.samples[name]
+            v = self.samples[self._site(fn)]
         return weighted_mean(self.normalized_weights(), v, (0, 2))
+
+    def _site(self, name: str | None) -> str:
+        """The generate site ``estimate(name)`` weighs; None picks the only one."""
+        sites = sorted(self.samples)
+        call = "GibbsResult.estimate()" if name is None else f"GibbsResult.estimate({name!r})"
+        if not sites:
+            raise RimError(
+                f"{call}: the program has no generate sites, so there is no value to estimate; "
+                "add rim.generate(name, value) to the sweep for each quantity to estimate "
+                "(estimate weighs the kept generate values)"
+            )
+        if name is None:
+            if len(sites) > 1:
+                raise RimError(
+                    f"{call}: the program has generate sites {sites}, so there is no single "
+                    f"default to estimate; pass fn={sites[0]!r} (a site name) or a callable "
+                    "fn(samples) giving a (samples, batch, chains, ...) tensor"
+                )
+            return sites[0]
+        if name not in self.samples:
+            raise RimError(
+                f"{call}: no generate site {name!r} was kept; pass one of {sites} or a "
+                "callable fn(samples)"
+            )
+        return name
 
 
 class GibbsMessenger(WeighingMessenger):
