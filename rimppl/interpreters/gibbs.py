@@ -30,11 +30,11 @@ Z = E_P[w(X)] at every sweep, and the estimate pools all kept states:
     E[g | e] ~= sum_{s,c} omega_s^c g(x_s^c) / sum_{s,c} omega_s^c
 
 Without resampling omega = w(x_s), so ``resample="never"`` (default) is importance sampling of
-every kept state against P(X), exactly today's estimate. (Averaging per-sweep normalised
-estimates instead pays a self-normalisation bias of order 1/chains that no number of sweeps
-removes: at 4 chains on the Bayesian network of tests/test_gibbs.py its RMSE was 0.116 against
-this estimate's 0.085.) Resampling pays when the sweep mixes slowly, as over many learned
-conditionals; a sweep that forgets its state in one pass gains nothing from it.
+every kept state against P(X). (Averaging per-sweep normalised estimates instead pays a
+self-normalisation bias of order 1/chains that no number of sweeps removes;
+``benchmarks/gibbs_pooling.py`` measures both estimates' errors.) Resampling pays when the
+sweep mixes slowly, as over many learned conditionals; a sweep that forgets its state in one
+pass gains nothing from it.
 
 Weights are kept in the inputs' floating dtype and normalised exactly whatever a constant
 shift. A problem fails (estimate NaN, ``failed[b]``) when all its kept weights are -inf
