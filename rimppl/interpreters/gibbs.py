@@ -30,11 +30,11 @@ Z = E_P[w(X)] at every sweep, and the estimate pools all kept states:
     E[g | e] ~= sum_{s,c} omega_s^c g(x_s^c) / sum_{s,c} omega_s^c
 
 Without resampling omega = w(x_s), so ``resample="never"`` (default) is importance sampling of
-every kept state against P(X), exactly today's estimate. (Averaging per-sweep normalised
-estimates instead pays a self-normalisation bias of order 1/chains that no number of sweeps
-removes: at 4 chains on the Bayesian network of tests/test_gibbs.py its RMSE was 0.116 against
-this estimate's 0.085.) Resampling pays when the sweep mixes slowly, as over many learned
-conditionals; a sweep that forgets its state in one pass gains nothing from it.
+every kept state against P(X). (Averaging per-sweep normalised estimates instead pays a
+self-normalisation bias of order 1/chains that no number of sweeps removes;
+``benchmarks/gibbs_pooling.py`` measures both estimates' errors.) Resampling pays when the
+sweep mixes slowly, as over many learned conditionals; a sweep that forgets its state in one
+pass gains nothing from it.
 
 Weights are kept in the inputs' floating dtype and normalised exactly whatever a constant
 shift. A problem fails (estimate NaN, ``failed[b]``) when all its kept weights are -inf
@@ -68,27 +68,19 @@ from torch.utils._pytree import tree_flatten, tree_map
 
 from rimppl.errors import RimError, SiteShapeError
 from rimppl.gaussian import Gaussian
-from rimppl.interpreters.base import (
-    ON_NAN,
-    Interpreter,
-    WeighingMessenger,
-    batch_size,
+from rimppl.interpreters.batching import batch_size, expand_inputs, unflatten, weight_dtype
+from rimppl.interpreters.messenger import Interpreter
+from rimppl.interpreters.options import (
     bool_option,
     choice_option,
-    expand_inputs,
-    failure_value,
     float_option,
     int_option,
     registry_option,
-    shift_by_max,
-    unflatten,
-    weight_dtype,
-    weighted_mean,
 )
-from rimppl.interpreters.resampling import RESAMPLERS
+from rimppl.interpreters.resampling import RESAMPLE_MODES, RESAMPLERS, ResampleRule
+from rimppl.interpreters.result import weighted_mean
+from rimppl.interpreters.weighing import ON_NAN, WeighingMessenger, failure_value, shift_by_max
 from rimppl.primitives import point_value
-
-RESAMPLE_MODES = ("never", "adaptive", "always")
 
 
 @dataclass
@@ -146,17 +138,33 @@ class GibbsResult:
                     f"chains, ...) tensor, got {type(v).__name__}"
                 )
         else:
-            name = fn
-            if name is None:
-                if len(self.samples) != 1:
-                    raise RimError(
-                        f"GibbsResult.estimate: pass name=, one of {sorted(self.samples)}"
-                    )
-                (name,) = self.samples
-            if name not in self.samples:
-                raise RimError(f"no generate site {name!r} was kept; sites: {sorted(self.samples)}")
-            v = self.samples[name]
+            v = self.samples[self._site(fn)]
         return weighted_mean(self.normalized_weights(), v, (0, 2))
+
+    def _site(self, name: str | None) -> str:
+        """The generate site ``estimate(name)`` weighs; None picks the only one."""
+        sites = sorted(self.samples)
+        call = "GibbsResult.estimate()" if name is None else f"GibbsResult.estimate({name!r})"
+        if not sites:
+            raise RimError(
+                f"{call}: the program has no generate sites, so there is no value to estimate; "
+                "add rim.generate(name, value) to the sweep for each quantity to estimate "
+                "(estimate weighs the kept generate values)"
+            )
+        if name is None:
+            if len(sites) > 1:
+                raise RimError(
+                    f"{call}: the program has generate sites {sites}, so there is no single "
+                    f"default to estimate; pass fn={sites[0]!r} (a site name) or a callable "
+                    "fn(samples) giving a (samples, batch, chains, ...) tensor"
+                )
+            return sites[0]
+        if name not in self.samples:
+            raise RimError(
+                f"{call}: no generate site {name!r} was kept; pass one of {sites} or a "
+                "callable fn(samples)"
+            )
+        return name
 
 
 class GibbsMessenger(WeighingMessenger):
@@ -313,8 +321,7 @@ class _Chains:
         self.ref_rel = torch.zeros(batch, self.C, dtype=dtype, device=device)
         self.ref_off = torch.zeros(batch, dtype=torch.float64, device=device)
         self.log_zref = torch.zeros(batch, dtype=torch.float64, device=device)
-        thr = interp.ess_threshold * self.C
-        self.inv_threshold = 1.0 / thr if thr > 0 else math.inf
+        self.rule = ResampleRule(interp.resample, interp.ess_threshold, self.C, batch, device)
         self.resample_fn = RESAMPLERS.get(interp.resampler)
         self.offsets = (torch.arange(batch, device=device) * self.C)[:, None]
         self.identity = torch.arange(self.C, device=device).expand(batch, self.C)
@@ -334,10 +341,9 @@ class _Chains:
         weights = torch.where(alive[:, None], (rel_w - lse[:, None]).exp(), 1.0 / self.C)
         sum_sq = (weights * weights).sum(-1)
         self.sweep_ess.append(torch.where(alive, sum_sq.reciprocal(), 0.0))
-        mode = self.interp.resample
-        if mode == "never":
+        need = self.rule.need(sum_sq, alive)
+        if need is None:  # resample="never"
             return None
-        need = alive if mode == "always" else alive & (sum_sq > self.inv_threshold)
         # A problem whose chains all died cannot be resampled: its sampler stops (Zhat = 0).
         self.log_zref = torch.where(lse == -math.inf, -math.inf, self.log_zref)
         self.resampled.append(need)
