@@ -47,6 +47,7 @@ __all__ = [
     "atomic_write",
     "save_checkpoint",
     "load_checkpoint",
+    "read_meta",
     "rng_state",
     "set_rng_state",
 ]
@@ -219,6 +220,25 @@ def load_checkpoint(path, map_location="cpu") -> tuple[dict, dict]:
     except (KeyError, ValueError, TypeError, AttributeError):
         raise CheckpointError(f"{path}: the checkpoint's state is malformed") from None
     return state, meta
+
+
+def read_meta(path) -> dict:
+    """The ``meta`` of a checkpoint, from its header alone (the tensors are not read).
+
+    >>> import os, tempfile, torch
+    >>> path = os.path.join(tempfile.mkdtemp(), "ckpt.safetensors")
+    >>> save_checkpoint(path, {"w": torch.zeros(3)}, meta={"step": 4})
+    >>> read_meta(path)
+    {'step': 4}
+    """
+    with open(os.fspath(path), "rb") as f:
+        head = f.read(8)
+        n = int.from_bytes(head, "little") if len(head) == 8 else 0
+        header = _safetensors_metadata(head + f.read(n), path)
+    try:
+        return json.loads(header.get(_META_KEY, "{}"))
+    except ValueError:
+        raise CheckpointError(f"{path}: the checkpoint's meta is malformed") from None
 
 
 def _safetensors_metadata(data: bytes, path) -> dict:

@@ -17,6 +17,7 @@ rimppl.files.FolderError: ... is in use by a run that is still going (pid ...); 
 
 from __future__ import annotations
 
+import errno
 import os
 import socket
 import tempfile
@@ -34,6 +35,15 @@ _CHUNK = 64 << 20  # bytes per write call: large writes in pieces, so no giant s
 
 class FolderError(RimError):
     """A folder that cannot be used as asked (not writable, in use by another run...)."""
+
+
+class DiskFullError(FolderError):
+    """A write failed for want of space (or quota); the message says what was kept."""
+
+
+def is_disk_full(err: BaseException) -> bool:
+    """True for the errors of a full disk or an exhausted quota."""
+    return isinstance(err, OSError) and err.errno in (errno.ENOSPC, errno.EDQUOT)
 
 
 def _write_all(f, data: bytes) -> None:
@@ -61,10 +71,9 @@ def _umask_permissions(tmp: str) -> None:
     os.chmod(tmp, 0o666 & ~umask)
 
 
-def atomic_write(path, data: bytes) -> None:
-    """Write ``data`` to ``path`` atomically: a temporary file in the same folder, flushed and
-    fsynced, then replaced onto ``path`` (and the folder fsynced)."""
-    path = os.fspath(path)
+def _write_temp(path: str, data: bytes) -> str:
+    """``data`` in a fsynced temporary file beside ``path``; its name. On any failure the
+    temporary is removed and the error names ``path`` (a full disk says which file)."""
     directory, name = os.path.split(os.path.abspath(path))
     fd, tmp = tempfile.mkstemp(prefix=f".{name}.", suffix=".tmp", dir=directory)
     try:
@@ -73,13 +82,50 @@ def atomic_write(path, data: bytes) -> None:
             f.flush()
             os.fsync(f.fileno())
         _umask_permissions(tmp)
-        os.replace(tmp, path)
-    except BaseException:
+    except BaseException as err:
         # Ctrl-C or a full disk: drop the partial temporary; the old file is untouched.
         if os.path.exists(tmp):
             os.unlink(tmp)
+        if isinstance(err, OSError) and err.errno is not None and err.filename is None:
+            err.filename = path
         raise
-    _fsync_dir(directory)
+    return tmp
+
+
+def atomic_write(path, data: bytes) -> None:
+    """Write ``data`` to ``path`` atomically: a temporary file in the same folder, flushed and
+    fsynced, then replaced onto ``path`` (and the folder fsynced)."""
+    atomic_write_many([(path, data)])
+
+
+def atomic_write_many(items, before_replace=None) -> None:
+    """Write several files, each atomically, all temporaries first: a full disk (or any error
+    while writing) replaces none of them. Then ``before_replace()`` runs (if given: e.g. mark
+    the set unfinished; an error there still replaces nothing), and the replaces follow in the
+    order given (renames only: no space needed), so a manifest given last is replaced last.
+
+    >>> import os, tempfile
+    >>> d = tempfile.mkdtemp()
+    >>> atomic_write_many([(os.path.join(d, "a"), b"1"), (os.path.join(d, "b"), b"2")])
+    >>> sorted(os.listdir(d))
+    ['a', 'b']
+    """
+    items = [(os.fspath(path), data) for path, data in items]
+    temps: list[tuple[str, str]] = []
+    try:
+        for path, data in items:
+            temps.append((_write_temp(path, data), path))
+        if before_replace is not None:
+            before_replace()
+        for tmp, path in temps:
+            os.replace(tmp, path)
+    except BaseException:
+        for tmp, _ in temps:
+            if os.path.exists(tmp):
+                os.unlink(tmp)
+        raise
+    for directory in dict.fromkeys(os.path.dirname(os.path.abspath(p)) for _, p in temps):
+        _fsync_dir(directory)
 
 
 def atomic_write_text(path, text: str) -> None:
@@ -143,9 +189,12 @@ class FolderLock:
 
 
 __all__ = [
+    "DiskFullError",
     "FolderError",
     "FolderLock",
     "atomic_write",
+    "atomic_write_many",
     "atomic_write_text",
     "check_writable",
+    "is_disk_full",
 ]
