@@ -37,7 +37,8 @@ def test_writes_the_generator_output_as_csv(tmp_path, capsys):
     for name, want in (("train.csv", train), ("test.csv", test)):
         got = read_maze_csv(out / name)
         assert np.array_equal(got.inputs, want.inputs) and np.array_equal(got.labels, want.labels)
-    assert sorted(p.name for p in out.iterdir()) == ["test.csv", "train.csv"]  # no leftovers
+    names = sorted(p.name for p in out.iterdir())  # no leftovers: the lock, the manifest, data
+    assert names == [".rimppl.lock", "rimppl-folder.json", "test.csv", "train.csv"]
 
 
 def test_existing_files_are_kept_unless_overwrite(tmp_path, capsys):

@@ -8,7 +8,11 @@ see :mod:`rimppl.tasks.maze.io`): mazes whose shortest path is longer than ``--m
 moves, sampled exactly (:mod:`rimppl.tasks.maze.generate`), with disjoint train and test wall
 layouts. The output depends on (size, min-path, counts, seed) only, not on ``--workers``.
 Flags are checked and DIR is checked writable before any work; existing files are kept
-unless ``--overwrite``; each file is written atomically.
+unless ``--overwrite``, which never replaces another command's output (a training run's
+train.csv). The data set is one unit: both files and, last, a manifest (``rimppl-folder.json``:
+parameters and sha256 of each; see :mod:`rimppl.tasks.maze.folder`) that readers check. A
+second ``rimppl data maze`` into DIR while one runs is refused (a folder lock); a full disk
+replaces nothing.
 
 >>> import argparse
 >>> sub = argparse.ArgumentParser().add_subparsers(dest="command")
@@ -22,7 +26,8 @@ from __future__ import annotations
 import argparse
 from pathlib import Path
 
-from rimppl.files import check_writable
+from rimppl.files import DiskFullError, FolderLock, check_writable, is_disk_full
+from rimppl.folderkind import refuse_foreign
 
 
 def add_parser(sub) -> argparse.ArgumentParser:
@@ -67,8 +72,8 @@ def run(args: argparse.Namespace) -> None:
 def write_maze(args: argparse.Namespace) -> None:
     from rimppl.cli.app import UsageError
     from rimppl.tasks.base import TaskError
+    from rimppl.tasks.maze.folder import KIND, write_folder
     from rimppl.tasks.maze.generate import check_parameters, generate_dataset
-    from rimppl.tasks.maze.io import write_maze_csv
 
     flags = {
         "--size": args.size,
@@ -90,22 +95,33 @@ def write_maze(args: argparse.Namespace) -> None:
     except TaskError as err:
         raise UsageError(f"--min-path {args.min_path}: {err}") from None
     folder = Path(args.out)
-    files = {"train": folder / "train.csv", "test": folder / "test.csv"}
-    existing = [str(f) for f in files.values() if f.exists()]
-    if existing and not args.overwrite:
-        raise UsageError(f"{', '.join(existing)} already exist(s); pass --overwrite to replace")
     check_writable(folder, "--out")
-    test, train = generate_dataset(
-        args.size,
-        args.min_path,
-        args.train,
-        args.test,
-        seed=args.seed,
-        workers=args.workers,
-        progress=True,
-    )
-    write_maze_csv(files["test"], test)
-    write_maze_csv(files["train"], train)
+    with FolderLock(folder):  # a second rimppl data maze into this folder is refused
+        refuse_foreign(folder, KIND)  # a run's train.csv is not maze data
+        files = {"train": folder / "train.csv", "test": folder / "test.csv"}
+        existing = [str(f) for f in files.values() if f.exists()]
+        if existing and not args.overwrite:
+            raise UsageError(f"{', '.join(existing)} already exist(s); pass --overwrite to replace")
+        test, train = generate_dataset(
+            args.size,
+            args.min_path,
+            args.train,
+            args.test,
+            seed=args.seed,
+            workers=args.workers,
+            progress=True,
+        )
+        try:
+            write_folder(folder, train, test, size=args.size, min_path=args.min_path,
+                         seed=args.seed)  # fmt: skip
+        except OSError as err:
+            if not is_disk_full(err):
+                raise
+            kept = "the old files are unchanged" if existing else "no data set was written"
+            raise DiskFullError(
+                f"{folder}: the disk is full (writing {err.filename or 'the data'}); nothing was "
+                f"replaced, {kept}: free space, then run rimppl data maze again"
+            ) from None
     lengths = [int(r) for r in (*train.ratings, *test.ratings)]
     span = f"{min(lengths)}..{max(lengths)}" if lengths else "-"
     print(

@@ -9,7 +9,8 @@ rimppl eval --checkpoint C --interpreter smc --particles 16 --weight qhalt --bas
 The task is rebuilt from the checkpoint's config alone; ``--set task.<key>=value`` changes
 evaluation-side options (a test file, its size), never the network's shape. The results
 (and task reports such as ARC's submission.json) go to ``--out`` (default: a folder named
-after the step beside the checkpoint), which is never overwritten without ``--overwrite``.
+after the step beside the checkpoint), which is never overwritten without ``--overwrite``,
+never another command's folder (a run, a data set), and locked while the eval runs.
 """
 
 from __future__ import annotations
@@ -159,11 +160,19 @@ def load_for_eval(args):
 
 
 def run(args) -> None:
+    from contextlib import ExitStack
+
+    with ExitStack() as held:  # the results folder's lock, released however the eval ends
+        return _run(args, held)
+
+
+def _run(args, held) -> None:
     import torch
 
     from rimppl.cli.app import UsageError
     from rimppl.cli.devices import check_device
-    from rimppl.files import check_writable
+    from rimppl.files import FolderLock, check_writable
+    from rimppl.folderkind import claim
     from rimppl.training.config import resolve_device
     from rimppl.training.evaluate import predict, score_steps
     from rimppl.training.trainer import build_reasoner
@@ -179,9 +188,11 @@ def run(args) -> None:
         name += f"-smc-K{particles.particles}-{particles.weight}"
     out = Path(args.out) if args.out else Path(args.checkpoint).resolve().parent / name
     results_path = out / "results.json"
+    check_writable(out, "results folder")
+    held.enter_context(FolderLock(out))  # a second eval into this folder is refused
+    claim(out, "eval")  # never into a run folder or a data set
     if results_path.exists() and not args.overwrite:
         raise UsageError(f"{results_path} exists: pass --overwrite or another --out")
-    check_writable(out, "results folder")
     threads = args.threads if args.threads is not None else config.threads
     if threads:
         torch.set_num_threads(threads)

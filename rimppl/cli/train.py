@@ -149,7 +149,14 @@ def run(args) -> None:
     config = build_config(args)
     check_device(config.device)
     out = default_out(args, config)
-    summary = train(config, out, resume=args.resume, overwrite=args.overwrite)
+    try:
+        summary = train(config, out, resume=args.resume, overwrite=args.overwrite)
+    except OSError as err:
+        from rimppl.files import DiskFullError, is_disk_full
+
+        if not is_disk_full(err):
+            raise
+        raise DiskFullError(disk_full_message(out, args.resume, err)) from None
     if summary is not None and _is_main():
         ev = summary["eval"]
         line = {"step": summary["step"], "weights": summary["weights"]}
@@ -161,6 +168,33 @@ def run(args) -> None:
 
             for message in plot_run(out):
                 print(message)
+
+
+def disk_full_message(out: Path, resume: str | None, err: OSError) -> str:
+    """What a full disk left (the last checkpoint on disk, intact: writes are atomic) and the
+    exact command that continues from it."""
+    import shlex
+
+    from rimppl.checkpoint import CheckpointError, read_meta
+    from rimppl.training.trainer import CHECKPOINT_NAME
+
+    head = f"{out}: the disk is full (writing {err.filename or 'the run files'})"
+    ckpt = out / CHECKPOINT_NAME
+    if not ckpt.exists() and resume:
+        ckpt = Path(resume)
+    try:
+        step = read_meta(ckpt).get("step", "?") if ckpt.exists() else None
+    except (OSError, CheckpointError):
+        step = None
+    if step is None:
+        return (
+            f"{head}; no checkpoint was saved (the folder holds this run's metrics only): free "
+            "space, then run the same command again with --overwrite"
+        )
+    command = f"rimppl train --resume {shlex.quote(str(ckpt))}"
+    if ckpt.resolve().parent != out.resolve():
+        command += f" --out {shlex.quote(str(out))}"
+    return f"{head}; the last checkpoint, step {step}, is intact: free space, then {command}"
 
 
 def _is_main() -> bool:

@@ -25,9 +25,11 @@ import os
 from pathlib import Path
 
 from rimppl.files import FolderError, FolderLock, atomic_write_text, check_writable
+from rimppl.folderkind import MARKER, claim
 
 CONFIG = "config.json"
 LOCK = ".lock"
+KIND = "tabular"  # the folder's mark (rimppl.folderkind): never a training run or data set
 
 
 class RunFolderError(FolderError):
@@ -62,6 +64,7 @@ class RunFolder:
         check_writable(self.path)
         self._lock.acquire()
         try:
+            claim(self.path, KIND)
             self._check_config()
         except BaseException:
             self.close()
@@ -102,7 +105,7 @@ class RunFolder:
                 f"{self.path} holds a run with another configuration ({diff}); pass "
                 "--overwrite to replace it, or choose another --out"
             )
-        elif any(p.name != LOCK for p in self.path.iterdir()):
+        elif any(p.name not in (LOCK, MARKER) for p in self.path.iterdir()):
             raise RunFolderError(
                 f"{self.path} is not empty and holds no {CONFIG} of a run; pass --overwrite to "
                 "replace its files, or choose another --out"
@@ -110,9 +113,9 @@ class RunFolder:
         self.write_text(CONFIG, json.dumps(self.config, indent=2) + "\n")
 
     def clear(self) -> None:
-        """Remove the folder's files (not sub-folders, not the lock)."""
+        """Remove the folder's files (not sub-folders, not the lock or the folder's mark)."""
         for p in self.path.iterdir():
-            if p.is_file() and p.name != LOCK:
+            if p.is_file() and p.name not in (LOCK, MARKER):
                 p.unlink()
 
 

@@ -2,10 +2,12 @@
 
 A folder *holds a run* when it has any of the files a run writes (``RUN_FILES``). A new run
 into such a folder is refused unless ``overwrite=True`` (which removes exactly those files and
-nothing else); a resumed run continues the run it finds. While a run writes, it holds an
-exclusive ``flock`` on ``<dir>/.rimppl.lock``, so a second run into the same folder is refused
-at once; the lock dies with the process, so a killed run never leaves a stale lock behind.
-The folder is checked writable before any work.
+nothing else); a resumed run continues the run it finds. A folder holding another command's
+output (maze data, evaluation results, a tabular run: :mod:`rimppl.folderkind`) is refused
+even with ``overwrite=True``; the run marks its folder as a training run. While a run
+writes, it holds an exclusive ``flock`` on ``<dir>/.rimppl.lock``, so a second run into the
+same folder is refused at once; the lock dies with the process, so a killed run never leaves
+a stale lock behind. The folder is checked writable before any work.
 
 >>> import tempfile, pathlib
 >>> d = pathlib.Path(tempfile.mkdtemp()) / "run"
@@ -22,6 +24,7 @@ from __future__ import annotations
 from pathlib import Path
 
 from rimppl.files import FolderError, FolderLock, check_writable
+from rimppl.folderkind import claim, refuse_foreign
 
 RUN_FILES = (
     "config.json", "run.json", "metrics.jsonl", "train.csv", "eval.csv", "summary.json",
@@ -29,6 +32,7 @@ RUN_FILES = (
 )  # fmt: skip
 RUN_DIRS = ("tensorboard",)
 LOCK_NAME = ".rimppl.lock"
+KIND = "train run"  # the folder's mark (rimppl.folderkind)
 
 
 class RunDirError(FolderError):
@@ -61,6 +65,7 @@ class RunDir:
         check_writable(self.path)
         self._lock.acquire()
         try:
+            refuse_foreign(self.path, KIND)  # maze data's train.csv is not a run's
             held = held_files(self.path)
             if held and not self.resume:
                 if not self.overwrite:
@@ -69,6 +74,7 @@ class RunDir:
                         "to replace it, --resume to continue it, or choose another --out"
                     )
                 self._remove(held)
+            claim(self.path, KIND)
         except BaseException:
             self._lock.release()
             raise

@@ -2,8 +2,9 @@
 as the headline, and a verifier that accepts any valid optimal path.
 
 **Data.** ``data_dir`` names a folder with ``train.csv`` and ``test.csv`` (written by
-``rimppl data maze`` or copies of the published Maze-Hard files); ``train_size`` /
-``test_size`` then take the first rows of each file (0: all of them). Without ``data_dir``
+``rimppl data maze``, whose manifest they must match, or copies of the published Maze-Hard
+files, which have none); ``train_size`` / ``test_size`` then take the first rows of each
+file (0: all of them). Without ``data_dir``
 the splits are generated from ``data_seed`` (deterministic, see :mod:`generate`; a progress
 bar shows it) and cached as the same two CSV files under
 ``$XDG_CACHE_HOME/rimppl/maze/<parameters>/`` (``~/.cache`` by default), written atomically,
@@ -56,6 +57,7 @@ from rimppl.tasks.base import Batch, Split, Task, TaskError, TaskMeta
 from rimppl.tasks.grids import NUM_DIHEDRAL, dihedral_batch
 from rimppl.tasks.maze.bfs import shortest_distance
 from rimppl.tasks.maze.encoding import VOCAB_SIZE, Mazes, layout_keys, maze_parts
+from rimppl.tasks.maze.folder import check_folder
 from rimppl.tasks.maze.generate import GENERATOR_VERSION, check_parameters, generate_dataset
 from rimppl.tasks.maze.io import read_maze_csv, write_maze_csv
 from rimppl.tasks.maze.verifier import defects
@@ -124,6 +126,8 @@ class MazeTask(Task):
         folder = Path(o.data_dir) if o.data_dir else self.cache_dir
         files = folder / "train.csv", folder / "test.csv"
         if o.data_dir or (o.cache and all(f.exists() for f in files)):
+            if o.data_dir:
+                check_folder(folder)  # a manifest, when present, must match both files
             train, test = self._read(files[0], o.train_size), self._read(files[1], o.test_size)
         else:
             test, train = generate_dataset(
