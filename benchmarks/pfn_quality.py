@@ -30,8 +30,8 @@ from sklearn.preprocessing import StandardScaler
 
 from rimppl.models.tabular.pfn import PFN, load_pfn
 from rimppl.models.tabular.pfn_prior import sample_tables
-from rimppl.tabrim.datasets import Source, load
-from rimppl.tasks.tabular.table import Table, stratified_split
+from rimppl.tabrim.data.sources import Source, load
+from rimppl.tabrim.data.table import Table, stratified_split
 
 
 def pfn_scores(model: PFN, x_train: np.ndarray, y_train: np.ndarray, x_test: np.ndarray):

@@ -10,6 +10,10 @@ seeds), the paired difference to direct prediction (± standard error), the weig
 median ESS per row of all kept states, and the seconds per TabRIM run (one thread, shared
 cores). Settings: the folded form with 1, 4 and 16 chains; the weighted form with 1, 16 and
 64 chains, without resampling and resampling adaptively between sweeps.
+
+Recorded on Cleveland (25% noise, sklearn backend), the figures the README quotes: one chain
+is noisier than four and sixteen hardly better; the weighted form's median ESS per row is 1.6
+of 10 kept states with one chain and 2.6 of 160 with sixteen.
 """
 
 from __future__ import annotations
@@ -17,7 +21,7 @@ from __future__ import annotations
 import argparse
 from pathlib import Path
 
-from rimppl.tabrim.datasets import Source
+from rimppl.tabrim.data.sources import Source
 from rimppl.tabrim.protocol import Config, run
 
 SETTINGS = [

@@ -21,9 +21,9 @@ from _timing import median_times, parse_with_threads  # noqa: E402
 
 from rimppl.models.tabular.conditionals import get_backend  # noqa: E402
 from rimppl.models.tabular.emission import Emission  # noqa: E402
-from rimppl.tabrim.datasets import Source, load  # noqa: E402
+from rimppl.tabrim.data.sources import Source, load  # noqa: E402
+from rimppl.tabrim.data.table import corrupt, stratified_split  # noqa: E402
 from rimppl.tabrim.machine import tabrim_predict  # noqa: E402
-from rimppl.tasks.tabular.table import corrupt, stratified_split  # noqa: E402
 
 
 def main() -> None:

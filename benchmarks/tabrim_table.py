@@ -20,7 +20,7 @@ import argparse
 import json
 from pathlib import Path
 
-from rimppl.tabrim.datasets import Source
+from rimppl.tabrim.data.sources import Source
 from rimppl.tabrim.protocol import LABELS, PAPER, Config, run
 
 

@@ -1,9 +1,14 @@
-"""Files a run writes: atomic replacement, a writable-folder check, and an exclusive folder lock.
+"""Files a run writes: atomic replacement, a writable-folder check, an exclusive folder lock,
+and the guard of a folder one run owns.
 
 Every writer in rimppl (checkpoints, metrics, results, generated data) goes through these, so
 a crash leaves the old file or the new one, never a torn one; a folder is proven writable
-before any work; and two processes never write one folder at once (an ``flock``, released
-when the process ends, however it ends, so a killed run leaves no stale lock).
+before any work; and two processes never write one folder at once (an ``flock`` on
+``<folder>/.rimppl.lock``, released when the process ends, however it ends, so a killed run
+leaves no stale lock). :class:`OwnedFolder` is that sequence (writable, locked, then what the
+folder must hold checked under the lock); :class:`RunFolder` adds a recorded configuration
+(the TabRIM protocol and PFN pretraining), ``rimppl.training.rundir.RunDir`` the training
+stack's run files.
 
 >>> import os, tempfile
 >>> d = tempfile.mkdtemp()
@@ -17,6 +22,7 @@ rimppl.files.FolderError: ... is in use by a run that is still going (pid ...); 
 
 from __future__ import annotations
 
+import json
 import os
 import socket
 import tempfile
@@ -30,6 +36,7 @@ except ImportError:  # pragma: no cover - Windows: no flock, the lock is advisor
     fcntl = None
 
 _CHUNK = 64 << 20  # bytes per write call: large writes in pieces, so no giant syscall
+LOCK = ".rimppl.lock"  # the one lock file of every folder a run owns
 
 
 class FolderError(RimError):
@@ -109,7 +116,7 @@ class FolderLock:
     ``acquire`` raises :class:`FolderError` naming the holder when another process has it.
     """
 
-    def __init__(self, folder, name: str = ".rimppl.lock"):
+    def __init__(self, folder, name: str = LOCK):
         self.path = Path(folder) / name
         self._fd: int | None = None
 
@@ -142,9 +149,148 @@ class FolderLock:
         self.release()
 
 
+class OwnedFolder:
+    """A folder one run owns while it runs (a context manager): ``open()`` creates it, proves
+    it writable, takes the :class:`FolderLock` and then calls :meth:`claim`, which checks what
+    the folder holds (under the lock, so no other run changes it meanwhile); a failed claim
+    releases the lock. Subclasses say what a claim checks."""
+
+    def __init__(self, path: str | os.PathLike):
+        self.path = Path(path)
+        self._lock = FolderLock(self.path)
+
+    def claim(self) -> None:
+        """Check (and prepare) what the folder holds; raise a :class:`FolderError` to refuse."""
+
+    def open(self):
+        check_writable(self.path)
+        self._lock.acquire()
+        try:
+            self.claim()
+        except BaseException:
+            self.close()
+            raise
+        return self
+
+    def close(self) -> None:
+        self._lock.release()
+
+    def __enter__(self):
+        return self.open()
+
+    def __exit__(self, *exc) -> None:
+        self.close()
+
+
+CONFIG = "config.json"
+
+
+class RunFolderError(FolderError):
+    """A run folder that holds another run: another configuration, or files of no run."""
+
+
+class RunFolder(OwnedFolder):
+    """A folder owned by one run *configuration*: the same one resumes, another is refused.
+
+    Long jobs (the noisy-table protocol, PFN pretraining) write into a folder and resume from
+    what is there; a run must never resume (or mix its results into) a folder written by a
+    different configuration. The claim compares the configuration recorded in
+    ``<folder>/config.json`` with the run's, key by key. ``overwrite=True`` clears the folder's
+    files first and starts afresh.
+
+    Args:
+        path: the folder (created if absent).
+        config: the run's configuration, JSON-able; compared key by key with a recorded one.
+        overwrite: replace a folder holding another configuration (its files are removed).
+        ignore: config keys that may differ on resume (e.g. a time budget or thread count).
+
+    >>> import tempfile
+    >>> root = tempfile.mkdtemp()
+    >>> with RunFolder(root, {"seeds": 3}) as run:
+    ...     run.write_text("a.txt", "done")
+    >>> RunFolder(root, {"seeds": 4}).open()  # doctest: +ELLIPSIS
+    Traceback (most recent call last):
+    ...
+    rimppl.files.RunFolderError: ... holds a run with another configuration (seeds: 3 there, ...
+    """
+
+    def __init__(
+        self,
+        path: str | os.PathLike,
+        config: dict,
+        *,
+        overwrite: bool = False,
+        ignore: tuple[str, ...] = (),
+    ):
+        super().__init__(path)
+        self.config = json.loads(json.dumps(config))
+        self.overwrite, self.ignore = overwrite, tuple(ignore)
+        self.resumed = False
+
+    def file(self, name: str) -> Path:
+        return self.path / name
+
+    def write_text(self, name: str, text: str) -> None:
+        """Replace ``<folder>/name`` atomically (readers see the old or the new file)."""
+        atomic_write_text(self.path / name, text)
+
+    def claim(self) -> None:
+        recorded_path = self.path / CONFIG
+        if self.overwrite:  # start afresh, whatever the folder held
+            self.clear()
+        elif recorded_path.exists():
+            try:
+                recorded = json.loads(recorded_path.read_text())
+            except ValueError:
+                recorded = None
+            diff = _differences(recorded, self.config, self.ignore)
+            if not diff:
+                self.resumed = True
+                self.write_text(CONFIG, json.dumps(self.config, indent=2) + "\n")
+                return
+            raise RunFolderError(
+                f"{self.path} holds a run with another configuration ({diff}); pass "
+                "--overwrite to replace it, or choose another --out"
+            )
+        elif any(p.name != LOCK for p in self.path.iterdir()):
+            raise RunFolderError(
+                f"{self.path} is not empty and holds no {CONFIG} of a run; pass --overwrite to "
+                "replace its files, or choose another --out"
+            )
+        self.write_text(CONFIG, json.dumps(self.config, indent=2) + "\n")
+
+    def clear(self) -> None:
+        """Remove the folder's files (not sub-folders, not the lock)."""
+        for p in self.path.iterdir():
+            if p.is_file() and p.name != LOCK:
+                p.unlink()
+
+
+def _differences(recorded: dict | None, config: dict, ignore: tuple[str, ...]) -> str:
+    """'' when the configurations agree (ignoring ``ignore``), else a short description."""
+    if not isinstance(recorded, dict):
+        return f"an unreadable {CONFIG}"
+    keys = sorted((set(recorded) | set(config)) - set(ignore))
+    diff = [
+        f"{k}: {_short(recorded.get(k))} there, {_short(config.get(k))} here"
+        for k in keys
+        if recorded.get(k) != config.get(k)
+    ]
+    return "; ".join(diff[:3]) + ("; ..." if len(diff) > 3 else "")
+
+
+def _short(value) -> str:
+    text = json.dumps(value)
+    return text if len(text) <= 40 else text[:37] + "..."
+
+
 __all__ = [
+    "LOCK",
     "FolderError",
     "FolderLock",
+    "OwnedFolder",
+    "RunFolder",
+    "RunFolderError",
     "atomic_write",
     "atomic_write_text",
     "check_writable",

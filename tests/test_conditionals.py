@@ -20,8 +20,8 @@ from rimppl.models.tabular.conditionals import (
     register_backend,
 )
 from rimppl.models.tabular.emission import Emission
+from rimppl.tabrim.data.table import Table, corrupt, stratified_split
 from rimppl.tabrim.machine import direct_predict, tabrim_predict
-from rimppl.tasks.tabular.table import Table, corrupt, stratified_split
 
 
 def mixed_table(n: int = 120, seed: int = 0) -> Table:

@@ -11,8 +11,8 @@ import torch
 from torch.distributions import Categorical, Normal
 
 from rimppl.models.tabular.emission import Emission, PointMassMixture
+from rimppl.tabrim.data.table import Table
 from rimppl.tabrim.machine import tabrim_predict
-from rimppl.tasks.tabular.table import Table
 
 NAN = float("nan")
 

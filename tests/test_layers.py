@@ -3,6 +3,9 @@
 language (rimppl/ top level, rimppl/interpreters/) < tasks < programs < models
 < training, tabrim < cli
 
+TabRIM's data (rimppl/tabrim/data/: tables, loaders, the noise protocol) is on the tasks
+layer, below the conditional models that read its tables; the rest of rimppl/tabrim/ is above.
+
 plus: programs import only the language; programs and models never import an interpreter
 module directly (they use the language's public API); interpreters never import programs or
 models; training and tabrim do not import each other. Checked on every import statement of
@@ -19,11 +22,19 @@ LANGUAGE, TASKS, PROGRAMS, MODELS, TRAINING, TABRIM, CLI = range(7)
 NAMES = ["language", "tasks", "programs", "models", "training", "tabrim", "cli"]
 
 
+def unit(module: str) -> str:
+    """The package a module belongs to for the layer rule (rimppl.tabrim.data is its own)."""
+    parts = module.split(".")
+    return ".".join(parts[:3] if parts[:3] == ["rimppl", "tabrim", "data"] else parts[:2])
+
+
 def layer_of(module: str) -> int | None:
     """The layer of a dotted module name inside rimppl (None: not rimppl)."""
     parts = module.split(".")
     if parts[0] != "rimppl":
         return None
+    if unit(module) == "rimppl.tabrim.data":
+        return TASKS
     second = parts[1] if len(parts) > 1 else ""
     return {
         "tasks": TASKS,
@@ -74,7 +85,7 @@ def sources():
 
 def violation(src: str, dst: str) -> str | None:
     a, b = layer_of(src), layer_of(dst)
-    if b is None or dst.split(".")[:2] == src.split(".")[:2]:
+    if b is None or unit(dst) == unit(src):
         return None
     if b > a:
         return f"{NAMES[a]} imports {NAMES[b]}"
@@ -109,7 +120,10 @@ def test_the_checker_catches_violations():
     assert violation("rimppl.training.trainer", "rimppl.tabrim.machine")
     assert violation("rimppl.machine", "rimppl.tasks")
     assert not violation("rimppl.cli.train", "rimppl.training.trainer")
-    assert not violation("rimppl.models.tabular.emission", "rimppl.tasks.tabular")
+    assert not violation("rimppl.models.tabular.emission", "rimppl.tabrim.data.table")
+    assert violation("rimppl.tabrim.data.table", "rimppl.tabrim.machine")  # data is below
+    assert violation("rimppl.tabrim.data.sources", "rimppl.models.tabular.conditionals")
+    assert not violation("rimppl.tabrim.protocol.seed", "rimppl.tabrim.data.table")
 
 
 def test_every_package_is_installed():

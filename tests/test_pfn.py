@@ -14,7 +14,7 @@ from rimppl.models.tabular.conditionals.base import ConditionalBackend, FittedCo
 from rimppl.models.tabular.conditionals.pfn import PFNBackend
 from rimppl.models.tabular.pfn import PFN, PFNConfig, default_checkpoint, load_pfn, save_pfn
 from rimppl.models.tabular.pfn_prior import sample_tables
-from rimppl.tasks.tabular.table import Table, stratified_split
+from rimppl.tabrim.data.table import Table, stratified_split
 
 CLEVELAND = Path(__file__).resolve().parents[1].parent / "shared" / "data" / "uci-heart-disease"
 
@@ -111,7 +111,7 @@ def test_shipped_checkpoint_beats_chance_on_cleveland():
         pytest.skip(f"Cleveland data absent: {data}")
     from sklearn.metrics import roc_auc_score
 
-    from rimppl.tasks.tabular.uci import load_cleveland
+    from rimppl.tabrim.data.uci import load_cleveland
 
     model, _ = load_pfn()
     train, test = stratified_split(load_cleveland(CLEVELAND), 0.25, seed=0)
@@ -262,8 +262,8 @@ def test_pretraining_resumes_exactly_where_it_stopped(tmp_path, monkeypatch):
 
 
 def test_pretraining_refuses_finished_runs_and_other_configurations(tmp_path):
+    from rimppl.files import RunFolderError
     from rimppl.tabrim.pretrain import PretrainError, pretrain
-    from rimppl.tabrim.runfolder import RunFolderError
 
     pretrain(_tiny_run(tmp_path / "r", tables=32))
     with pytest.raises(PretrainError, match="finished run .*--overwrite"):

@@ -16,8 +16,8 @@ from torch.distributions import Categorical
 import rimppl as rim
 from rimppl.models.tabular.emission import Emission
 from rimppl.programs import tabrim
+from rimppl.tabrim.data.table import Table, corrupt, stratified_split
 from rimppl.tabrim.machine import direct_predict, estimate_rate, tabrim_machine, tabrim_predict
-from rimppl.tasks.tabular.table import Table, corrupt, stratified_split
 
 # X1 -> X2, (X1, X2) -> X3, Y | (X2, X3); X3 has three values so the channel's V matters.
 P_X1 = torch.tensor([0.7, 0.3])
@@ -158,7 +158,7 @@ def test_cleveland_end_to_end_with_sklearn():
     from sklearn.metrics import roc_auc_score
 
     from rimppl.models.tabular.conditionals import get_backend
-    from rimppl.tasks.tabular.uci import load_cleveland
+    from rimppl.tabrim.data.uci import load_cleveland
 
     torch.manual_seed(0)
     train, test = stratified_split(load_cleveland(CLEVELAND), 0.25, seed=0)

@@ -13,15 +13,14 @@ import numpy as np
 import pytest
 
 from rimppl.cli import main
-from rimppl.files import FolderError
-from rimppl.tabrim import datasets, protocol
-from rimppl.tabrim.datasets import Source
-from rimppl.tabrim.protocol import Config, run, stream
-from rimppl.tabrim.runfolder import RunFolder, RunFolderError
+from rimppl.files import FolderError, RunFolder, RunFolderError
+from rimppl.tabrim.data import sources
+from rimppl.tabrim.data.sources import Source
+from rimppl.tabrim.data.table import Table, corrupt
+from rimppl.tabrim.protocol import Config, run, runner, stream, summarise
 from rimppl.tasks.base import TaskError
-from rimppl.tasks.tabular.table import Table, corrupt
 
-FAST = dict(chains=1, burn_in=1, samples=2, levels=(0.25,), plot=False, progress=False)
+FAST = dict(chains=1, burn_in=1, samples=2, levels=(0.25,), plot=False)
 
 
 def write_csv(path, n=90, seed=0, empty_column=False):
@@ -72,7 +71,7 @@ def test_same_configuration_same_numbers_and_a_rerun_resumes(tmp_path, monkeypat
     def no_work(*args, **kwargs):
         raise AssertionError("a finished seed was run again")
 
-    monkeypatch.setattr(protocol, "run_seed", no_work)
+    monkeypatch.setattr(runner, "run_seed", no_work)
     again = run(csv_config(data, tmp_path / "a"))  # resumes both seeds from their files
     assert again.rows == first.rows or stable(again.rows) == stable(first.rows)
 
@@ -81,9 +80,9 @@ def test_more_seeds_extend_the_run_and_other_options_are_refused(tmp_path, monke
     data = write_csv(tmp_path / "t.csv")
     run(csv_config(data, tmp_path / "a", seeds=1))
     calls = []
-    real = protocol.run_seed
+    real = runner.run_seed
     monkeypatch.setattr(
-        protocol, "run_seed", lambda cfg, t, b, s: calls.append(s) or real(cfg, t, b, s)
+        runner, "run_seed", lambda cfg, t, b, s, **kw: calls.append(s) or real(cfg, t, b, s, **kw)
     )
     run(csv_config(data, tmp_path / "a", seeds=2))
     assert calls == [1]  # seed 0 came from its file
@@ -132,19 +131,19 @@ def test_a_feature_without_training_values_is_dropped_and_said(tmp_path):
 
 def test_a_failing_seed_is_lost_reported_and_retried(tmp_path, monkeypatch):
     data = write_csv(tmp_path / "t.csv")
-    real = protocol.run_seed
+    real = runner.run_seed
 
-    def flaky(cfg, table, backend, seed):
+    def flaky(cfg, table, backend, seed, **kw):
         if seed == 1:
             raise ValueError("singular matrix in seed 1")
-        return real(cfg, table, backend, seed)
+        return real(cfg, table, backend, seed, **kw)
 
-    monkeypatch.setattr(protocol, "run_seed", flaky)
+    monkeypatch.setattr(runner, "run_seed", flaky)
     res = run(csv_config(data, tmp_path / "a"))
     assert res.lost == {1: "ValueError: singular matrix in seed 1"}
     assert "1 lost: 1" in (tmp_path / "a" / "summary.md").read_text()
     assert (tmp_path / "a" / "seed-001.lost").is_file()
-    monkeypatch.setattr(protocol, "run_seed", real)
+    monkeypatch.setattr(runner, "run_seed", real)
     res = run(csv_config(data, tmp_path / "a"))
     assert not res.lost and not (tmp_path / "a" / "seed-001.lost").exists()
 
@@ -162,7 +161,7 @@ def test_summary_statistics_against_hand_computation():
         ):
             rows.append(dict(seed=seed, noise=level, method=method, auc_roc=auc, auc_pr=auc / 2,
                              rate=0.25, seconds=1.0, ess=float("nan"), dropped=""))  # fmt: skip
-    s = protocol.summarise(cfg, "cleveland", rows, {}, [], cfg.record())
+    s = summarise(cfg, "cleveland", rows, {}, [], cfg.record())
     diff = np.array([0.1, 0.05, 0.05])
     assert s["paired"]["auc_roc"]["mean"] == pytest.approx(diff.mean())
     assert s["paired"]["auc_roc"]["se"] == pytest.approx(diff.std(ddof=1) / np.sqrt(3))
@@ -180,8 +179,8 @@ def _fail_if_loaded(monkeypatch):
     def boom(*args, **kwargs):
         raise AssertionError("data was loaded before the flags were checked")
 
-    monkeypatch.setattr(datasets, "load", boom)
-    monkeypatch.setattr(protocol, "load", boom)
+    monkeypatch.setattr(sources, "load", boom)
+    monkeypatch.setattr(runner, "load", boom)
 
 
 @pytest.mark.parametrize(
@@ -193,11 +192,11 @@ def _fail_if_loaded(monkeypatch):
         (["--levels", "0,-0.1"], "--levels: -0.1 is outside [0, 1]"),
         (["--rate", "1"], "--rate: 1 is outside (0, 1)"),
         (["--rate", "sometimes"], "--rate: 'sometimes' is not a number"),
-        (["--seeds", "0"], "--seeds must be >= 1, got 0"),
+        (["--seeds", "0"], "--seeds: must be an integer >= 1, got 0"),
         (["--seeds", "two"], "--seeds: 'two' is not an integer"),
-        (["--chains", "0"], "--chains must be >= 1"),
+        (["--chains", "0"], "--chains: must be an integer >= 1"),
         (["--backend-options", "{'model': 1}"], "--backend-options: malformed JSON"),
-        (["--backend-options", "[1, 2]"], "--backend-options must be a JSON object"),
+        (["--backend-options", "[1, 2]"], "--backend-options: must be a dict (JSON object)"),
         (["--backend", "xgb"], "--backend: 'xgb' is not one of pfn, sklearn, tabpfn"),
         (["--form", "sideways"], "--form: 'sideways' is not one of folded, weighted"),
         (["--dataset", "iris"], "--dataset: 'iris' is not one of cleveland, ljubljana"),
@@ -247,7 +246,7 @@ def test_cli_runs_a_csv_file_end_to_end(tmp_path, capsys):
 def test_source_requires_a_spec_for_csv_and_knows_layouts(tmp_path):
     data = write_csv(tmp_path / "t.csv")
     with pytest.raises(TaskError, match="is a CSV: give its target"):
-        datasets.load(Source(data=str(data)))
+        sources.load(Source(data=str(data)))
     assert Source(data=str(tmp_path / "processed.va.data")).layout() == "heart"
     odd = tmp_path / "table.txt"
     odd.write_text("1,2\n")
@@ -265,3 +264,45 @@ def test_degenerate_weights_stop_the_run_instead_of_losing_every_seed(tmp_path):
     res = run(csv_config(data, tmp_path / "w", form="weighted", min_ess=0))  # resumes: same run
     assert not res.lost and res.summary["tabrim_median_ess"]["mean"] > 1
     assert "median ESS" in (tmp_path / "w" / "summary.md").read_text()
+
+
+# -- progress within a seed -------------------------------------------------------------------
+def test_a_seed_reports_monotone_progress_through_fit_sweeps_and_baselines(tmp_path):
+    from rimppl.models.tabular.conditionals import get_backend
+    from rimppl.tabrim.data.sources import load
+    from rimppl.tabrim.protocol import run_seed
+
+    data = write_csv(tmp_path / "t.csv")
+    cfg = csv_config(data, tmp_path / "a", levels=(0.1, 0.25), baselines=("logreg",))
+    table = load(cfg.source)[0]
+    events = []
+    run_seed(cfg, table, get_backend("sklearn"), 0, progress=lambda *e: events.append(e))
+    done = [d for d, _, _ in events]
+    # 3 features + the target fitted; per level: direct, 1 + 2 sweeps, one baseline
+    total = (3 + 1) + 2 * (1 + 3 + 1)
+    assert {t for _, t, _ in events} == {total} and done[-1] == total
+    assert all(a < b for a, b in zip(done, done[1:], strict=False))  # strictly growing
+    assert done[:4] == [1, 2, 3, 4] and all(s == "fit" for _, _, s in events[:4])
+    gibbs = [d for d, _, s in events if s == "noise 0.25: gibbs"]
+    assert gibbs == [11, 12, 13]  # after fit (4) + level 0.1 (5) + its direct: each sweep
+
+
+def test_the_run_tells_every_seed_and_the_command_line_prints_lines_without_a_tty(tmp_path):
+    import io
+
+    from rimppl.cli.tabular import Display
+
+    data = write_csv(tmp_path / "t.csv")
+    events = []
+    run(csv_config(data, tmp_path / "a", baselines=()), progress=events.append)
+    ends = [e for e in events if e.total == 0]
+    assert [(e.seed, e.finished) for e in ends] == [(0, 1), (1, 2)]
+    fractions = [e.fraction for e in events]
+    assert fractions == sorted(fractions) and fractions[-1] == 2 and 0 < fractions[1] < 1
+    out = io.StringIO()  # not a terminal: one line per seed, and at most one per `every`
+    show = Display(stream=out, every=3600)
+    for e in events:
+        show(e)
+    lines = out.getvalue().splitlines()
+    assert len(lines) == 3 and lines[0].startswith("t/sklearn/folded: seed 0 (0/2 done): fit")
+    assert lines[-1].startswith("t/sklearn/folded: seed 1 (2/2 done): done in")

@@ -12,10 +12,10 @@ import numpy as np
 import pytest
 
 from rimppl.cli import main
+from rimppl.tabrim.data.csvtable import ColumnSpec, load_csv, parse_csv, parse_target
+from rimppl.tabrim.data.table import DataWarning, Table, column_warnings, declare_missing
+from rimppl.tabrim.data.uci import ChecksumError, DataFormatError, load_cleveland, load_heart
 from rimppl.tasks.base import TaskError
-from rimppl.tasks.tabular.csvtable import ColumnSpec, load_csv, parse_csv, parse_target
-from rimppl.tasks.tabular.table import DataWarning, Table, column_warnings, declare_missing
-from rimppl.tasks.tabular.uci import ChecksumError, DataFormatError, load_cleveland, load_heart
 
 DATA = Path(__file__).resolve().parents[1].parent / "shared" / "data"
 HEART = DATA / "uci-heart-disease"

@@ -1,4 +1,4 @@
-"""Tests of rimppl.tasks.tabular (table, uci): the real UCI copies, malformed files, the
+"""Tests of rimppl.tabrim.data (table, uci): the real UCI copies, malformed files, the
 noise protocol and stratified splits.
 
 The real-file tests read ../shared/data beside the repository and skip, naming the file, when
@@ -16,9 +16,9 @@ import pytest
 import torch
 from scipy import stats
 
-from rimppl.tasks.tabular import uci
-from rimppl.tasks.tabular.table import Domain, Table, corrupt, stratified_split
-from rimppl.tasks.tabular.uci import (
+from rimppl.tabrim.data import uci
+from rimppl.tabrim.data.table import Domain, Table, corrupt, stratified_split
+from rimppl.tabrim.data.uci import (
     BREAST_CANCER_FILES,
     CLEVELAND_FILES,
     CLEVELAND_URL,

@@ -4,7 +4,7 @@ Categorical features, three channels (``variant``):
 
 - ``"replace"`` (default): with probability ``rate`` the value is replaced by a uniform draw
   from the feature's V codes, else kept: P(e | x) = (1 - rate) [e = x] + rate / V. This *is*
-  the paper's noise protocol (:func:`rimppl.tasks.tabular.table.corrupt`), so with the
+  the paper's noise protocol (:func:`rimppl.tabrim.data.table.corrupt`), so with the
   protocol's rate the posterior is exact Bayes under the true noise; it is the normalised
   symmetric channel with a per-feature eps_i = rate (V_i - 1) / V_i.
 - ``"symmetric"``: P(e | x) = 1 - eps if e = x else eps / (V - 1) (normalised over e).
@@ -48,7 +48,7 @@ from torch import Tensor
 from torch.distributions import Categorical, Distribution, Normal
 
 from rimppl.fold import fold
-from rimppl.tasks.tabular.table import CATEGORICAL, NUMERIC, Table
+from rimppl.tabrim.data.table import CATEGORICAL, NUMERIC, Table
 from rimppl.weighted import Weighted
 
 VARIANTS = ("replace", "symmetric", "paper")

@@ -7,7 +7,10 @@ rimppl tabular --data heart.csv --target 'num>0' --categorical cp,thal --numeric
 
 Every flag is checked before anything is loaded or computed (a mistake is one line naming the
 flag); the output folder is checked writable first too. Results are written per seed as they
-finish; rerunning the same command resumes (see ``rimppl.tabrim.protocol``).
+finish; rerunning the same command resumes (see ``rimppl.tabrim.protocol``). Here the flags'
+text is only parsed; the protocol's ``Config`` checks the values and names the field at fault,
+which :func:`config` reports as its flag. A bar shows each seed's steps (conditionals fitted,
+Gibbs sweeps, baselines); without a terminal, a line every half minute.
 
 >>> import argparse
 >>> sub = argparse.ArgumentParser().add_subparsers(dest="command")
@@ -24,10 +27,9 @@ from __future__ import annotations
 
 import argparse
 import json
+import sys
+import time
 from pathlib import Path
-
-FORMS = ("folded", "weighted")
-VARIANTS = ("replace", "symmetric", "paper")
 
 
 def add_parser(sub) -> argparse.ArgumentParser:
@@ -37,7 +39,13 @@ def add_parser(sub) -> argparse.ArgumentParser:
         description=__doc__.split("\n\n")[0].replace("``", ""),
         formatter_class=argparse.RawDescriptionHelpFormatter,
     )
-    data = p.add_argument_group("the table")
+    _table_flags(p.add_argument_group("the table"))
+    _model_flags(p.add_argument_group("the model"))
+    _protocol_flags(p.add_argument_group("the protocol"))
+    return p
+
+
+def _table_flags(data) -> None:
     data.add_argument(
         "--dataset", default=None, help="a UCI preset: cleveland (default), ljubljana"
     )
@@ -59,7 +67,9 @@ def add_parser(sub) -> argparse.ArgumentParser:
     data.add_argument(
         "--no-verify", action="store_true", help="skip the sha256 check of the UCI files"
     )
-    model = p.add_argument_group("the model")
+
+
+def _model_flags(model) -> None:
     model.add_argument("--backend", default="sklearn", help="sklearn | pfn | tabpfn (a registry)")
     model.add_argument(
         "--backend-options",
@@ -78,7 +88,9 @@ def add_parser(sub) -> argparse.ArgumentParser:
     )
     model.add_argument("--burn-in", default="5", help="sweeps discarded per chain")
     model.add_argument("--samples", default="10", help="kept sweeps per chain")
-    proto = p.add_argument_group("the protocol")
+
+
+def _protocol_flags(proto) -> None:
     proto.add_argument("--seeds", default="10", help="replicates of split, noise and chains")
     proto.add_argument("--noise", default="0.25", help="the noise level of the main table")
     proto.add_argument("--levels", default="0,0.1,0.2,0.3,0.4,0.5", help="levels of the plot")
@@ -93,127 +105,115 @@ def add_parser(sub) -> argparse.ArgumentParser:
     )
     proto.add_argument("--no-plot", action="store_true", help="skip the AUC-vs-noise plot")
     proto.add_argument("--no-progress", action="store_true", help="hide the progress bar")
-    return p
+
+
+def flag(field: str) -> str:
+    """The flag of a Config or Source field: ``burn_in`` -> ``--burn-in``."""
+    return "--" + field.replace("_", "-")
 
 
 def config(args: argparse.Namespace):
-    """The protocol's Config from the flags, every flag checked; nothing loaded yet."""
+    """The protocol's Config from the flags; a value it refuses is named by its flag."""
     from rimppl.cli.app import UsageError
     from rimppl.errors import RimError
-    from rimppl.tabrim.datasets import FORMATS, PRESETS, Source
+    from rimppl.tabrim.data.sources import FieldError, Source
     from rimppl.tabrim.protocol import Config
 
-    def choice(flag, value, choices):
-        if value not in choices:
-            raise UsageError(f"{flag}: {value!r} is not one of {', '.join(choices)}")
-        return value
-
-    def integer(flag, text, low):
-        try:
-            value = int(text)
-        except ValueError:
-            raise UsageError(f"{flag}: {text!r} is not an integer") from None
-        if value < low:
-            raise UsageError(f"{flag} must be >= {low}, got {value}")
-        return value
-
-    def fraction(flag, text, *, open_interval=False):
-        try:
-            value = float(text)
-        except ValueError:
-            raise UsageError(
-                f"{flag}: {text!r} is not a number (give fractions like 0,0.1,0.25)"
-            ) from None
-        ok = 0.0 < value < 1.0 if open_interval else 0.0 <= value <= 1.0
-        if not ok:
-            span = "(0, 1)" if open_interval else "[0, 1]"
-            raise UsageError(f"{flag}: {value:g} is outside {span}")
-        return value
-
-    def number(flag, text):
-        try:
-            value = float(text)
-        except ValueError:
-            raise UsageError(f"{flag}: {text!r} is not a number") from None
-        if not value >= 0:
-            raise UsageError(f"{flag} must be >= 0, got {text}")
-        return value
-
-    def json_object(flag, text):
-        try:
-            value = json.loads(text)
-        except ValueError as e:
-            raise UsageError(
-                f"{flag}: malformed JSON ({e.msg} at char {e.pos}): {text!r}"
-            ) from None
-        if not isinstance(value, dict):
-            raise UsageError(f"{flag} must be a JSON object like '{{\"key\": 1}}', got {text!r}")
-        return value
-
-    def names(text):
-        return [v.strip() for v in text.split(",") if v.strip()] if text else []
-
-    levels = tuple(fraction("--levels", v) for v in args.levels.split(",") if v.strip())
-    rate = args.rate
-    if rate not in ("protocol", "em"):
-        rate = fraction("--rate", rate, open_interval=True)
-    missing = {}
-    for item in args.missing:
-        col, eq, values = item.partition("=")
-        if not eq or not col.strip() or not values.strip():
-            raise UsageError(f"--missing {item!r}: write COLUMN=VALUE[,VALUE...], e.g. chol=0")
-        missing.setdefault(col.strip(), []).extend(_value(v) for v in values.split(","))
-    dataset = args.dataset
-    if dataset is not None:
-        choice("--dataset", dataset, sorted(PRESETS))
-    elif args.data is None or Path(args.data).is_dir():
-        dataset = "cleveland"
-    choice("--format", args.format, FORMATS)
-    from rimppl.models.tabular.conditionals import BACKENDS
-
-    choice("--backend", args.backend, BACKENDS.names())
-    spec = None
-    csv_flags = (args.target, args.categorical, args.numeric)
-    if args.spec is not None:
-        spec = _spec_json(args.spec)
-    elif any(csv_flags):
-        if args.target is None:
-            raise UsageError("--categorical / --numeric need --target (e.g. --target 'num>0')")
-        spec = {"target": args.target, "categorical": names(args.categorical),
-                "numeric": names(args.numeric)}  # fmt: skip
-    if args.drop:
-        if spec is None:
-            raise UsageError("--drop applies to CSV files (give --target or --spec too)")
-        spec["drop"] = spec.get("drop", []) + names(args.drop)
-    baselines = () if args.baselines.strip() == "none" else tuple(names(args.baselines))
+    rate = args.rate if args.rate in ("protocol", "em") else _number("--rate", args.rate)
+    options = dict(
+        backend=args.backend,
+        backend_options=_json_object("--backend-options", args.backend_options),
+        seeds=_integer("--seeds", args.seeds),
+        noise=_number("--noise", args.noise),
+        levels=tuple(_number("--levels", v) for v in args.levels.split(",") if v.strip()),
+        form=args.form,
+        variant=args.variant,
+        rate=rate,
+        chains=_integer("--chains", args.chains),
+        resample=args.resample,
+        min_ess=_number("--min-ess", args.min_ess),
+        burn_in=_integer("--burn-in", args.burn_in),
+        samples=_integer("--samples", args.samples),
+        baselines=() if args.baselines.strip() == "none" else tuple(_names(args.baselines)),
+    )
+    source = dict(
+        dataset=_dataset(args), data=args.data, names=args.names, format=args.format,
+        spec=_spec(args), missing=_missing(args.missing), verify=not args.no_verify,
+    )  # fmt: skip
     try:
-        source = Source(dataset=dataset, data=args.data, names=args.names, format=args.format,
-                        spec=spec, missing=missing, verify=not args.no_verify)  # fmt: skip
-        return Config(
-            source=source,
-            backend=args.backend,
-            backend_options=json_object("--backend-options", args.backend_options),
-            seeds=integer("--seeds", args.seeds, 1),
-            noise=fraction("--noise", args.noise),
-            levels=levels,
-            form=choice("--form", args.form, FORMS),
-            variant=choice("--variant", args.variant, VARIANTS),
-            rate=rate,
-            chains=integer("--chains", args.chains, 1),
-            resample=choice("--resample", args.resample, ("never", "adaptive", "always")),
-            min_ess=number("--min-ess", args.min_ess),
-            burn_in=integer("--burn-in", args.burn_in, 0),
-            samples=integer("--samples", args.samples, 1),
-            baselines=baselines,
-            out=args.out,
-            overwrite=args.overwrite,
-            plot=not args.no_plot,
-            progress=not args.no_progress,
-        )
-    except UsageError:
-        raise
+        return Config(source=Source(**source), out=args.out, overwrite=args.overwrite,
+                      plot=not args.no_plot, **options)  # fmt: skip
+    except FieldError as e:
+        raise UsageError(f"{flag(e.field)}: {e.problem}") from None
     except RimError as e:
         raise UsageError(str(e)) from None
+
+
+def _usage(message: str):
+    from rimppl.cli.app import UsageError
+
+    return UsageError(message)
+
+
+def _integer(name: str, text: str) -> int:
+    try:
+        return int(text)
+    except ValueError:
+        raise _usage(f"{name}: {text!r} is not an integer") from None
+
+
+def _number(name: str, text: str) -> float:
+    try:
+        return float(text)
+    except ValueError:
+        hint = " (give fractions like 0,0.1,0.25)" if name == "--levels" else ""
+        raise _usage(f"{name}: {text!r} is not a number{hint}") from None
+
+
+def _json_object(name: str, text: str):
+    """The JSON value of ``text`` (the Config says whether it is the object it needs)."""
+    try:
+        return json.loads(text)
+    except ValueError as e:
+        raise _usage(f"{name}: malformed JSON ({e.msg} at char {e.pos}): {text!r}") from None
+
+
+def _names(text: str | None) -> list[str]:
+    return [v.strip() for v in text.split(",") if v.strip()] if text else []
+
+
+def _dataset(args: argparse.Namespace) -> str | None:
+    """--dataset, or the default preset when no data file is named."""
+    if args.dataset is None and (args.data is None or Path(args.data).is_dir()):
+        return "cleveland"
+    return args.dataset
+
+
+def _missing(items: list[str]) -> dict[str, list]:
+    missing: dict[str, list] = {}
+    for item in items:
+        col, eq, values = item.partition("=")
+        if not eq or not col.strip() or not values.strip():
+            raise _usage(f"--missing {item!r}: write COLUMN=VALUE[,VALUE...], e.g. chol=0")
+        missing.setdefault(col.strip(), []).extend(_value(v) for v in values.split(","))
+    return missing
+
+
+def _spec(args: argparse.Namespace) -> dict | None:
+    """The CSV column spec of --spec, or of --target / --categorical / --numeric; --drop."""
+    spec = None
+    if args.spec is not None:
+        spec = _spec_json(args.spec)
+    elif any((args.target, args.categorical, args.numeric)):
+        if args.target is None:
+            raise _usage("--categorical / --numeric need --target (e.g. --target 'num>0')")
+        spec = {"target": args.target, "categorical": _names(args.categorical),
+                "numeric": _names(args.numeric)}  # fmt: skip
+    if args.drop:
+        if spec is None:
+            raise _usage("--drop applies to CSV files (give --target or --spec too)")
+        spec["drop"] = spec.get("drop", []) + _names(args.drop)
+    return spec
 
 
 def _value(text: str):
@@ -228,7 +228,7 @@ def _value(text: str):
 def _spec_json(source: str) -> dict:
     from rimppl.cli.app import UsageError
     from rimppl.errors import RimError
-    from rimppl.tasks.tabular.csvtable import ColumnSpec
+    from rimppl.tabrim.data.csvtable import ColumnSpec
 
     try:
         return ColumnSpec.from_json(source).to_dict()
@@ -236,7 +236,52 @@ def _spec_json(source: str) -> dict:
         raise UsageError(f"--spec: {e}") from None
 
 
+class Display:
+    """Shows a run's :class:`~rimppl.tabrim.protocol.Progress`: a tqdm bar in seeds (the current
+    seed's steps as its fraction) on a terminal, else a line at most every ``every`` seconds
+    and one per seed; nothing when ``enabled`` is False."""
+
+    def __init__(self, enabled: bool = True, stream=None, every: float = 30.0):
+        self.stream = stream or sys.stderr
+        self.enabled, self.every = enabled, every
+        self.bar, self.last = None, float("-inf")
+
+    def __call__(self, event) -> None:
+        if not self.enabled:
+            return
+        if self.stream.isatty():
+            self._bar(event)
+        elif event.total == 0 or time.monotonic() - self.last >= self.every:
+            self.last = time.monotonic()
+            step = f"{event.stage}" if event.total == 0 else (
+                f"{event.stage}, step {event.done}/{event.total}")  # fmt: skip
+            print(f"{event.name}: seed {event.seed} ({event.finished}/{event.seeds} done): "
+                  f"{step}", file=self.stream, flush=True)  # fmt: skip
+
+    def _bar(self, event) -> None:
+        from tqdm import tqdm
+
+        if self.bar is None:
+            fmt = "{desc}: {percentage:3.0f}%|{bar}| {n:.2f}/{total_fmt} seeds [{elapsed}<{remaining}{postfix}]"  # noqa: E501
+            self.bar = tqdm(total=event.seeds, desc=event.name, bar_format=fmt, file=self.stream)
+        self.bar.n = event.fraction
+        self.bar.set_postfix_str(f"seed {event.seed}: {event.stage}", refresh=False)
+        self.bar.refresh()
+        if event.finished == event.seeds and event.total == 0:
+            self.close()
+
+    def close(self) -> None:
+        if self.bar is not None:
+            self.bar.close()
+            self.bar = None
+
+
 def run(args: argparse.Namespace) -> None:
     from rimppl.tabrim.protocol import run
 
-    run(config(args))
+    cfg = config(args)
+    display = Display(enabled=not args.no_progress)
+    try:
+        run(cfg, progress=display)
+    finally:
+        display.close()

@@ -16,7 +16,7 @@
 Every function returns (N,) scores P(class 1) of the test rows. Binary targets only.
 
 >>> import numpy as np
->>> from rimppl.tasks.tabular.table import Table
+>>> from rimppl.tabrim.data.table import Table
 >>> rng = np.random.default_rng(0)
 >>> y = rng.integers(0, 2, 120); a = (y ^ (rng.random(120) < 0.2)).astype(float)
 >>> t = Table(("a", "b"), ("categorical", "numeric"), (("0", "1"), None),
@@ -33,7 +33,7 @@ import warnings
 import numpy as np
 
 from rimppl.models.tabular.extras import require
-from rimppl.tasks.tabular.table import CATEGORICAL, Table, corrupt
+from rimppl.tabrim.data.table import CATEGORICAL, Table, corrupt
 
 BASELINES = ("logreg", "logreg-aug", "impute-mask")
 

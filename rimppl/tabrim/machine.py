@@ -7,7 +7,7 @@ Reweighter; numerics through a smoothed kernel). Both target P(X | e) and estima
 P(Y | e) = E[P(Y | x, D_train) | e].
 
 >>> import numpy as np, torch
->>> from rimppl.tasks.tabular.table import Table
+>>> from rimppl.tabrim.data.table import Table
 >>> from rimppl.models.tabular.conditionals import get_backend
 >>> from rimppl.models.tabular.emission import Emission
 >>> rng = np.random.default_rng(0)
@@ -23,6 +23,7 @@ P(Y | e) = E[P(Y | x, D_train) | e].
 from __future__ import annotations
 
 import contextlib
+from collections.abc import Callable
 
 import numpy as np
 import torch
@@ -33,16 +34,25 @@ import rimppl as rim
 from rimppl.models.tabular.conditionals.base import FittedConditionals, column_fill
 from rimppl.models.tabular.emission import Emission
 from rimppl.programs.tabrim import tabrim
+from rimppl.tabrim.data.table import CATEGORICAL, Table
 from rimppl.tasks.base import TaskError
-from rimppl.tasks.tabular.table import CATEGORICAL, Table
 
 FORMS = ("folded", "weighted")
+EM_ITERS, EM_CHAINS, EM_BURN_IN = 5, 4, 5  # estimate_rate's defaults
+EM_SWEEPS = EM_ITERS * (EM_BURN_IN + 1)  # the Gibbs sweeps of one estimate_rate by default
+Progress = Callable[[int, int], None]  # (done, total), e.g. sweeps
 
 
 def tabrim_machine(
-    fitted: FittedConditionals, emission: Emission, form: str = "folded"
+    fitted: FittedConditionals,
+    emission: Emission,
+    form: str = "folded",
+    on_sweep: Callable[[], None] | None = None,
 ) -> rim.Machine:
-    """The TabRIM Machine: the ``tabrim`` program with the backend's and emission's handlers."""
+    """The TabRIM Machine: the ``tabrim`` program with the backend's and emission's handlers.
+
+    ``on_sweep`` is called after each sweep (the program's generate site ends every sweep).
+    """
     if form not in FORMS:
         raise TaskError(f"tabrim_machine(form={form!r}): choose one of {FORMS}")
     if list(emission.kinds) != list(fitted.kinds):
@@ -59,9 +69,15 @@ def tabrim_machine(
             return emission.fold(conditional, e[:, i], i)
         return conditional
 
+    def generate(x: Tensor) -> Tensor:
+        probs = fitted.target_probs(x)
+        if on_sweep is not None:
+            on_sweep()
+        return probs
+
     reweight = emission.reweight if form == "weighted" else None
     return rim.Machine(
-        tabrim, solve={"y": solve_y, "x": solve_x}, reweight=reweight, generate=fitted.target_probs
+        tabrim, solve={"y": solve_y, "x": solve_x}, reweight=reweight, generate=generate
     )
 
 
@@ -160,24 +176,31 @@ def tabrim_predict(
     resample: str = "never",
     ess_threshold: float = 0.5,
     min_ess: float = 5.0,
+    progress: Progress | None = None,
 ) -> tuple[Tensor, rim.GibbsResult]:
     """(B, C) P(Y | e) for noisy rows e (B, F), all rows x chains in one batch; the result.
 
     ``seed`` makes the chains reproducible (the global torch RNG is forked, seeded and left as
     it was); None draws from the global stream. ``resample`` / ``ess_threshold``: the Gibbs
     interpreter's resampling of the weighted form's chains between kept sweeps (an SMC
-    sampler; the folded form has no weights, so nothing to resample).
+    sampler; the folded form has no weights, so nothing to resample). ``progress(done, total)``
+    is told each finished sweep of the ``burn_in + samples``.
 
     The weighted form samples P(X) and weighs by P(e | x): with many features and a peaked
-    channel almost all the weight falls on one or two kept states (on Cleveland at 25% noise,
-    a median ESS of 1.6 of 10 with one chain, 2.6 of 160 with 16; see
-    benchmarks/tabrim_chains.py), and the estimate is worse than no denoising at all. So a
-    weighted run whose median ESS over rows is below ``min_ess`` raises
-    :class:`DegenerateWeightsError`; ``min_ess=0`` accepts any weights (to measure them).
+    channel almost all the weight falls on one or two kept states (benchmarks/tabrim_chains.py
+    measures it), and the estimate can be worse than no denoising at all. So a weighted run
+    whose median ESS over rows is below ``min_ess`` raises :class:`DegenerateWeightsError`;
+    ``min_ess=0`` accepts any weights (to measure them).
     """
     f = len(fitted.kinds)
     e = as_evidence(e, fitted)
-    machine = tabrim_machine(fitted, emission, form)
+    sweeps, done = burn_in + samples, [0]
+
+    def on_sweep() -> None:
+        done[0] += 1
+        progress(done[0], sweeps)
+
+    machine = tabrim_machine(fitted, emission, form, on_sweep if progress else None)
     gibbs = rim.Gibbs(
         chains=chains,
         burn_in=burn_in,
@@ -227,10 +250,11 @@ def estimate_rate(
     e: Tensor | np.ndarray,
     *,
     init: float = 0.1,
-    iters: int = 5,
-    chains: int = 4,
-    burn_in: int = 5,
+    iters: int = EM_ITERS,
+    chains: int = EM_CHAINS,
+    burn_in: int = EM_BURN_IN,
     seed: int | None = None,
+    progress: Progress | None = None,
 ) -> float:
     """The replacement rate of unlabelled noisy rows e by Monte-Carlo EM (no labels used).
 
@@ -238,6 +262,7 @@ def estimate_rate(
     and all observed cells, the posterior probability that a cell was replaced
     (:meth:`Emission.replaced_probability`). M-step: the rate is that average. Works on the
     test rows themselves (transductive) or on a held-out noisy validation split.
+    ``progress(done, total)`` is told each finished sweep of the ``iters * (burn_in + 1)``.
     """
     f = len(fitted.kinds)
     e = as_evidence(e, fitted)
@@ -245,6 +270,7 @@ def estimate_rate(
     for it in range(iters):  # EM iterations, each one batched chain run
         emission = Emission.from_table(train, rate)
         run_seed = None if seed is None else seed + it
+        told = None if progress is None else (lambda k, n, it=it: progress(it * n + k, iters * n))
         _, res = tabrim_predict(
             fitted,
             emission,
@@ -254,6 +280,7 @@ def estimate_rate(
             burn_in=burn_in,
             samples=1,
             seed=run_seed,
+            progress=told,
         )
         x = res.state[0]  # (B, C, F)
         p = emission.replaced_probability(x.reshape(-1, f), e.repeat_interleave(chains, 0))

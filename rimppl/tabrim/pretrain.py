@@ -2,7 +2,7 @@
 
 ``rimppl pretrain-pfn --out runs/pfn --tables 200000`` (or ``python -m rimppl.tabrim.pretrain``)
 
-A run lives in one folder (:class:`~rimppl.tabrim.runfolder.RunFolder`: locked, its
+A run lives in one folder (:class:`~rimppl.files.RunFolder`: locked, its
 configuration recorded): ``state.safetensors`` is the whole training state (model, optimizer,
 the prior's random stream, counters), rewritten atomically every ``save_every`` seconds, at the
 end and on Ctrl-C; ``pfn.safetensors`` the model alone (what ``PFNBackend(checkpoint=...)``
@@ -24,7 +24,7 @@ tables too). One thread by default: the machine is shared.
 ...                      eval_tables=8, progress=False)
 >>> summary = pretrain(cfg)
 >>> summary["tables"], sorted(p.name for p in Path(cfg.out).iterdir() if p.suffix != ".json")
-(64, ['.lock', 'metrics.jsonl', 'pfn.safetensors', 'state.safetensors'])
+(64, ['.rimppl.lock', 'metrics.jsonl', 'pfn.safetensors', 'state.safetensors'])
 """
 
 from __future__ import annotations
@@ -43,9 +43,9 @@ import torch.nn.functional as F
 from tqdm import tqdm
 
 from rimppl.checkpoint import load_checkpoint, save_checkpoint
+from rimppl.files import RunFolder, RunFolderError
 from rimppl.models.tabular.pfn import PFN, PFNConfig, load_pfn, save_pfn
 from rimppl.models.tabular.pfn_prior import TableBatch, sample_tables
-from rimppl.tabrim.runfolder import RunFolder, RunFolderError
 
 STATE, MODEL, METRICS = "state.safetensors", "pfn.safetensors", "metrics.jsonl"
 # Options that may change between sessions of one run without changing what it computes.

@@ -21,14 +21,13 @@ from __future__ import annotations
 
 from pathlib import Path
 
-from rimppl.files import FolderError, FolderLock, check_writable
+from rimppl.files import FolderError, OwnedFolder
 
 RUN_FILES = (
     "config.json", "run.json", "metrics.jsonl", "train.csv", "eval.csv", "summary.json",
     "checkpoint.safetensors", "accuracy_per_step.png", "accuracy_over_training.png",
 )  # fmt: skip
 RUN_DIRS = ("tensorboard",)
-LOCK_NAME = ".rimppl.lock"
 
 
 class RunDirError(FolderError):
@@ -40,8 +39,9 @@ def held_files(path: Path) -> list[str]:
     return [n for n in RUN_FILES + RUN_DIRS if (path / n).exists()]
 
 
-class RunDir:
-    """Context manager owning a run folder for the duration of a run (see module doc).
+class RunDir(OwnedFolder):
+    """Context manager owning a run folder for the duration of a run (see module doc): the
+    :class:`~rimppl.files.OwnedFolder` guard, whose claim is the run files found there.
 
     Args:
         path: the folder.
@@ -51,31 +51,21 @@ class RunDir:
     """
 
     def __init__(self, path, *, overwrite: bool = False, resume: bool = False, enabled=True):
-        self.path = Path(path)
+        super().__init__(path)
         self.overwrite, self.resume, self.enabled = overwrite, resume, enabled
-        self._lock = FolderLock(self.path, LOCK_NAME)
 
-    def __enter__(self) -> RunDir:
-        if not self.enabled:
-            return self
-        check_writable(self.path)
-        self._lock.acquire()
-        try:
-            held = held_files(self.path)
-            if held and not self.resume:
-                if not self.overwrite:
-                    raise RunDirError(
-                        f"{self.path} already holds a run ({', '.join(held)}); pass --overwrite "
-                        "to replace it, --resume to continue it, or choose another --out"
-                    )
-                self._remove(held)
-        except BaseException:
-            self._lock.release()
-            raise
-        return self
+    def open(self) -> RunDir:
+        return super().open() if self.enabled else self
 
-    def __exit__(self, *exc) -> None:
-        self._lock.release()
+    def claim(self) -> None:
+        held = held_files(self.path)
+        if held and not self.resume:
+            if not self.overwrite:
+                raise RunDirError(
+                    f"{self.path} already holds a run ({', '.join(held)}); pass --overwrite "
+                    "to replace it, --resume to continue it, or choose another --out"
+                )
+            self._remove(held)
 
     def _remove(self, held: list[str]) -> None:
         import shutil

@@ -31,14 +31,15 @@ ValueError: demo: x must be a float tensor (N, 3) of chain states, got shape (4,
 
 from __future__ import annotations
 
+from collections.abc import Callable
 from typing import Protocol, runtime_checkable
 
 import numpy as np
 from torch import Tensor
 from torch.distributions import Categorical, Distribution
 
+from rimppl.tabrim.data.table import CATEGORICAL, Table
 from rimppl.tasks.base import TaskError
-from rimppl.tasks.tabular.table import CATEGORICAL, Table
 
 
 @runtime_checkable
@@ -65,8 +66,11 @@ class ConditionalBackend(Protocol):
 
     name: str
 
-    def fit(self, table: Table) -> FittedConditionals:
-        """Fit all conditionals on D_train (its features and target)."""
+    def fit(
+        self, table: Table, progress: Callable[[int, int], None] | None = None
+    ) -> FittedConditionals:
+        """Fit all conditionals on D_train (its features and target); ``progress(done,
+        total)``, when given, is told each conditional fitted (a long fit shows it moving)."""
         ...
 
 
@@ -119,9 +123,7 @@ def check_y(fitted: FittedConditionals, y: Tensor | None, n: int, where: str) ->
 def require_fitted_table(table: Table, where: str) -> None:
     """A training context needs rows of every class it is to predict."""
     if not isinstance(table, Table):
-        raise TypeError(
-            f"{where}.fit needs a rimppl.tasks.tabular.Table, got {type(table).__name__}"
-        )
+        raise TypeError(f"{where}.fit needs a rimppl.tabrim.data.Table, got {type(table).__name__}")
     counts = np.bincount(table.y, minlength=len(table.classes))
     if len(table) < 2 or (counts == 0).any():
         raise ValueError(

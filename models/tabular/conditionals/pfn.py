@@ -21,7 +21,7 @@ rows through the network, attending to the cached training rows. Training rows w
 missing are left out of X_i's context; missing inputs stay NaN (the PFN has a missing marker).
 
 >>> import numpy as np, torch
->>> from rimppl.tasks.tabular.table import Table
+>>> from rimppl.tabrim.data.table import Table
 >>> from rimppl.models.tabular.pfn import PFN, PFNConfig
 >>> rng = np.random.default_rng(0)
 >>> a = rng.integers(0, 2, 40); b = a + rng.normal(0, 0.3, 40)
@@ -51,7 +51,7 @@ from torch import Tensor
 from torch.distributions import Categorical, Distribution, MixtureSameFamily, Uniform
 
 from rimppl.models.tabular.pfn import PFN, Context, load_pfn
-from rimppl.tasks.tabular.table import CATEGORICAL, Table
+from rimppl.tabrim.data.table import CATEGORICAL, Table
 
 from .base import (
     TableConditionals,
@@ -102,14 +102,17 @@ class PFNBackend:
         self.condition_on_y, self.n_bins = condition_on_y, n_bins
         self.smoothing, self.margin, self.chunk = smoothing, margin, chunk
 
-    def fit(self, table: Table) -> PFNConditionals:
+    def fit(self, table: Table, progress=None) -> PFNConditionals:
         require_fitted_table(table, "PFNBackend")
         if len(table.classes) > self.model.cfg.max_classes:
             raise ValueError(
                 f"PFNBackend.fit: {len(table.classes)} target classes, but the PFN predicts at "
                 f"most {self.model.cfg.max_classes}"
             )
-        return PFNConditionals(self, table)
+        fitted = PFNConditionals(self, table)  # in-context: nothing to fit, contexts cached
+        if progress is not None:
+            progress(1, 1)
+        return fitted
 
 
 @dataclass

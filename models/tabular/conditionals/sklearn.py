@@ -18,7 +18,7 @@ X_i is missing are left out of X_i's model. The logistic / ridge models predict 
 their coefficients: one matrix product per feature per sweep over all rows x chains.
 
 >>> import numpy as np, torch
->>> from rimppl.tasks.tabular.table import Table
+>>> from rimppl.tabrim.data.table import Table
 >>> rng = np.random.default_rng(0)
 >>> a = rng.integers(0, 2, 60); b = a + rng.normal(0, 0.3, 60)
 >>> t = Table(("a", "b"), ("categorical", "numeric"), (("0", "1"), None),
@@ -49,7 +49,7 @@ from sklearn.model_selection import KFold, cross_val_predict  # noqa: E402
 from torch import Tensor  # noqa: E402
 from torch.distributions import Distribution, Normal  # noqa: E402
 
-from rimppl.tasks.tabular.table import CATEGORICAL, Table  # noqa: E402
+from rimppl.tabrim.data.table import CATEGORICAL, Table  # noqa: E402
 
 from .base import (  # noqa: E402
     TableConditionals,
@@ -100,9 +100,9 @@ class SklearnBackend:
         self.model, self.C, self.alpha = model, C, alpha
         self.condition_on_y, self.smoothing, self.seed = condition_on_y, smoothing, seed
 
-    def fit(self, table: Table) -> SklearnConditionals:
+    def fit(self, table: Table, progress=None) -> SklearnConditionals:
         require_fitted_table(table, "SklearnBackend")
-        return SklearnConditionals(self, table)
+        return SklearnConditionals(self, table, progress)
 
 
 class Encoder:
@@ -185,16 +185,23 @@ class _Head:
 class SklearnConditionals(TableConditionals):
     """The fitted conditionals of :class:`SklearnBackend` (a FittedConditionals)."""
 
-    def __init__(self, backend: SklearnBackend, table: Table):
+    def __init__(self, backend: SklearnBackend, table: Table, progress=None):
         super().__init__(backend, table)
         self.encoder = Encoder(table, self.n_classes)
         fill = column_fill(table)
         x = np.where(np.isnan(table.x), fill, table.x)  # imputed inputs (N, F)
         z = self.encoder(torch.as_tensor(x), torch.as_tensor(table.y)).numpy()
-        self.heads = [self._fit_feature(backend, table, z, i) for i in range(len(self.kinds))]
+        f = len(self.kinds)
+        self.heads = []
+        for i in range(f):  # one model per feature: the fit's long part, so told one by one
+            self.heads.append(self._fit_feature(backend, table, z, i))
+            if progress is not None:
+                progress(i + 1, f + 1)
         cols = self.encoder.columns(None, with_y=False)
         est, seen = self._classifier(backend, z[:, cols.numpy()], table.y)
         self.target_head = _Head(cols, est, seen)
+        if progress is not None:
+            progress(f + 1, f + 1)
 
     def _fit_feature(self, backend: SklearnBackend, table: Table, z: np.ndarray, i: int) -> _Head:
         cols = self.encoder.columns(i, with_y=backend.condition_on_y)

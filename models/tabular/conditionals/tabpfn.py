@@ -29,8 +29,8 @@ from torch import Tensor
 from torch.distributions import Distribution
 
 from rimppl.models.tabular.extras import require
+from rimppl.tabrim.data.table import CATEGORICAL, Table
 from rimppl.tasks.base import TaskError
-from rimppl.tasks.tabular.table import CATEGORICAL, Table
 
 from .base import (
     TableConditionals,
@@ -86,14 +86,14 @@ class TabPFNBackend:
         self.n_estimators, self.device, self.seed = n_estimators, device, seed
         self.condition_on_y, self.smoothing = condition_on_y, smoothing
 
-    def fit(self, table: Table) -> TabPFNConditionals:
+    def fit(self, table: Table, progress=None) -> TabPFNConditionals:
         require_fitted_table(table, "TabPFNBackend")
         if self.regressor_path is None and any(k != CATEGORICAL for k in table.kinds):
             raise ValueError(
                 "TabPFNBackend: this table has numeric features; pass regressor_path= (a "
                 "TabPFNRegressor checkpoint) or set RIMPPL_TABPFN_REG"
             )
-        return TabPFNConditionals(self, table)
+        return TabPFNConditionals(self, table, progress)
 
     def _model(self, regressor: bool, categorical: list[int]):
         tabpfn = _import_tabpfn()
@@ -139,7 +139,7 @@ class TabPFNConditionals(TableConditionals):
 
     accepts_missing = True  # TabPFN reads NaN natively, in contexts and queries alike
 
-    def __init__(self, backend: TabPFNBackend, table: Table):
+    def __init__(self, backend: TabPFNBackend, table: Table, progress=None):
         super().__init__(backend, table)
         cat = table.categorical_indices()
         f = len(self.kinds)
@@ -161,8 +161,12 @@ class TabPFNConditionals(TableConditionals):
                 model.fit(inputs[rows], target if regressor else target.astype(np.int64))
             self.models.append(model)
             self.seen.append(seen)
+            if progress is not None:
+                progress(i + 1, f + 1)
         self.target_model = backend._model(False, cat).fit(table.x, table.y)
         self.target_seen = np.asarray(self.target_model.classes_, dtype=np.int64)
+        if progress is not None:
+            progress(f + 1, f + 1)
 
     def _inputs(self, x: Tensor, i: int, y: Tensor | None) -> np.ndarray:
         keep = [j for j in range(len(self.kinds)) if j != i]

@@ -31,7 +31,7 @@ from pathlib import Path
 import numpy as np
 
 from rimppl.errors import RimError
-from rimppl.tasks.tabular.table import (
+from rimppl.tabrim.data.table import (
     CATEGORICAL,
     NUMERIC,
     DataWarning,
@@ -152,7 +152,7 @@ def load_heart(
     file); a file with no known hash loads with a :class:`DataWarning` saying so. missing:
     per column, values that mean "missing" (e.g. ``{"chol": [0]}``: Switzerland's cholesterol
     is 0 throughout). Constant columns and zeros in physiological columns are reported as
-    :class:`DataWarning` (:func:`~rimppl.tasks.tabular.table.column_warnings`).
+    :class:`DataWarning` (:func:`~rimppl.tabrim.data.table.column_warnings`).
     """
     files = _heart_files(source)
     data, names_text, origin, names_origin = _read_pair(source, names, files, verify)

@@ -35,8 +35,7 @@ from pathlib import Path
 
 import numpy as np
 
-from rimppl.tasks.base import TaskError
-from rimppl.tasks.tabular.table import (
+from rimppl.tabrim.data.table import (
     CATEGORICAL,
     NUMERIC,
     DataWarning,
@@ -44,7 +43,8 @@ from rimppl.tasks.tabular.table import (
     column_warnings,
     declare_missing,
 )
-from rimppl.tasks.tabular.uci import DataFormatError
+from rimppl.tabrim.data.uci import DataFormatError
+from rimppl.tasks.base import TaskError
 
 NA_VALUES = ("?", "", "NA", "NaN", "nan")
 _NEGATE = {"=": "!=", "!=": "=", ">": "<=", ">=": "<", "<": ">=", "<=": ">"}

@@ -5,7 +5,7 @@ UCI folders under ``data``, by default ``../shared/data`` or ``$RIMPPL_DATA``) o
 (``data=FILE``) in one of three layouts (``format``): ``heart`` (the UCI heart-disease
 ``processed.*.data`` layout with ``heart-disease.names`` beside it or at ``names``),
 ``breast-cancer`` (the Ljubljana layout) or ``csv`` (a header line and a
-:class:`~rimppl.tasks.tabular.csvtable.ColumnSpec`); ``auto`` picks ``csv`` for a ``.csv``
+:class:`~rimppl.tabrim.data.csvtable.ColumnSpec`); ``auto`` picks ``csv`` for a ``.csv``
 file or when a spec is given, ``heart`` for a ``processed.*.data`` file or a names file
 listing "Only 14 used", ``breast-cancer`` for a names file with "Attribute Information".
 
@@ -26,23 +26,36 @@ import warnings
 from dataclasses import asdict, dataclass, field
 from pathlib import Path
 
-from rimppl.tasks.base import TaskError
-from rimppl.tasks.tabular.csvtable import ColumnSpec, inferred_kinds, load_csv
-from rimppl.tasks.tabular.table import Table, declare_missing
-from rimppl.tasks.tabular.uci import (
+from rimppl.tabrim.data.csvtable import ColumnSpec, inferred_kinds, load_csv
+from rimppl.tabrim.data.table import Table, declare_missing
+from rimppl.tabrim.data.uci import (
     BREAST_CANCER_FILES,
     load_breast_cancer,
     load_cleveland,
     load_heart,
     sha256,
 )
+from rimppl.tasks.base import TaskError
+
+
+class FieldError(TaskError):
+    """A field of a :class:`Source` or a protocol ``Config`` with a value it cannot take.
+
+    ``field`` names the field (a command line maps it to its flag), ``problem`` says what is
+    wrong with the value; the message is ``"<field>: <problem>"``.
+    """
+
+    def __init__(self, field: str, problem: str):
+        super().__init__(f"{field}: {problem}")
+        self.field, self.problem = field, problem
+
 
 PRESETS = {
     "cleveland": (load_cleveland, "uci-heart-disease", "processed.cleveland.data"),
     "ljubljana": (load_breast_cancer, "uci-breast-cancer-ljubljana", BREAST_CANCER_FILES.data),
 }
 FORMATS = ("auto", "heart", "breast-cancer", "csv")
-DEFAULT_DATA = Path(__file__).resolve().parents[2].parent / "shared" / "data"
+DEFAULT_DATA = Path(__file__).resolve().parents[3].parent / "shared" / "data"
 
 
 @dataclass
@@ -59,14 +72,15 @@ class Source:
 
     def __post_init__(self) -> None:
         if self.format not in FORMATS:
-            raise TaskError(f"unknown format {self.format!r}; choose one of {list(FORMATS)}")
+            raise FieldError("format", f"{self.format!r} is not one of {', '.join(FORMATS)}")
         if self.dataset is not None and self.dataset not in PRESETS:
-            raise TaskError(
-                f"unknown dataset {self.dataset!r}; choose one of {sorted(PRESETS)} or pass "
-                "--data FILE"
+            raise FieldError(
+                "dataset", f"{self.dataset!r} is not one of {', '.join(sorted(PRESETS))}"
             )
         if self.dataset is None and self.data is None:
-            raise TaskError("give --dataset (cleveland, ljubljana) or --data FILE")
+            raise FieldError(
+                "dataset", f"give a preset ({', '.join(sorted(PRESETS))}) or a data file (data)"
+            )
         if self.spec is not None:
             ColumnSpec(**self.spec)  # fail early on a malformed spec
 

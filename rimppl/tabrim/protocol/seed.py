@@ -1,0 +1,169 @@
+"""One seed of the protocol: split, fit, then every noise level x method; and its seeding.
+
+Per seed: a stratified split (25% test, seeded by the seed), the backend fitted once on the
+training rows, then for each noise level a fraction of all observed test feature values
+replaced by random values from each feature's *training* domain
+(:func:`rimppl.tabrim.data.table.corrupt`). Every random draw is seeded from the run's seed:
+the noise of (seed, level) and the Gibbs chains of (seed, level) come from their own seed
+sequences (:func:`stream`), so a level's noise does not depend on which other levels are in
+the list, and the same command gives the same numbers.
+
+:func:`run_seed` tells a ``progress(done, total, stage)`` callback how far it is, in steps of
+one seed's plan (:func:`plan`): each conditional fitted, then per level the direct prediction,
+each Gibbs sweep (the EM estimate of the rate's sweeps too) and each baseline. ``done`` only
+grows and ends at ``total``.
+"""
+
+from __future__ import annotations
+
+import time
+from collections.abc import Callable
+
+import numpy as np
+import torch
+
+from rimppl.models.tabular.emission import Emission
+from rimppl.models.tabular.extras import require
+from rimppl.tabrim import baselines
+from rimppl.tabrim.data.table import Table, corrupt, stratified_split
+from rimppl.tabrim.machine import EM_SWEEPS, direct_predict, estimate_rate, tabrim_predict
+from rimppl.tabrim.protocol.config import TEST_SIZE, Config
+from rimppl.tasks.base import TaskError
+
+FIELDS = ("seed", "noise", "method", "auc_roc", "auc_pr", "rate", "seconds", "ess", "dropped")
+SeedProgress = Callable[[int, int, str], None]  # (steps done, steps in the seed, stage)
+
+
+# -- seeding ------------------------------------------------------------------------------------
+def level_key(level: float) -> int:
+    """An integer naming a noise level (parts per million), for seed sequences."""
+    return int(round(level * 1_000_000))
+
+
+def stream(seed: int, level: float, purpose: int) -> np.random.SeedSequence:
+    """The seed sequence of one (seed, level, purpose): independent of the other levels.
+
+    Purposes: 0 the noise, 1 the Gibbs chains, 2 the augmentation copies, 3 EM.
+
+    >>> a = np.random.default_rng(stream(3, 0.25, 0)).random()
+    >>> a == np.random.default_rng(stream(3, 0.25, 0)).random() != \\
+    ...     np.random.default_rng(stream(3, 0.3, 0)).random()
+    True
+    """
+    return np.random.SeedSequence([seed, level_key(level), purpose])
+
+
+def torch_seed(seq: np.random.SeedSequence) -> int:
+    return int(seq.generate_state(1, dtype=np.uint64)[0] % (2**63 - 1))
+
+
+# -- progress -------------------------------------------------------------------------------------
+def plan(cfg: Config, n_features: int) -> tuple[int, int]:
+    """(steps of the fit, steps of one noise level) of a seed whose table has ``n_features``.
+
+    >>> plan(Config(baselines=("logreg",)), 13)   # 13 features + the target; 1 + 15 + 1
+    (14, 17)
+    """
+    em = EM_SWEEPS if cfg.rate == "em" else 0
+    return n_features + 1, 1 + em + cfg.sweeps + len(cfg.baselines)
+
+
+class _Steps:
+    """The seed's step counter: ``at(k)`` moves to step k of the plan (never back)."""
+
+    def __init__(self, progress: SeedProgress | None, total: int):
+        self.progress, self.total, self.done = progress, total, 0
+
+    def at(self, step: int, stage: str) -> None:
+        step = min(max(step, self.done), self.total)
+        if self.progress is not None and step != self.done:
+            self.progress(step, self.total, stage)
+        self.done = step
+
+    def scaled(self, start: int, steps: int, stage: str) -> Callable[[int, int], None]:
+        """A (k, n) callback that maps k of n onto ``steps`` steps from ``start``."""
+        return lambda k, n: self.at(start + (k * steps) // max(n, 1), stage)
+
+
+# -- one seed ------------------------------------------------------------------------------------
+def scores(y: np.ndarray, p1: np.ndarray | torch.Tensor) -> tuple[float, float]:
+    """(AUC-ROC, AUC-PR) of scores P(class 1)."""
+    metrics = require("sklearn.metrics", "tabular", "the AUC metrics of rimppl tabular")
+    p1 = p1.double().numpy() if isinstance(p1, torch.Tensor) else np.asarray(p1, np.float64)
+    return (
+        float(metrics.roc_auc_score(y, p1)),
+        float(metrics.average_precision_score(y, p1)),
+    )
+
+
+def split(table: Table, seed: int) -> tuple[Table, Table, list[str]]:
+    """(train, test, dropped): features with no observed training value are dropped."""
+    train, test = stratified_split(table, TEST_SIZE, seed)
+    dropped = train.unobserved_features()
+    if dropped:
+        train, test = train.drop_features(dropped), test.drop_features(dropped)
+    return train, test, dropped
+
+
+def run_seed(
+    cfg: Config, table: Table, backend, seed: int, progress: SeedProgress | None = None
+) -> tuple[list[dict], list[str]]:
+    """The rows (one per level x method) and notes of one seed (see the module docstring)."""
+    train, test, dropped = split(table, seed)
+    notes = [f"seed {seed}: dropped {dropped}: no observed training value"] if dropped else []
+    if train.n_features == 0:
+        raise TaskError("no feature has an observed training value")
+    fit_steps, level_steps = plan(cfg, train.n_features)
+    steps = _Steps(progress, fit_steps + level_steps * len(cfg.all_levels))
+    fitted = backend.fit(train, progress=steps.scaled(0, fit_steps, "fit"))
+    steps.at(fit_steps, "fit")
+    rows = []
+
+    drop = ";".join(dropped)
+
+    def add(level, method, auc, seconds=0.0, rate=float("nan"), ess=float("nan")):
+        rows.append(dict(seed=seed, noise=level, method=method, auc_roc=auc[0], auc_pr=auc[1],
+                         rate=rate, seconds=seconds, ess=ess, dropped=drop))  # fmt: skip
+
+    add(0.0, "clean", scores(test.y, direct_predict(fitted, test.x, fill=train)[:, 1]))
+    domain = train.domain()
+    for k, level in enumerate(cfg.all_levels):  # the protocol's replicates
+        start, stage = fit_steps + k * level_steps, f"noise {level:g}"
+        rng = np.random.default_rng(stream(seed, level, 0))
+        noisy, mask = corrupt(test, level, rng=rng, domain=domain)
+        add(level, "direct", scores(test.y, direct_predict(fitted, noisy, fill=train)[:, 1]))
+        steps.at(start + 1, stage)
+        t0 = time.perf_counter()
+        em = EM_SWEEPS if cfg.rate == "em" else 0
+        rate = _rate(cfg, fitted, train, noisy, level, seed, steps.scaled(start + 1, em, stage))
+        emission = Emission.from_table(train, rate, variant=cfg.variant)
+        p, res = tabrim_predict(
+            fitted, emission, noisy, fill=train, form=cfg.form, chains=cfg.chains,
+            burn_in=cfg.burn_in, samples=cfg.samples, seed=torch_seed(stream(seed, level, 1)),
+            resample=cfg.resample, min_ess=cfg.min_ess,
+            progress=steps.scaled(start + 1 + em, cfg.sweeps, f"{stage}: gibbs"),
+        )  # fmt: skip
+        ess = float(res.ess.median()) if cfg.form == "weighted" else float("nan")
+        add(level, "tabrim", scores(test.y, p[:, 1]), time.perf_counter() - t0, rate, ess)
+        for j, name in enumerate(cfg.baselines):
+            add(level, name, scores(test.y, _baseline(cfg, name, train, noisy, mask, seed, level)))
+            steps.at(start + 1 + em + cfg.sweeps + j + 1, f"{stage}: {name}")
+    return rows, notes
+
+
+def _baseline(cfg, name, train, noisy, mask, seed, level) -> np.ndarray:
+    if name == "logreg":
+        return baselines.logreg(train, noisy)
+    if name == "logreg-aug":
+        rng = np.random.default_rng(stream(seed, level, 2))
+        return baselines.logreg_augmented(train, noisy, level, rng, cfg.augment_copies)
+    return baselines.impute_mask(train, noisy, mask, seed)
+
+
+def _rate(cfg: Config, fitted, train: Table, noisy, level: float, seed: int, progress) -> float:
+    if cfg.rate == "em":
+        seq = stream(seed, level, 3)
+        return estimate_rate(fitted, train, noisy, seed=torch_seed(seq), progress=progress)
+    if cfg.rate == "protocol":
+        return max(level, 0.01)
+    return float(cfg.rate)
