@@ -27,9 +27,7 @@ import json
 import os
 from pathlib import Path
 
-from rimppl.files import FolderError, atomic_write_text
-
-MARKER = "rimppl-folder.json"
+from rimppl.files import LOCK, MARKER, FolderError, atomic_write_text
 
 # kind -> (what a folder of that kind holds, the command that writes it)
 KINDS = {
@@ -40,7 +38,7 @@ KINDS = {
     "data set": ("a data set", "a download or copy, not rimppl"),
 }
 
-_NOTHING = {MARKER, ".rimppl.lock", ".lock"}  # a folder with only these holds nothing
+_NOTHING = {MARKER, LOCK, ".lock"}  # a folder with only these holds nothing
 _MAZE_HEADER = "source,q,a,rating"
 _TABULAR = {"results.csv", "summary.md", "state.safetensors", "pfn.safetensors"}
 _RUN = {"run.json", "eval.csv", "checkpoint.safetensors"}

@@ -11,9 +11,8 @@ import pytest
 from rimppl import checkpoint as checkpoint_mod
 from rimppl import files
 from rimppl.cli import main
-from rimppl.files import FolderError, FolderLock
+from rimppl.files import FolderError, FolderLock, RunFolder
 from rimppl.folderkind import MARKER, kind_of
-from rimppl.tabrim.runfolder import RunFolder
 from rimppl.tasks.maze.folder import MazeFolderError, check_folder
 from rimppl.tasks.maze.task import MazeTask
 from rimppl.training.rundir import RunDir
