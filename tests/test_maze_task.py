@@ -20,7 +20,7 @@ SMALL = dict(size=5, min_path=7, train_size=12, test_size=6, cache=False)
 
 @pytest.fixture(scope="module")
 def data():
-    test, train = generate_dataset(5, 7, train=12, test=6, seed=0)
+    test, train = generate_dataset(5, 7, train=12, test=6, seed=0, holdout=True)  # as the task
     return train, test
 
 
@@ -122,7 +122,8 @@ def test_augmentation_never_turns_a_training_maze_into_a_test_layout(tmp_path, d
 
 
 def test_score_tells_exact_from_valid_optimal_from_valid(data):
-    task = MazeTask(**SMALL)
+    # 12 test mazes: under the held-out rule the first 6 of seed 0 all have one shortest path
+    task = MazeTask(**{**SMALL, "test_size": 12})
     split = task.test_split()
     perfect = task.score(split, split.labels, q_halt=None)
     assert perfect == {"exact": 1.0, "valid_optimal": 1.0, "valid": 1.0, "cell": 1.0}
@@ -142,7 +143,7 @@ def test_score_tells_exact_from_valid_optimal_from_valid(data):
                 break
     assert others > 0
     scores = task.score(split, preds, q_halt=None)
-    assert scores["exact"] == pytest.approx(1 - others / 6)
+    assert scores["exact"] == pytest.approx(1 - others / len(split))
     assert scores["valid_optimal"] == scores["valid"] == 1.0
     assert task.headline == "exact" and task.has_verifier
 

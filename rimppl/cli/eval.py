@@ -155,7 +155,9 @@ def load_for_eval(args):
             f"those task options change the network's shape ({trained_meta} -> {task.meta}): "
             "evaluation can only change the held-out rows"
         )
-    return config, task, task.test_split(), state
+    split = task.test_split()
+    split.info["provenance"] = task.holdout_note(trained)  # for the header
+    return config, task, split, state
 
 
 def run(args) -> None:
@@ -199,7 +201,7 @@ def run(args) -> None:
         + " and ".join(_describe(k, config) for k in kinds)
         + f"\n  {len(split)} held-out rows, {sup_steps} supervision steps x "
         f"{args.cycles or config.cycles} recursions x {args.latent_steps or config.steps} "
-        f"latent updates; device {device}"
+        f"latent updates; device {device}\n  held-out split: {split.info['provenance']}"
     )
     if args.interpreter == "smc":
         return _run_particles(args, config, task, split, state, kinds, sup_steps, device, out,

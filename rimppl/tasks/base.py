@@ -36,6 +36,8 @@ import torch
 
 from rimppl.errors import RimError
 
+OWN_SPLIT = "the run's own split"  # Task.whose_split: the options are the run's
+
 
 class TaskError(RimError, ValueError):
     """Bad task input: a malformed file, a row out of range, an option that makes no sense."""
@@ -134,6 +136,25 @@ class Task:
     ) -> list[Path]:
         """Write task-specific files for a final evaluation (e.g. ARC's submission.json)."""
         return []
+
+    # Options that a checkpoint written before the held-out rules (format rimppl-train-2 and
+    # older) gets where its config names none: what that run's stream and split were.
+    options_before_holdout: ClassVar[dict[str, Any]] = {}
+
+    def whose_split(self, trained: Task) -> str:
+        """``OWN_SPLIT`` when this task's options are those ``trained`` (the task a run trained,
+        rebuilt from its checkpoint) has, else which options differ."""
+        a, b = trained.options_dict(), self.options_dict()
+        changed = [
+            f"{k} {a.get(k)!r} -> {b.get(k)!r}" for k in sorted(a | b) if a.get(k) != b.get(k)
+        ]
+        return OWN_SPLIT if not changed else f"not the run's own split ({', '.join(changed)})"
+
+    def holdout_note(self, trained: Task) -> str:
+        """One line for an evaluation header: where this task's held-out split comes from and
+        whether it is the split of the run that trained ``trained``. Tasks that generate
+        their splits say whether the run's stream could have drawn any of its rows."""
+        return self.whose_split(trained)
 
     def options_dict(self) -> dict[str, Any]:
         """The options as JSON-able values: what a run's config records."""

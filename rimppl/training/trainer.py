@@ -71,9 +71,11 @@ from rimppl.training.rundir import RunDir
 from rimppl.training.schedule import WarmupConstant, make_optimizers
 
 CHECKPOINT_NAME = "checkpoint.safetensors"
-FORMAT = "rimppl-train-2"
-_OLD_FORMATS = ("rimppl-train-1",)
-# rimppl-train-1 configs held the Sudoku options at the top level.
+FORMAT = "rimppl-train-3"
+_OLD_FORMATS = ("rimppl-train-1", "rimppl-train-2")
+# rimppl-train-1 configs held the Sudoku options at the top level; rimppl-train-2 and older
+# predate the held-out rules of generated tasks (their task options gain the task's
+# options_before_holdout, so they keep the stream and split they had).
 _V1_TASK_KEYS = ("grid", "num_blanks", "pool", "augment", "data_path", "data_limit",
                  "test_path", "test_size", "test_seed")  # fmt: skip
 
@@ -107,10 +109,16 @@ def config_from_checkpoint(state: dict, where: str) -> TrainConfig:
         d = json.loads(state["config"])
     except (KeyError, TypeError, ValueError):
         raise ConfigError(f"{where}: the checkpoint holds no readable config") from None
-    if fmt in _OLD_FORMATS:
+    if fmt == "rimppl-train-1":
         d = dict(d)
         d["task_options"] = {k: d.pop(k) for k in _V1_TASK_KEYS if k in d}
         d.pop("interpreter", None)
+    if fmt in _OLD_FORMATS and isinstance(d, dict) and isinstance(d.get("task_options", {}), dict):
+        from rimppl.tasks import TASKS
+
+        name = d.get("task", TrainConfig.task)
+        before = TASKS.get(name).options_before_holdout if name in TASKS else {}
+        d = {**d, "task_options": {**before, **d.get("task_options", {})}}
     return TrainConfig.from_dict(d, where)
 
 

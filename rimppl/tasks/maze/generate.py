@@ -17,6 +17,15 @@ impossible, on tiny grids it matters), the test split comes first and the
 training split skips every wall layout of the test split, so no layout is shared between the
 splits. At 30x30 the conditioning keeps about 1.5e-5 of uniform (layout, S, G) triples.
 
+**The held-out rule** (``holdout=True``, what :class:`~rimppl.tasks.maze.task.MazeTask`
+uses by default): test mazes have an even number of walls and training mazes an odd number,
+each split drawing the law above conditioned on that parity (rejected at the wall-count step,
+before any search, so it costs no BFS). No test split of any count, seed or ``min_path`` can
+then share a layout with any training split, nor with a turned or mirrored copy of one (the
+8 dihedral transforms keep the wall count), so the training split no longer skips the test
+split's layouts and depends only on its own parameters. The two splits' wall counts
+interleave over the same range, so neither is easier.
+
 **How it is sampled (an exact rejection sampler, fast).**
 
 - S first, walls after: a uniform cell S plus a uniform k-subset of the other C-1 cells has
@@ -76,6 +85,7 @@ from rimppl.tasks.maze.encoding import GOAL, OPEN, PATH, START, WALL, Mazes, lay
 
 GENERATOR_VERSION = 1  # part of cache keys: bump when the sampled distribution changes
 SPLIT_KEYS = {"test": 0x7E57, "train": 0x7A1}
+HOLDOUT_PARITY = {"test": 0, "train": 1}  # the held-out rule: wall counts mod 2 per split
 STALL = 1000  # consecutive duplicates after which the maze space counts as exhausted
 
 
@@ -198,8 +208,9 @@ class Candidates:
     drawn: int  # draws before the wall-count step
 
 
-def draw_candidates(rng: np.random.Generator, size: int) -> Candidates:
-    """One chunk of candidates (module docstring: S first, walls as thresholded bytes)."""
+def draw_candidates(rng: np.random.Generator, size: int, parity: int | None = None) -> Candidates:
+    """One chunk of candidates (module docstring: S first, walls as thresholded bytes);
+    ``parity`` 0 or 1 keeps only wall counts of that parity (the held-out rule)."""
     cells = size * size
     b = chunk_size(cells)
     prop = wall_proposal(cells)
@@ -209,15 +220,22 @@ def draw_candidates(rng: np.random.Generator, size: int) -> Candidates:
     noise = np.frombuffer(rng.bytes(b * cells), dtype=np.uint8).reshape(b, cells)
     walls = noise < threshold[:, None]  # (b, C)
     walls[np.arange(b), start] = False
-    kept = u[:, 0] < prop.accept[walls.sum(1)]  # the wall count is now uniform
+    count = walls.sum(1)
+    kept = u[:, 0] < prop.accept[count]  # the wall count is now uniform
+    if parity is not None:
+        kept &= count % 2 == parity  # uniform over the counts of that parity
     return Candidates(walls[kept], start[kept], u[kept, 1:], b)
 
 
-def sample_chunk(size: int, min_path: int, seed: int, split: str, index: int):
+def sample_chunk(
+    size: int, min_path: int, seed: int, split: str, index: int, holdout: bool = False
+):
     """Chunk ``index`` of a split: the accepted mazes as (inputs, labels) uint8 tokens
-    (n, C), their ratings (n,), and the number of candidates drawn."""
+    (n, C), their ratings (n,), and the number of candidates drawn; ``holdout``: only the
+    split's wall-count parity (the held-out rule)."""
     cells = size * size
-    cand = draw_candidates(np.random.default_rng([seed, SPLIT_KEYS[split], index]), size)
+    rng = np.random.default_rng([seed, SPLIT_KEYS[split], index])
+    cand = draw_candidates(rng, size, HOLDOUT_PARITY[split] if holdout else None)
     walls, start, u = cand.walls, cand.start, cand.u
     open_ = bb.pack(~walls.reshape(-1, size, size))
     rows, far = _far_cells(open_, bb.cell_bits(start, size), min_path)
@@ -289,12 +307,20 @@ def generate_split(
     exclude: set[bytes] | frozenset[bytes] = frozenset(),
     workers: int = 1,
     progress: bool = False,
+    holdout: bool = False,
 ) -> Mazes:
     """``count`` distinct mazes of one split (module docstring), none with a wall layout in
-    ``exclude`` (keys of :meth:`Mazes.layouts`)."""
+    ``exclude`` (keys of :meth:`Mazes.layouts`); ``holdout``: under the held-out rule."""
     check_parameters(size, min_path, count)
     if split not in SPLIT_KEYS:
         raise TaskError(f"maze split must be one of {sorted(SPLIT_KEYS)}, got {split!r}")
+    kmin, kmax = wall_count_range(size * size)
+    if holdout and count and kmin == kmax and kmin % 2 != HOLDOUT_PARITY[split]:
+        raise TaskError(
+            f"every {size}x{size} maze has {kmin} walls, so the held-out rule (even wall counts "
+            "for test, odd for training) leaves the "
+            f"{split} split empty: use a larger size, or holdout=1"
+        )
     if isinstance(workers, bool) or not isinstance(workers, int) or workers < 1:
         raise TaskError(f"maze workers must be an integer >= 1, got {workers!r}")
     cells = size * size
@@ -308,7 +334,7 @@ def generate_split(
         disable=not progress or count == 0,
         dynamic_ncols=True,
     )
-    chunk_args = lambda i: (size, min_path, seed, split, i)  # noqa: E731
+    chunk_args = lambda i: (size, min_path, seed, split, i, holdout)  # noqa: E731
     chunks = ordered_map(sample_chunk, chunk_args, workers, initializer=_single_thread)
     try:
         while len(inputs) < count:
@@ -340,6 +366,7 @@ def generate_split(
         chunks.close()
         bar.close()
     source = f"rimppl-maze-v{GENERATOR_VERSION}:size={size}:min_path={min_path}:seed={seed}"
+    source += ":holdout" if holdout else ""
     empty = np.zeros((0, cells), dtype=np.uint8)
     return Mazes(
         np.stack(inputs) if inputs else empty,
@@ -358,21 +385,14 @@ def generate_dataset(
     seed: int = 0,
     workers: int = 1,
     progress: bool = False,
+    holdout: bool = False,
 ) -> tuple[Mazes, Mazes]:
     """(test, train) splits with disjoint wall layouts; the test split depends only on
-    (size, min_path, test, seed)."""
+    (size, min_path, test, seed), and under the held-out rule (``holdout``) the training
+    split only on (size, min_path, train, seed)."""
     check_parameters(size, min_path, train, test)
-    held_out = generate_split(
-        size, min_path, test, seed=seed, split="test", workers=workers, progress=progress
-    )
-    training = generate_split(
-        size,
-        min_path,
-        train,
-        seed=seed,
-        split="train",
-        workers=workers,
-        exclude=frozenset(held_out.layouts()),
-        progress=progress,
-    )
+    common = dict(seed=seed, workers=workers, progress=progress, holdout=holdout)
+    held_out = generate_split(size, min_path, test, split="test", **common)
+    exclude = frozenset() if holdout else frozenset(held_out.layouts())
+    training = generate_split(size, min_path, train, split="train", exclude=exclude, **common)
     return held_out, training

@@ -9,6 +9,14 @@ bar shows it) and cached as the same two CSV files under
 ``$XDG_CACHE_HOME/rimppl/maze/<parameters>/`` (``~/.cache`` by default), written atomically,
 so a second run reads them. Training and test wall layouts are disjoint (checked for files).
 
+**Held-out rows.** Generated data follows the held-out rule (``holdout=2``, see
+:mod:`generate`): test mazes have even wall counts and training mazes odd ones, so no test
+split ``rimppl eval`` can build (any ``test_size``, ``data_seed`` or ``min_path``) shares a
+layout, or a turned or mirrored copy of one, with the run's training mazes.
+``holdout=1`` is the data of checkpoints made before the rule (rimppl-train-2 and older):
+their training set skipped only their own test split's layouts (a larger or otherwise
+different test split can share layouts with it on small grids); they keep that data.
+
 **Training rows** are drawn with replacement, by (seed, step, rank) through
 ``numpy.random.default_rng([seed, step, rank])``: a resumed run draws what the uninterrupted
 one would.
@@ -52,7 +60,7 @@ from pathlib import Path
 import numpy as np
 import torch
 
-from rimppl.tasks.base import Batch, Split, Task, TaskError, TaskMeta
+from rimppl.tasks.base import OWN_SPLIT, Batch, Split, Task, TaskError, TaskMeta
 from rimppl.tasks.grids import NUM_DIHEDRAL, dihedral_batch
 from rimppl.tasks.maze.bfs import shortest_distance
 from rimppl.tasks.maze.encoding import VOCAB_SIZE, Mazes, layout_keys, maze_parts
@@ -73,6 +81,7 @@ class MazeOptions:
     workers: int = 1  # processes generating data (the data does not depend on it)
     cache: bool = True  # keep generated data under ~/.cache/rimppl/maze
     check_rating: bool = True  # files: the rating must be the path length
+    holdout: int = 2  # generated data: 2 the held-out rule (module doc); 1 runs made before it
 
 
 def cache_root() -> Path:
@@ -86,6 +95,7 @@ class MazeTask(Task):
     Options = MazeOptions
     headline = "exact"
     has_verifier = True
+    options_before_holdout = {"holdout": 1}
 
     def __init__(self, options=None, **overrides):
         super().__init__(options, **overrides)
@@ -102,6 +112,11 @@ class MazeTask(Task):
                 raise TaskError("maze train_size and test_size must be >= 1 to generate data")
         if o.workers < 1:
             raise TaskError(f"maze workers must be >= 1, got {o.workers}")
+        if o.holdout not in (1, 2):
+            raise TaskError(
+                f"maze holdout must be 2 (the held-out rule) or 1 (checkpoints made before it), "
+                f"got {o.holdout}"
+            )
 
     @property
     def meta(self) -> TaskMeta:
@@ -111,8 +126,9 @@ class MazeTask(Task):
     @property
     def cache_dir(self) -> Path:
         o = self.options
+        rule = "-holdout2" if o.holdout == 2 else ""  # holdout=1 keeps the older folders
         name = (
-            f"v{GENERATOR_VERSION}-size{o.size}-minpath{o.min_path}-train{o.train_size}"
+            f"v{GENERATOR_VERSION}{rule}-size{o.size}-minpath{o.min_path}-train{o.train_size}"
             f"-test{o.test_size}-seed{o.data_seed}"
         )
         return cache_root() / name
@@ -134,6 +150,7 @@ class MazeTask(Task):
                 seed=o.data_seed,
                 workers=o.workers,
                 progress=True,
+                holdout=o.holdout == 2,
             )
             if o.cache:
                 self._write_cache(folder, files, train, test)
@@ -198,6 +215,30 @@ class MazeTask(Task):
             keys = layout_keys(turned)
             allowed += [(i, k) for i, key in enumerate(keys) if key not in held_out]
         return _Stream(x, y, size, np.array(allowed, dtype=np.int64), seed)
+
+    def holdout_note(self, trained: Task) -> str:
+        o, t = self.options, trained.options
+        whose = self.whose_split(trained)
+        if o.data_dir:
+            same_train = (t.data_dir, t.train_size) == (o.data_dir, o.train_size)
+            if same_train:  # _data checked these test layouts against the run's training rows
+                return f"from {o.data_dir}/test.csv, {whose}: no layout is in the run's train.csv"
+            return (
+                f"WARNING: from {o.data_dir}/test.csv, {whose}: the run trained on other rows "
+                f"({t.data_dir or 'generated'}), not checked against this split"
+            )
+        if not t.data_dir and t.holdout == 2 and o.holdout == 2:
+            return (
+                f"generated with even wall counts (holdout rule 2), {whose}: the run's training "
+                "mazes all have odd wall counts, so none shares a layout with it"
+            )
+        if whose == OWN_SPLIT:
+            return f"generated (holdout={o.holdout}), {whose}: training skipped its layouts"
+        return (
+            f"WARNING: generated, {whose}; the run's training mazes skipped only the layouts "
+            f"of its own test split (holdout={t.holdout}), so some rows may share a layout "
+            "with one it trained on"
+        )
 
     # -- metrics ---------------------------------------------------------------------------
     def score(self, split: Split, predictions: torch.Tensor, q_halt=None) -> dict[str, float]:

@@ -1,4 +1,4 @@
-"""A resumable Sudoku stream for deep supervision, and a fixed held-out test set.
+"""A resumable Sudoku stream for deep supervision, and fixed held-out test sets.
 
 The stream has no position to save: the rows drawn at optimizer step ``s`` on rank ``r`` come
 from ``numpy.random.default_rng([seed, s, r])``, so a resumed run (or a rerun) draws exactly
@@ -7,16 +7,24 @@ fresh solved grids with ``num_blanks`` blanks, unique solutions) or sampled from
 (``pool=N`` puzzles generated once from the seed, or a file such as Sudoku-Extreme's train.csv)
 and augmented with a random Sudoku symmetry per draw.
 
-Held-out puzzles never enter training: every drawn puzzle that (as a digit string) is in the
-test set is redrawn, whatever produced it (generation, or augmentation of a pool puzzle).
+Held-out puzzles never enter training. Generated test splits (``make_test_split``) hold only
+test-side puzzles of :mod:`holdout`'s rule, and a stream with ``reserve=True`` redraws every
+test-side puzzle (and keeps only train-side ones in its pool): no test split of any size, seed
+or blank count shares a puzzle, or a symmetric copy of one, with such a stream. A test set
+from a file is excluded row by row instead (``exclude``: a drawn puzzle equal to one of its
+rows as a digit string is redrawn, whatever produced it). ``make_test_set`` is the split of
+runs made before the rule (``holdout=1``): only its own rows were excluded from training.
 
 >>> from rimppl.tasks.sudoku import SUDOKU_4
->>> test = make_test_set(SUDOKU_4, num_blanks=8, size=16, seed=123)
->>> stream = SudokuStream(SUDOKU_4, num_blanks=8, seed=0, exclude=test.inputs)
+>>> test = make_test_split(SUDOKU_4, num_blanks=8, size=16, seed=123)
+>>> stream = SudokuStream(SUDOKU_4, num_blanks=8, seed=0, reserve=True)
 >>> x, y = stream.draw(4, step=1)
 >>> x.shape, bool(((x == 1).sum(1) == 8).all())                  # (n, C) tokens, 8 blanks
 (torch.Size([4, 16]), True)
 >>> bool((stream.draw(4, step=1)[0] == x).all())                  # same step, same puzzles
+True
+>>> bigger = make_test_split(SUDOKU_4, num_blanks=8, size=40, seed=123)
+>>> bool((bigger.inputs[:16] == test.inputs).all())               # a larger split extends it
 True
 """
 
@@ -28,10 +36,14 @@ import numpy as np
 import torch
 
 from rimppl.tasks import sudoku as sd
+from rimppl.tasks.base import TaskError
+from rimppl.tasks.sudoku.holdout import reserved
 
-# Test sets draw from a key of a different length than the stream's [seed, step, rank], so
-# the two never share a numpy stream.
+# Test sets draw from keys of other lengths than the stream's [seed, step, rank], so the two
+# never share a numpy stream.
 _TEST_KEY = 0x7E57
+CHUNK = 64  # puzzles generated per key of a test split: [seed, _TEST_KEY, 2, chunk]
+STALL_CHUNKS = 50  # chunks in a row without a new test-side puzzle: the space is exhausted
 
 
 class TestSet(NamedTuple):
@@ -43,9 +55,34 @@ def _keys(tokens: torch.Tensor | np.ndarray) -> set[bytes]:
     return {bytes(row) for row in np.asarray(tokens, dtype=np.int8)}
 
 
+def make_test_split(spec: sd.SudokuSpec, num_blanks: int, size: int, seed: int = 0) -> TestSet:
+    """``size`` distinct test-side unique-solution puzzles, fixed by ``seed`` (the same for
+    every training seed). Chunk i of CHUNK puzzles draws from ``[seed, _TEST_KEY, 2, i]`` and
+    chunks are read in order, so a split is the first rows of any larger one."""
+    got: dict[bytes, tuple[np.ndarray, np.ndarray]] = {}
+    chunk = idle = 0
+    while len(got) < size:
+        rng = np.random.default_rng([seed, _TEST_KEY, 2, chunk])
+        p, s = sd.make_puzzles(CHUNK, num_blanks, rng, spec, unique=True)
+        before = len(got)
+        for pi, si in zip(*(a[reserved(p, spec)] for a in (p, s)), strict=True):
+            if len(got) < size:
+                got.setdefault(pi.astype(np.int8).tobytes(), (pi, si))
+        chunk += 1
+        idle = 0 if len(got) > before else idle + 1
+        if idle == STALL_CHUNKS:
+            raise TaskError(
+                f"only {len(got)} distinct held-out (test-side) {spec.n}x{spec.n} puzzles with "
+                f"{num_blanks} blanks found in {chunk * CHUNK} draws: ask for a smaller "
+                "test_size, or more blanks"
+            )
+    p, s = (np.stack(a) for a in zip(*got.values(), strict=True))
+    return TestSet(*sd.sudoku_tensors(p, s, spec))
+
+
 def make_test_set(spec: sd.SudokuSpec, num_blanks: int, size: int, seed: int = 0) -> TestSet:
-    """``size`` distinct unique-solution puzzles, fixed by ``seed`` (the same for every
-    training seed, so runs with different seeds are scored on the same puzzles)."""
+    """The split of runs made before the held-out rule (``holdout=1``): ``size`` distinct
+    unique-solution puzzles, fixed by ``seed``; splits of other sizes share no row with it."""
     rng = np.random.default_rng([seed, _TEST_KEY])
     got: dict[bytes, tuple[np.ndarray, np.ndarray]] = {}
     while len(got) < size:
@@ -73,6 +110,8 @@ class SudokuStream:
         puzzles, solutions: a given pool (digits (N, C)) instead of a generated one.
         augment: apply a random symmetry to every drawn puzzle.
         exclude: test-set tokens (M, C) that training must never see.
+        reserve: never draw a test-side puzzle (:mod:`holdout`): a pool keeps only train-side
+            puzzles, and test-side draws are redrawn.
     """
 
     def __init__(
@@ -86,15 +125,42 @@ class SudokuStream:
         solutions: np.ndarray | None = None,
         augment: bool = True,
         exclude: torch.Tensor | None = None,
+        reserve: bool = False,
     ):
         self.spec, self.num_blanks, self.seed, self.augment = spec, num_blanks, seed, augment
         self.exclude = _keys(exclude) if exclude is not None else set()
+        self.reserve = reserve
         if puzzles is None and pool > 0:
-            puzzles, solutions = sd.make_puzzles(
-                pool, num_blanks, np.random.default_rng([seed, _TEST_KEY, 1]), spec, unique=True
-            )
+            rng = np.random.default_rng([seed, _TEST_KEY, 1])
+            puzzles, solutions = sd.make_puzzles(pool, num_blanks, rng, spec, unique=True)
+            if reserve:
+                self._redraw_reserved(puzzles, solutions, rng)
+        elif puzzles is not None and reserve:
+            keep = ~reserved(np.asarray(puzzles), spec)
+            if not keep.any():
+                raise TaskError("every puzzle of the training pool is reserved for test splits")
+            puzzles, solutions = np.asarray(puzzles)[keep], np.asarray(solutions)[keep]
         self.puzzles = None if puzzles is None else np.asarray(puzzles, dtype=np.int8)
         self.solutions = None if solutions is None else np.asarray(solutions, dtype=np.int8)
+
+    def _redraw_reserved(self, puzzles: np.ndarray, solutions: np.ndarray, rng) -> None:
+        """Replace the pool's test-side puzzles in place (a symmetry class keeps its side
+        under augmentation, so a train-side pool never yields a test-side draw)."""
+        for _ in range(100):
+            bad = reserved(puzzles, self.spec)
+            if not bad.any():
+                return
+            puzzles[bad], solutions[bad] = sd.make_puzzles(
+                int(bad.sum()), self.num_blanks, rng, self.spec, unique=True
+            )
+        raise TaskError(self._starved())
+
+    def _starved(self) -> str:
+        n = self.spec.n
+        return (
+            f"the training stream keeps drawing held-out puzzles ({n}x{n}, {self.num_blanks} "
+            "blanks): too few puzzles are left for training; use more blanks or a larger grid"
+        )
 
     def _raw(self, n: int, rng: np.random.Generator) -> tuple[np.ndarray, np.ndarray]:
         if self.puzzles is None:
@@ -113,9 +179,11 @@ class SudokuStream:
         for _ in range(100):  # redraw held-out puzzles; a handful of rounds always suffices
             held_out = np.array([bytes(row + 1) for row in p.astype(np.int8)], dtype=object)
             bad = np.array([k in self.exclude for k in held_out], dtype=bool)
+            if self.reserve:
+                bad |= reserved(p, self.spec)
             if not bad.any():
                 break
             p[bad], s[bad] = self._raw(int(bad.sum()), rng)
         else:
-            raise RuntimeError("the training stream keeps drawing test puzzles: enlarge the task")
+            raise TaskError(self._starved())
         return sd.sudoku_tensors(p, s, self.spec)

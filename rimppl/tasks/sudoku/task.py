@@ -1,6 +1,27 @@
 """Sudoku as a :class:`~rimppl.tasks.base.Task`: a generated or file-backed training stream,
 a fixed held-out split, exact/cell/blank accuracy, and a constraint verifier.
 
+**Held-out rows.** A generated test split (no ``test_path``) holds only puzzles that
+:mod:`~rimppl.tasks.sudoku.holdout`'s fixed rule reserves (one symmetry class in four), and
+the training stream never draws one (nor a symmetric copy: the rule respects augmentation),
+so every test split ``rimppl eval`` can build (any ``test_size``, ``test_seed`` or
+``num_blanks``) is disjoint from training; a smaller split is the first rows of a larger
+one. ``holdout=1`` is the rule of checkpoints made before (rimppl-train-2 and older): their
+stream excluded only their own split's rows, and they keep drawing what they drew. A test
+split from ``test_path`` is excluded from training row by row; a training pool from
+``data_path`` with a generated test split keeps only its train-side puzzles (about three in
+four). ``tests/test_holdout.py``
+counts zero shared puzzles for the tiny and sudoku4-cpu runs against splits of several sizes,
+seeds and blank counts.
+
+**Solution grids do repeat** between training and test on 4x4: there are only 288 4x4
+grids and sudoku4-cpu's 500 x 64 training rows hold all of them, so every test row's solution
+grid (100% of its 512-, 2,000- and 5,000-row splits) was a training row's solution too; tiny's
+48 rows hold 45 grids (12-19% of its test rows' grids). The held-out puzzles are new (other
+clues, another symmetry class); their solutions are not. Measured by ``python
+benchmarks/sudoku_holdout.py``, which also counts shared puzzles: 0 under the rule, 60 of
+2,000 for sudoku4-cpu as runs drew before it.
+
 The verifier counts defects of a decoded answer: duplicate pairs within every row, column and
 box, cells left blank (or PAD), and changed givens. A puzzle with a unique solution is solved
 iff its answer has no defect, so the verifier needs no label.
@@ -21,8 +42,13 @@ from functools import cached_property
 import torch
 
 from rimppl.tasks import sudoku as sd
-from rimppl.tasks.base import Batch, Split, Task, TaskError, TaskMeta
-from rimppl.tasks.sudoku.stream import SudokuStream, load_test_file, make_test_set
+from rimppl.tasks.base import OWN_SPLIT, Batch, Split, Task, TaskError, TaskMeta
+from rimppl.tasks.sudoku.stream import (
+    SudokuStream,
+    load_test_file,
+    make_test_set,
+    make_test_split,
+)
 
 GRIDS = {"4x4": sd.SUDOKU_4, "6x6": sd.SUDOKU_6, "9x9": sd.SUDOKU_9}
 
@@ -38,6 +64,7 @@ class SudokuOptions:
     test_path: str = ""  # Sudoku-Extreme CSV as the test set
     test_size: int = 512
     test_seed: int = 1234
+    holdout: int = 2  # 2: the reserved-class rule (module doc); 1: runs made before it
 
 
 class SudokuTask(Task):
@@ -45,6 +72,7 @@ class SudokuTask(Task):
     Options = SudokuOptions
     headline = "exact"
     has_verifier = True
+    options_before_holdout = {"holdout": 1}
 
     def __init__(self, options=None, **overrides):
         super().__init__(options, **overrides)
@@ -59,6 +87,11 @@ class SudokuTask(Task):
             )
         if o.test_size < 1:
             raise TaskError(f"sudoku test_size must be >= 1, got {o.test_size}")
+        if o.holdout not in (1, 2):
+            raise TaskError(
+                f"sudoku holdout must be 2 (the held-out rule) or 1 (checkpoints made before "
+                f"it), got {o.holdout}"
+            )
 
     @property
     def meta(self) -> TaskMeta:
@@ -69,7 +102,13 @@ class SudokuTask(Task):
         o = self.options
         if o.test_path:
             return load_test_file(o.test_path, self.spec, limit=o.test_size or None)
-        return make_test_set(self.spec, o.num_blanks, o.test_size, o.test_seed)
+        make = make_test_split if o.holdout == 2 else make_test_set
+        return make(self.spec, o.num_blanks, o.test_size, o.test_seed)
+
+    @property
+    def _reserves(self) -> bool:
+        """Whether the stream keeps clear of every test-side puzzle (the held-out rule)."""
+        return self.options.holdout == 2 and not self.options.test_path
 
     def test_split(self) -> Split:
         t = self._test
@@ -90,9 +129,38 @@ class SudokuTask(Task):
             puzzles=puzzles,
             solutions=solutions,
             augment=o.augment,
-            exclude=self._test.inputs,
+            exclude=None if self._reserves else self._test.inputs,
+            reserve=self._reserves,
         )
         return _Stream(inner)
+
+    def holdout_note(self, trained: Task) -> str:
+        o, t = self.options, trained.options
+        whose = self.whose_split(trained)
+        if o.test_path:
+            if whose == OWN_SPLIT:
+                return f"from the file {o.test_path}, {whose}: training skipped its rows"
+            return (
+                f"WARNING: from the file {o.test_path}, {whose}: training skipped only the rows "
+                f"of {t.test_path or 'its generated split'}, so some rows may be trained on"
+            )
+        if trained._reserves and o.holdout == 2:
+            return (
+                f"generated from the reserved puzzles (holdout rule 2), {whose}: no row, nor a "
+                "symmetric copy of one, can be drawn by the run's training stream"
+            )
+        if whose == OWN_SPLIT:
+            return f"generated (holdout=1, before the rule), {whose}: training skipped its rows"
+        if trained._reserves:
+            skipped = "only the reserved puzzles, and this split (holdout=1) is not made of them"
+        elif t.test_path:
+            skipped = f"only the rows of its test file {t.test_path}"
+        else:
+            skipped = f"only its own {t.test_size}-row split (holdout=1, before the rule)"
+        return (
+            f"WARNING: generated, {whose}; the run's stream skipped {skipped}, so some rows may "
+            "be puzzles it trained on"
+        )
 
     def score(self, split: Split, predictions: torch.Tensor, q_halt=None) -> dict[str, float]:
         right = predictions == split.labels  # (N, C)
