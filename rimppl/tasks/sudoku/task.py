@@ -20,7 +20,8 @@ grid (100% of its 512-, 2,000- and 5,000-row splits) was a training row's soluti
 48 rows hold 45 grids (12-19% of its test rows' grids). The held-out puzzles are new (other
 clues, another symmetry class); their solutions are not. Measured by ``python
 benchmarks/sudoku_holdout.py``, which also counts shared puzzles: 0 under the rule, 60 of
-2,000 for sudoku4-cpu as runs drew before it.
+2,000 for sudoku4-cpu as runs drew before it. On 6x6 (28,200,960 grids) repeats are rare:
+none of the 2,000-row split's grids is among 300 x 64 sudoku6-cpu rows (same script).
 
 The verifier counts defects of a decoded answer: duplicate pairs within every row, column and
 box, cells left blank (or PAD), and changed givens. A puzzle with a unique solution is solved
