@@ -121,6 +121,23 @@ def test_malformed_files_fail_naming_file_line_and_problem(tmp_path, text, match
         read_maze_csv(path)
 
 
+@pytest.mark.parametrize("good_rows", [0, 1, 2000])  # 2000 rows: past the reader's buffer
+def test_a_byte_that_is_not_utf8_fails_naming_file_line_and_column(tmp_path, good_rows):
+    rows = f"x,{Q},{A},3\n" * good_rows
+    path = tmp_path / "m.csv"
+    path.write_bytes(f"source,q,a,rating\n{rows}".encode() + b"caf\xe9,S #G,So#G,2\n")
+    line = good_rows + 2
+    with pytest.raises(MazeFormatError) as err:
+        read_maze_csv(path)
+    assert str(err.value) == (
+        f"{path}:{line}: is not UTF-8 text (byte 0xe9 at column 4: invalid continuation byte): "
+        "save the file as UTF-8"
+    )
+    path.write_bytes(b"\xff" + path.read_bytes())  # in the header
+    with pytest.raises(MazeFormatError, match=f"^{path}:1: is not UTF-8 text \\(byte 0xff at c"):
+        read_maze_csv(path)
+
+
 def test_rating_check_can_be_switched_off_for_files_with_other_ratings(tmp_path):
     path = write(tmp_path, "source,q,a,rating\nx,S #G,So#G,150\n")
     with pytest.raises(MazeFormatError, match="check_rating=False"):

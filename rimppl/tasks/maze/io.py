@@ -8,9 +8,10 @@ file, fsync, replace), the published Maze-Hard copies have the same header, and 
 takes any S (inferred from the string length, the same for every row).
 
 The reader checks everything and drops nothing: a bad row fails with the file, the line and
-the problem (wrong header, a ragged or non-square length, characters outside ``# SGo``, not
-exactly one S and one G, ``o`` in q, an ``a`` that differs from q anywhere but ``o`` on open
-cells, an ``a`` that is not a shortest S-G path, a rating that is not the path length).
+the problem (a byte that is not UTF-8, a wrong header, a ragged or non-square length,
+characters outside ``# SGo``, not exactly one S and one G, ``o`` in q, an ``a`` that differs
+from q anywhere but ``o`` on open cells, an ``a`` that is not a shortest S-G path, a rating
+that is not the path length).
 
 >>> import os, tempfile
 >>> from rimppl.tasks.maze.encoding import Mazes, encode
@@ -118,6 +119,29 @@ def read_maze_csv(
     means something else than the path length).
     """
     path = os.fspath(path)
+    try:
+        return _read_maze_csv(path, limit, check_rating)
+    except UnicodeDecodeError:  # raised mid-stream: locate the byte in the file itself
+        raise MazeFormatError(_not_utf8(path)) from None
+
+
+def _not_utf8(path: str) -> str:
+    """The message for a file that is not UTF-8: its first bad byte, by line and column."""
+    with open(path, "rb") as f:
+        raw = f.read()
+    try:
+        raw.decode("utf-8-sig")
+    except UnicodeDecodeError as err:
+        before = raw[: err.start].decode("utf-8-sig")
+        line, column = before.count("\n") + 1, len(before) - before.rfind("\n")
+        return (
+            f"{path}:{line}: is not UTF-8 text (byte {raw[err.start]:#04x} at column {column}: "
+            f"{err.reason}): save the file as UTF-8"
+        )
+    return f"{path}: is not UTF-8 text"  # the file changed while it was read
+
+
+def _read_maze_csv(path: str, limit: int | None, check_rating: bool) -> Mazes:
     sources, qs, as_, ratings, lines = [], [], [], [], []
     with open(path, newline="", encoding="utf-8-sig") as f:
         reader = csv.reader(f)
