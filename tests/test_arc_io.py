@@ -219,6 +219,39 @@ def test_malformed_json_names_file_and_task(tmp_path):
     assert str(combined) in str(err.value) and "task bbb (near)" in str(err.value)
 
 
+def test_a_file_that_is_not_utf8_names_file_task_and_byte(tmp_path):
+    path = tmp_path / "cafe02.json"
+    path.write_bytes(json.dumps(GOOD).encode().replace(b"[[3]]", b"[[3\xff]]"))
+    with pytest.raises(io.ARCFormatError) as err:
+        io.load_task_file(path)
+    column = json.dumps(GOOD).index("[[3]]") + 4
+    assert str(err.value) == (
+        f"{path}: task cafe02: is not UTF-8 text (byte 0xff at line 1, column {column}: invalid "
+        "start byte): save the file as UTF-8"
+    )
+    combined = tmp_path / "c_challenges.json"
+    text = json.dumps({"aaa": GOOD, "bbb": GOOD}, indent=1).encode()
+    cut = text.rindex(b"4")  # in task bbb, the last one
+    combined.write_bytes(text[:cut] + b"\xc3(" + text[cut:])
+    with pytest.raises(io.ARCFormatError) as err:
+        io.load_challenges(combined)
+    assert str(err.value).startswith(f"{combined}: task bbb (near): is not UTF-8 text (byte 0xc3")
+
+
+@pytest.mark.parametrize(
+    "cell, shown",
+    [(10**30, "1000000000000000000000000000000"), (-(2**63) - 1, "-9223"), (256, "256")],
+)
+def test_a_huge_or_wrapping_cell_is_named_not_overflowed(tmp_path, cell, shown):
+    path = tmp_path / "big.json"
+    path.write_text(json.dumps(_task_with("test.0.output", [[1, 2], [3, cell]])))
+    with pytest.raises(io.ARCFormatError) as err:
+        io.load_task_file(path)
+    assert str(err.value).startswith(
+        f"{path}: task big: test input 0 output: colour {shown}"
+    ) and str(err.value).endswith("at row 1, column 1 is outside 0-9")
+
+
 def test_missing_pieces_name_file_and_task(tmp_path):
     cases = {
         "noout": ({"train": [{"input": [[1]]}], "test": GOOD["test"]}, "has no output"),

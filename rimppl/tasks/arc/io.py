@@ -7,10 +7,11 @@ A task file reads ``{"train": [{"input": grid, "output": grid}, ...], "test": [{
 The Kaggle layout splits a set in two: challenges ``{task_id: {"train": [...], "test":
 [{"input": grid}, ...]}}`` and solutions ``{task_id: [output grid of each test input]}``.
 
-Everything malformed raises :class:`ARCFormatError` naming the file and the task: bad JSON,
-ragged or empty grids, grids over 30x30, cells that are not integers or lie outside 0-9, a
-test input with no solution where one is needed, a solutions file that disagrees with its
-challenges file. A test output is ``None`` where it is unknown and not needed.
+Everything malformed raises :class:`ARCFormatError` naming the file and the task: text that
+is not UTF-8, bad JSON, ragged or empty grids, grids over 30x30, cells that are not integers
+or lie outside 0-9 (however large: the range is checked before any conversion), a test input
+with no solution where one is needed, a solutions file that disagrees with its challenges
+file. A test output is ``None`` where it is unknown and not needed.
 
 >>> import json, os, tempfile
 >>> folder = tempfile.mkdtemp()
@@ -115,12 +116,14 @@ def parse_grid(value: Any, where: str) -> np.ndarray:
     if kinds != {int}:  # bool is not int here: type() is exact
         bad = sorted(k.__name__ for k in kinds - {int})
         raise ARCFormatError(f"{where}: cells must be integers 0-9, found {', '.join(bad)}")
-    grid = np.array(value, dtype=np.int64)
-    outside = (grid < 0) | (grid >= NUM_COLOURS)
-    if outside.any():
-        r, c = (int(v) for v in np.argwhere(outside)[0])
-        raise ARCFormatError(f"{where}: colour {grid[r, c]} at row {r}, column {c} is outside 0-9")
-    return grid.astype(np.uint8)
+    # the range is checked on the Python ints, before any fixed-width conversion: a cell of
+    # 10**30 must be named as a colour outside 0-9, not overflow int64
+    cells = ((r, c, v) for r, row in enumerate(value) for c, v in enumerate(row))
+    outside = next(((r, c, v) for r, c, v in cells if not 0 <= v < NUM_COLOURS), None)
+    if outside is not None:
+        r, c, v = outside
+        raise ARCFormatError(f"{where}: colour {_show(v)} at row {r}, column {c} is outside 0-9")
+    return np.array(value, dtype=np.uint8)
 
 
 def _show(value: Any) -> str:
@@ -187,9 +190,19 @@ def read_json(path: Path, task: str | None = None) -> Any:
     """Parse ``path``; errors name the file and the task (for a combined file: the task whose
     text holds the error)."""
     try:
-        text = path.read_text(encoding="utf-8-sig")
+        raw = path.read_bytes()
     except OSError as err:
         raise ARCFormatError(f"{path}: cannot read the file ({err.strerror})") from None
+    try:
+        text = raw.decode("utf-8-sig")
+    except UnicodeDecodeError as err:
+        before = raw[: err.start].decode("utf-8-sig")  # valid up to the bad byte
+        near = task or _task_near(before, len(before))
+        line, column = before.count("\n") + 1, len(before) - before.rfind("\n")
+        raise ARCFormatError(
+            f"{path}: task {near}: is not UTF-8 text (byte {raw[err.start]:#04x} at line {line}, "
+            f"column {column}: {err.reason}): save the file as UTF-8"
+        ) from None
     try:
         return json.loads(text, object_pairs_hook=_no_duplicate_keys)
     except json.JSONDecodeError as err:
