@@ -1,6 +1,13 @@
 """``rimppl data maze``: the files it writes, and every user mistake as one line, exit 2,
 before any work and without touching existing files."""
 
+import os
+import signal
+import subprocess
+import sys
+import time
+from pathlib import Path
+
 import numpy as np
 import pytest
 
@@ -84,3 +91,60 @@ def test_help_names_the_filter_exactly(capsys):
     with pytest.raises(SystemExit):
         main(["data", "maze", "--help"])
     assert "LONGER than this many moves" in " ".join(capsys.readouterr().out.split())
+
+
+def _children(pid: int) -> list[int]:
+    """The processes whose parent is ``pid`` (from /proc)."""
+    kids = []
+    for entry in Path("/proc").iterdir():
+        try:
+            stat = (entry / "stat").read_text()
+        except (OSError, ValueError):
+            continue  # not a process, or gone
+        if int(stat.rsplit(")", 1)[1].split()[1]) == pid:
+            kids.append(int(entry.name))
+    return kids
+
+
+def _alive(pid: int) -> bool:
+    try:
+        return (Path("/proc") / str(pid) / "stat").read_text().rsplit(")", 1)[1].split()[0] != "Z"
+    except OSError:
+        return False
+
+
+@pytest.mark.skipif(not Path("/proc/self/stat").exists(), reason="reads /proc")
+def test_ctrl_c_with_workers_is_one_line_exit_130_and_ends_the_workers(tmp_path):
+    # Ctrl-C as a terminal sends it: SIGINT to the whole process group, here while the
+    # workers are still starting (importing torch), where each used to print a traceback.
+    # The child restores Python's SIGINT handler in case this test runs with SIGINT ignored.
+    code = (
+        "import signal, sys; signal.signal(signal.SIGINT, signal.default_int_handler); "
+        "from rimppl.cli import main; sys.exit(main(sys.argv[1:]))"
+    )
+    argv = ["data", "maze", "--size", "10", "--min-path", "26", "--train", "100000"]
+    argv += ["--workers", "3", "--out", str(tmp_path / "out")]
+    err = (tmp_path / "stderr").open("w+")
+    proc = subprocess.Popen([sys.executable, "-c", code, *argv], stderr=err, start_new_session=True)
+    try:
+        deadline = time.monotonic() + 60
+        workers = []
+        while len(workers) < 3 and time.monotonic() < deadline and proc.poll() is None:
+            workers = [p for p in _children(proc.pid) if _alive(p)]
+            workers = [p for p in workers if "spawn_main" in Path(f"/proc/{p}/cmdline").read_text()]
+            time.sleep(0.05)
+        assert len(workers) == 3, "the workers did not start"
+        time.sleep(0.5)
+        os.killpg(proc.pid, signal.SIGINT)
+        status = proc.wait(30)
+    finally:
+        if proc.poll() is None:
+            os.killpg(proc.pid, signal.SIGKILL)
+    text = (tmp_path / "stderr").read_text()
+    assert status == 130 and "Traceback" not in text and "KeyboardInterrupt" not in text
+    assert text.replace("\r", "\n").strip().splitlines()[-1] == "rimppl data: interrupted"
+    assert not (tmp_path / "out" / "train.csv").exists()
+    deadline = time.monotonic() + 10
+    while any(_alive(p) for p in workers) and time.monotonic() < deadline:
+        time.sleep(0.05)
+    assert not any(_alive(p) for p in workers)  # ended by the parent, not left running

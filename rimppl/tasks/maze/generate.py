@@ -59,9 +59,11 @@ True
 from __future__ import annotations
 
 import multiprocessing
+import signal
 from collections import deque
 from collections.abc import Callable, Iterator
 from concurrent.futures import ProcessPoolExecutor
+from contextlib import contextmanager
 from dataclasses import dataclass
 from functools import lru_cache
 
@@ -253,11 +255,39 @@ def _single_thread() -> None:
     torch.set_num_threads(1)
 
 
+@contextmanager
+def _sigint_blocked():
+    """SIGINT blocked in this thread. A worker spawned meanwhile inherits the mask (across
+    exec), so Ctrl-C, which the terminal sends to the whole process group, reaches only the
+    parent: no worker prints a KeyboardInterrupt traceback, even while it is starting up."""
+    if not hasattr(signal, "pthread_sigmask"):  # not POSIX: workers see Ctrl-C as before
+        yield
+        return
+    old = signal.pthread_sigmask(signal.SIG_BLOCK, {signal.SIGINT})
+    try:
+        yield
+    finally:
+        signal.pthread_sigmask(signal.SIG_SETMASK, old)
+
+
+def _stop_workers(pool: ProcessPoolExecutor) -> None:
+    """End the workers now: their chunks computed ahead are not needed (done, failed or
+    interrupted), and waiting for them can take minutes on large grids."""
+    terminate = getattr(pool, "terminate_workers", None)  # Python 3.14+
+    if terminate is not None:
+        terminate()
+    else:
+        for process in list((pool._processes or {}).values()):
+            process.terminate()
+    pool.shutdown(wait=True, cancel_futures=True)
+
+
 def ordered_map(
     fn: Callable, args: Callable[[int], tuple], workers: int, initializer: Callable | None = None
 ) -> Iterator:
     """fn(*args(0)), fn(*args(1)), ... without end, in order; with workers > 1 computed
-    ahead in that many processes (``initializer`` runs in each), results still in order."""
+    ahead in that many processes (``initializer`` runs in each), results still in order.
+    Closing the iterator (or an exception in the consumer, Ctrl-C included) ends the workers."""
     if workers <= 1:
         i = 0
         while True:
@@ -266,17 +296,22 @@ def ordered_map(
     # spawn: a fresh interpreter per worker (forking a process with torch threads can hang)
     context = multiprocessing.get_context("spawn")
     pool = ProcessPoolExecutor(workers, mp_context=context, initializer=initializer)
+
+    def submit(i: int):
+        with _sigint_blocked():  # a submit may spawn a worker
+            return pool.submit(fn, *args(i))
+
     try:
         ahead = 2 * workers
-        pending = deque(pool.submit(fn, *args(i)) for i in range(ahead))
+        pending = deque(submit(i) for i in range(ahead))
         i = ahead
         while True:
             result = pending.popleft().result()
-            pending.append(pool.submit(fn, *args(i)))
+            pending.append(submit(i))
             i += 1
             yield result
     finally:
-        pool.shutdown(wait=True, cancel_futures=True)
+        _stop_workers(pool)
 
 
 def generate_split(
