@@ -66,6 +66,8 @@ def test_existing_files_are_kept_unless_overwrite(tmp_path, capsys):
         (["--size", "5", "--min-path", "7", "--train", "-3"], "--train must be >= 0, got -3"),
         (["--size", "5", "--min-path", "7", "--test", "-1"], "--test must be >= 0"),
         (["--size", "5", "--min-path", "7", "--workers", "0"], "--workers must be >= 1"),
+        (["--size", "5", "--min-path", "7", "--max-minutes", "-1"], "--max-minutes must be >= 0"),
+        (["--size", "5", "--min-path", "7", "--max-minutes", "nan"], "--max-minutes must be >= 0"),
         (["--size", "10"], "--min-path 110: no 10x10 maze has a shortest path longer than 110"),
         (["--size", "4", "--min-path", "10"], "paths have at most 10 moves"),
     ],
@@ -91,6 +93,24 @@ def test_help_names_the_filter_exactly(capsys):
     with pytest.raises(SystemExit):
         main(["data", "maze", "--help"])
     assert "LONGER than this many moves" in " ".join(capsys.readouterr().out.split())
+
+
+@pytest.mark.parametrize("size, min_path", [(10, 68), (6, 23)])  # one below the cell bound
+def test_a_request_that_cannot_finish_in_time_stops_in_one_line(tmp_path, capsys, size, min_path):
+    began = time.monotonic()
+    code, _, err = run(
+        capsys, "--size", str(size), "--min-path", str(min_path), "--max-minutes", "1",
+        "--out", str(tmp_path),
+    )  # fmt: skip
+    assert time.monotonic() - began < 30  # 2 s of warm-up, then the estimate
+    last = err.strip().replace("\r", "\n").splitlines()[-1]
+    assert code == 2 and last.startswith(
+        f"rimppl data: error: no {size}x{size} mazes with paths longer than {min_path} moves "
+        "kept among "
+    )
+    assert "so all 2,000 would take at least" in last and "over the bound of 60 seconds" in last
+    assert last.endswith("or pass --max-minutes 0 to wait anyway") and "Traceback" not in err
+    assert list(tmp_path.iterdir()) == []  # nothing written
 
 
 def _children(pid: int) -> list[int]:

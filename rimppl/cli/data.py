@@ -8,7 +8,8 @@ see :mod:`rimppl.tasks.maze.io`): mazes whose shortest path is longer than ``--m
 moves, sampled exactly (:mod:`rimppl.tasks.maze.generate`), with disjoint train and test wall
 layouts. The output depends on (size, min-path, counts, seed) only, not on ``--workers``.
 Flags are checked and DIR is checked writable before any work; existing files are kept
-unless ``--overwrite``; each file is written atomically.
+unless ``--overwrite``; each file is written atomically. A request that cannot finish within
+``--max-minutes`` (judged from the acceptance rate of the first seconds) stops in one line.
 
 >>> import argparse
 >>> sub = argparse.ArgumentParser().add_subparsers(dest="command")
@@ -54,6 +55,13 @@ def add_parser(sub) -> argparse.ArgumentParser:
         default=1,
         help="generating processes (the output does not depend on it)",
     )
+    m.add_argument(
+        "--max-minutes",
+        type=float,
+        default=60.0,
+        help="stop at once (one line) when the acceptance rate of the first seconds shows that "
+        "the mazes cannot all come within this many minutes (default 60; 0: no bound, wait)",
+    )
     m.add_argument("--out", required=True, help="the folder for train.csv and test.csv")
     m.add_argument("--overwrite", action="store_true", help="replace existing files")
     return p
@@ -69,6 +77,7 @@ def write_maze(args: argparse.Namespace) -> None:
     from rimppl.tasks.base import TaskError
     from rimppl.tasks.maze.generate import check_parameters, generate_dataset
     from rimppl.tasks.maze.io import write_maze_csv
+    from rimppl.tasks.maze.pace import TooSlow
 
     flags = {
         "--size": args.size,
@@ -85,6 +94,8 @@ def write_maze(args: argparse.Namespace) -> None:
             raise UsageError(f"{flag} must be >= 0, got {flags[flag]}")
     if args.workers < 1:
         raise UsageError(f"--workers must be >= 1, got {args.workers}")
+    if not args.max_minutes >= 0:  # NaN too
+        raise UsageError(f"--max-minutes must be >= 0 (0: no bound), got {args.max_minutes}")
     try:
         check_parameters(args.size, args.min_path, args.train, args.test)
     except TaskError as err:
@@ -95,15 +106,22 @@ def write_maze(args: argparse.Namespace) -> None:
     if existing and not args.overwrite:
         raise UsageError(f"{', '.join(existing)} already exist(s); pass --overwrite to replace")
     check_writable(folder, "--out")
-    test, train = generate_dataset(
-        args.size,
-        args.min_path,
-        args.train,
-        args.test,
-        seed=args.seed,
-        workers=args.workers,
-        progress=True,
-    )
+    try:
+        test, train = generate_dataset(
+            args.size,
+            args.min_path,
+            args.train,
+            args.test,
+            seed=args.seed,
+            workers=args.workers,
+            progress=True,
+            max_minutes=args.max_minutes,
+        )
+    except TooSlow as err:
+        raise UsageError(
+            f"{err.problem} (--max-minutes): ask for fewer (--train, --test), a lower --min-path "
+            "or a larger --size, or pass --max-minutes 0 to wait anyway"
+        ) from None
     write_maze_csv(files["test"], test)
     write_maze_csv(files["train"], train)
     lengths = [int(r) for r in (*train.ratings, *test.ratings)]

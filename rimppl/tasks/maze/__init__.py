@@ -4,7 +4,8 @@ The pieces, one concept per module: :mod:`~rimppl.tasks.maze.encoding` (``# SGo`
 1..5), :mod:`~rimppl.tasks.maze.bfs` (batched BFS and the tie rule of the labelled path),
 :mod:`~rimppl.tasks.maze.bitboard` (bit-packed BFS for the generator),
 :mod:`~rimppl.tasks.maze.generate` (Lehnert et al.'s mazes conditioned on the path length,
-sampled exactly), :mod:`~rimppl.tasks.maze.io` (the reference CSV format),
+sampled exactly), :mod:`~rimppl.tasks.maze.pace` (its acceptance rate, the time bound and the
+timed progress bar), :mod:`~rimppl.tasks.maze.io` (the reference CSV format),
 :mod:`~rimppl.tasks.maze.verifier` (valid / optimal path checks) and
 :mod:`~rimppl.tasks.maze.task` (``MazeTask``, registered as ``"maze"``).
 

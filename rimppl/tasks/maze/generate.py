@@ -75,6 +75,7 @@ from rimppl.tasks.base import TaskError
 from rimppl.tasks.maze import bitboard as bb
 from rimppl.tasks.maze.bfs import tie_rule_paths
 from rimppl.tasks.maze.encoding import GOAL, OPEN, PATH, START, WALL, Mazes, layout_keys
+from rimppl.tasks.maze.pace import Pace, Ticker, rate_text
 
 GENERATOR_VERSION = 1  # part of cache keys: bump when the sampled distribution changes
 SPLIT_KEYS = {"test": 0x7E57, "train": 0x7A1}
@@ -324,9 +325,11 @@ def generate_split(
     exclude: set[bytes] | frozenset[bytes] = frozenset(),
     workers: int = 1,
     progress: bool = False,
+    pace: Pace | None = None,
 ) -> Mazes:
     """``count`` distinct mazes of one split (module docstring), none with a wall layout in
-    ``exclude`` (keys of :meth:`Mazes.layouts`)."""
+    ``exclude`` (keys of :meth:`Mazes.layouts`). ``pace`` (:mod:`pace`) counts the candidates
+    and raises :class:`~rimppl.tasks.maze.pace.TooSlow` when its time bound cannot be met."""
     check_parameters(size, min_path, count)
     if split not in SPLIT_KEYS:
         raise TaskError(f"maze split must be one of {sorted(SPLIT_KEYS)}, got {split!r}")
@@ -343,12 +346,15 @@ def generate_split(
         disable=not progress or count == 0,
         dynamic_ncols=True,
     )
+    bar.set_postfix_str("candidates=0", refresh=False)
+    ticker = Ticker(bar)  # redraws every second: the candidates move while none is accepted
     chunk_args = lambda i: (size, min_path, seed, split, i)  # noqa: E731
     chunks = ordered_map(sample_chunk, chunk_args, workers, initializer=_single_thread)
     try:
         while len(inputs) < count:
             x, y, r, drawn = next(chunks)
             proposals += drawn
+            before = len(inputs)
             keys = layout_keys(x)
             for i in range(len(x)):
                 if len(inputs) == count:
@@ -370,8 +376,12 @@ def generate_split(
                 labels.append(y[i])
                 ratings.append(r[i])
                 bar.update(1)
-            bar.set_postfix(candidates=proposals, refresh=False)
+            kept = f"candidates={proposals:,}, kept={rate_text(len(inputs), proposals)}"
+            bar.set_postfix_str(kept, refresh=False)
+            if pace is not None:
+                pace.record(drawn, len(inputs) - before)
     finally:
+        ticker.close()
         chunks.close()
         bar.close()
     source = f"rimppl-maze-v{GENERATOR_VERSION}:size={size}:min_path={min_path}:seed={seed}"
@@ -393,12 +403,31 @@ def generate_dataset(
     seed: int = 0,
     workers: int = 1,
     progress: bool = False,
+    max_minutes: float | None = None,
 ) -> tuple[Mazes, Mazes]:
     """(test, train) splits with disjoint wall layouts; the test split depends only on
-    (size, min_path, test, seed)."""
+    (size, min_path, test, seed).
+
+    ``max_minutes`` bounds the whole: when the acceptance rate so far shows (with 99.9%
+    confidence) that the mazes cannot all come in time, :class:`~rimppl.tasks.maze.pace.TooSlow`
+    is raised after a few seconds of sampling, instead of running on (None or 0: no bound).
+    """
     check_parameters(size, min_path, train, test)
+    if max_minutes is not None and (
+        isinstance(max_minutes, bool) or not isinstance(max_minutes, int | float) or max_minutes < 0
+    ):
+        raise TaskError(
+            f"maze max_minutes must be a number >= 0 (0: no bound), got {max_minutes!r}"
+        )
+    pace = Pace(
+        train + test,
+        max_minutes * 60 if max_minutes else None,
+        f"{size}x{size} mazes with paths longer than {min_path} moves",
+        fix="ask for fewer mazes, a lower min_path or a larger size, or a larger max_minutes "
+        "(0: no bound)",
+    )
     held_out = generate_split(
-        size, min_path, test, seed=seed, split="test", workers=workers, progress=progress
+        size, min_path, test, seed=seed, split="test", workers=workers, progress=progress, pace=pace
     )
     training = generate_split(
         size,
@@ -409,5 +438,6 @@ def generate_dataset(
         workers=workers,
         exclude=frozenset(held_out.layouts()),
         progress=progress,
+        pace=pace,
     )
     return held_out, training
