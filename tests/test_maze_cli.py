@@ -1,10 +1,18 @@
 """``rimppl data maze``: the files it writes, and every user mistake as one line, exit 2,
 before any work and without touching existing files."""
 
+import os
+import signal
+import subprocess
+import sys
+import time
+from pathlib import Path
+
 import numpy as np
 import pytest
 
 from rimppl.cli import main
+from rimppl.files import LOCK
 from rimppl.tasks.maze.generate import generate_dataset
 from rimppl.tasks.maze.io import read_maze_csv
 
@@ -60,6 +68,8 @@ def test_existing_files_are_kept_unless_overwrite(tmp_path, capsys):
         (["--size", "5", "--min-path", "7", "--train", "-3"], "--train must be >= 0, got -3"),
         (["--size", "5", "--min-path", "7", "--test", "-1"], "--test must be >= 0"),
         (["--size", "5", "--min-path", "7", "--workers", "0"], "--workers must be >= 1"),
+        (["--size", "5", "--min-path", "7", "--max-minutes", "-1"], "--max-minutes must be >= 0"),
+        (["--size", "5", "--min-path", "7", "--max-minutes", "nan"], "--max-minutes must be >= 0"),
         (["--size", "10"], "--min-path 110: no 10x10 maze has a shortest path longer than 110"),
         (["--size", "4", "--min-path", "10"], "paths have at most 10 moves"),
     ],
@@ -85,3 +95,78 @@ def test_help_names_the_filter_exactly(capsys):
     with pytest.raises(SystemExit):
         main(["data", "maze", "--help"])
     assert "LONGER than this many moves" in " ".join(capsys.readouterr().out.split())
+
+
+@pytest.mark.parametrize("size, min_path", [(10, 68), (6, 23)])  # one below the cell bound
+def test_a_request_that_cannot_finish_in_time_stops_in_one_line(tmp_path, capsys, size, min_path):
+    began = time.monotonic()
+    code, _, err = run(
+        capsys, "--size", str(size), "--min-path", str(min_path), "--max-minutes", "1",
+        "--out", str(tmp_path),
+    )  # fmt: skip
+    assert time.monotonic() - began < 30  # 2 s of warm-up, then the estimate
+    last = err.strip().replace("\r", "\n").splitlines()[-1]
+    assert code == 2 and last.startswith(
+        f"rimppl data: error: no {size}x{size} mazes with paths longer than {min_path} moves "
+        "kept among "
+    )
+    assert "so all 2,000 would take at least" in last and "over the bound of 60 seconds" in last
+    assert last.endswith("or pass --max-minutes 0 to wait anyway") and "Traceback" not in err
+    assert [p.name for p in tmp_path.iterdir()] in ([], [LOCK])  # nothing written but the lock
+
+
+def _children(pid: int) -> list[int]:
+    """The processes whose parent is ``pid`` (from /proc)."""
+    kids = []
+    for entry in Path("/proc").iterdir():
+        try:
+            stat = (entry / "stat").read_text()
+        except (OSError, ValueError):
+            continue  # not a process, or gone
+        if int(stat.rsplit(")", 1)[1].split()[1]) == pid:
+            kids.append(int(entry.name))
+    return kids
+
+
+def _alive(pid: int) -> bool:
+    try:
+        return (Path("/proc") / str(pid) / "stat").read_text().rsplit(")", 1)[1].split()[0] != "Z"
+    except OSError:
+        return False
+
+
+@pytest.mark.skipif(not Path("/proc/self/stat").exists(), reason="reads /proc")
+def test_ctrl_c_with_workers_is_one_line_exit_130_and_ends_the_workers(tmp_path):
+    # Ctrl-C as a terminal sends it: SIGINT to the whole process group, here while the
+    # workers are still starting (importing torch), where each used to print a traceback.
+    # The child restores Python's SIGINT handler in case this test runs with SIGINT ignored.
+    code = (
+        "import signal, sys; signal.signal(signal.SIGINT, signal.default_int_handler); "
+        "from rimppl.cli import main; sys.exit(main(sys.argv[1:]))"
+    )
+    argv = ["data", "maze", "--size", "10", "--min-path", "26", "--train", "100000"]
+    argv += ["--workers", "3", "--out", str(tmp_path / "out")]
+    err = (tmp_path / "stderr").open("w+")
+    proc = subprocess.Popen([sys.executable, "-c", code, *argv], stderr=err, start_new_session=True)
+    try:
+        deadline = time.monotonic() + 60
+        workers = []
+        while len(workers) < 3 and time.monotonic() < deadline and proc.poll() is None:
+            workers = [p for p in _children(proc.pid) if _alive(p)]
+            workers = [p for p in workers if "spawn_main" in Path(f"/proc/{p}/cmdline").read_text()]
+            time.sleep(0.05)
+        assert len(workers) == 3, "the workers did not start"
+        time.sleep(0.5)
+        os.killpg(proc.pid, signal.SIGINT)
+        status = proc.wait(30)
+    finally:
+        if proc.poll() is None:
+            os.killpg(proc.pid, signal.SIGKILL)
+    text = (tmp_path / "stderr").read_text()
+    assert status == 130 and "Traceback" not in text and "KeyboardInterrupt" not in text
+    assert text.replace("\r", "\n").strip().splitlines()[-1] == "rimppl data: interrupted"
+    assert not (tmp_path / "out" / "train.csv").exists()
+    deadline = time.monotonic() + 10
+    while any(_alive(p) for p in workers) and time.monotonic() < deadline:
+        time.sleep(0.05)
+    assert not any(_alive(p) for p in workers)  # ended by the parent, not left running

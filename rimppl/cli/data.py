@@ -12,7 +12,8 @@ unless ``--overwrite``, which never replaces another command's output (a trainin
 train.csv). The data set is one unit: both files and, last, a manifest (``rimppl-folder.json``:
 parameters and sha256 of each; see :mod:`rimppl.tasks.maze.folder`) that readers check. A
 second ``rimppl data maze`` into DIR while one runs is refused (a folder lock); a full disk
-replaces nothing.
+replaces nothing. A request that cannot finish within ``--max-minutes`` (judged from the
+acceptance rate of the first seconds) stops in one line.
 
 >>> import argparse
 >>> sub = argparse.ArgumentParser().add_subparsers(dest="command")
@@ -59,6 +60,13 @@ def add_parser(sub) -> argparse.ArgumentParser:
         default=1,
         help="generating processes (the output does not depend on it)",
     )
+    m.add_argument(
+        "--max-minutes",
+        type=float,
+        default=60.0,
+        help="stop at once (one line) when the acceptance rate of the first seconds shows that "
+        "the mazes cannot all come within this many minutes (default 60; 0: no bound, wait)",
+    )
     m.add_argument("--out", required=True, help="the folder for train.csv and test.csv")
     m.add_argument("--overwrite", action="store_true", help="replace existing files")
     return p
@@ -71,29 +79,11 @@ def run(args: argparse.Namespace) -> None:
 
 def write_maze(args: argparse.Namespace) -> None:
     from rimppl.cli.app import UsageError
-    from rimppl.tasks.base import TaskError
     from rimppl.tasks.maze.folder import KIND, write_folder
-    from rimppl.tasks.maze.generate import check_parameters, generate_dataset
+    from rimppl.tasks.maze.generate import generate_dataset
+    from rimppl.tasks.maze.pace import TooSlow
 
-    flags = {
-        "--size": args.size,
-        "--min-path": args.min_path,
-        "--train": args.train,
-        "--test": args.test,
-    }
-    if args.size < 2:
-        raise UsageError(f"--size must be >= 2, got {args.size}")
-    if args.min_path < 0:
-        raise UsageError(f"--min-path must be >= 0, got {args.min_path}")
-    for flag in ("--train", "--test"):
-        if flags[flag] < 0:
-            raise UsageError(f"{flag} must be >= 0, got {flags[flag]}")
-    if args.workers < 1:
-        raise UsageError(f"--workers must be >= 1, got {args.workers}")
-    try:
-        check_parameters(args.size, args.min_path, args.train, args.test)
-    except TaskError as err:
-        raise UsageError(f"--min-path {args.min_path}: {err}") from None
+    _check_maze_flags(args)
     folder = Path(args.out)
     check_writable(folder, "--out")
     with FolderLock(folder):  # a second rimppl data maze into this folder is refused
@@ -102,15 +92,22 @@ def write_maze(args: argparse.Namespace) -> None:
         existing = [str(f) for f in files.values() if f.exists()]
         if existing and not args.overwrite:
             raise UsageError(f"{', '.join(existing)} already exist(s); pass --overwrite to replace")
-        test, train = generate_dataset(
-            args.size,
-            args.min_path,
-            args.train,
-            args.test,
-            seed=args.seed,
-            workers=args.workers,
-            progress=True,
-        )
+        try:
+            test, train = generate_dataset(
+                args.size,
+                args.min_path,
+                args.train,
+                args.test,
+                seed=args.seed,
+                workers=args.workers,
+                progress=True,
+                max_minutes=args.max_minutes,
+            )
+        except TooSlow as err:
+            raise UsageError(
+                f"{err.problem} (--max-minutes): ask for fewer (--train, --test), a lower "
+                "--min-path or a larger --size, or pass --max-minutes 0 to wait anyway"
+            ) from None
         try:
             write_folder(folder, train, test, size=args.size, min_path=args.min_path,
                          seed=args.seed)  # fmt: skip
@@ -128,3 +125,32 @@ def write_maze(args: argparse.Namespace) -> None:
         f"wrote {files['train']} ({len(train)} mazes) and {files['test']} ({len(test)} mazes); "
         f"shortest paths {span} moves"
     )
+
+
+def _check_maze_flags(args: argparse.Namespace) -> None:
+    """One line naming the flag for every value no maze data set can be made with."""
+    from rimppl.cli.app import UsageError
+    from rimppl.tasks.base import TaskError
+    from rimppl.tasks.maze.generate import check_parameters
+
+    flags = {
+        "--size": args.size,
+        "--min-path": args.min_path,
+        "--train": args.train,
+        "--test": args.test,
+    }
+    if args.size < 2:
+        raise UsageError(f"--size must be >= 2, got {args.size}")
+    if args.min_path < 0:
+        raise UsageError(f"--min-path must be >= 0, got {args.min_path}")
+    for flag in ("--train", "--test"):
+        if flags[flag] < 0:
+            raise UsageError(f"{flag} must be >= 0, got {flags[flag]}")
+    if args.workers < 1:
+        raise UsageError(f"--workers must be >= 1, got {args.workers}")
+    if not args.max_minutes >= 0:  # NaN too
+        raise UsageError(f"--max-minutes must be >= 0 (0: no bound), got {args.max_minutes}")
+    try:
+        check_parameters(args.size, args.min_path, args.train, args.test)
+    except TaskError as err:
+        raise UsageError(f"--min-path {args.min_path}: {err}") from None

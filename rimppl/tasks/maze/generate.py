@@ -68,9 +68,11 @@ True
 from __future__ import annotations
 
 import multiprocessing
+import signal
 from collections import deque
 from collections.abc import Callable, Iterator
 from concurrent.futures import ProcessPoolExecutor
+from contextlib import contextmanager
 from dataclasses import dataclass
 from functools import lru_cache
 
@@ -82,6 +84,7 @@ from rimppl.tasks.base import TaskError
 from rimppl.tasks.maze import bitboard as bb
 from rimppl.tasks.maze.bfs import tie_rule_paths
 from rimppl.tasks.maze.encoding import GOAL, OPEN, PATH, START, WALL, Mazes, layout_keys
+from rimppl.tasks.maze.pace import Pace, Ticker, rate_text
 
 GENERATOR_VERSION = 1  # part of cache keys: bump when the sampled distribution changes
 SPLIT_KEYS = {"test": 0x7E57, "train": 0x7A1}
@@ -271,11 +274,39 @@ def _single_thread() -> None:
     torch.set_num_threads(1)
 
 
+@contextmanager
+def _sigint_blocked():
+    """SIGINT blocked in this thread. A worker spawned meanwhile inherits the mask (across
+    exec), so Ctrl-C, which the terminal sends to the whole process group, reaches only the
+    parent: no worker prints a KeyboardInterrupt traceback, even while it is starting up."""
+    if not hasattr(signal, "pthread_sigmask"):  # not POSIX: workers see Ctrl-C as before
+        yield
+        return
+    old = signal.pthread_sigmask(signal.SIG_BLOCK, {signal.SIGINT})
+    try:
+        yield
+    finally:
+        signal.pthread_sigmask(signal.SIG_SETMASK, old)
+
+
+def _stop_workers(pool: ProcessPoolExecutor) -> None:
+    """End the workers now: their chunks computed ahead are not needed (done, failed or
+    interrupted), and waiting for them can take minutes on large grids."""
+    terminate = getattr(pool, "terminate_workers", None)  # Python 3.14+
+    if terminate is not None:
+        terminate()
+    else:
+        for process in list((pool._processes or {}).values()):
+            process.terminate()
+    pool.shutdown(wait=True, cancel_futures=True)
+
+
 def ordered_map(
     fn: Callable, args: Callable[[int], tuple], workers: int, initializer: Callable | None = None
 ) -> Iterator:
     """fn(*args(0)), fn(*args(1)), ... without end, in order; with workers > 1 computed
-    ahead in that many processes (``initializer`` runs in each), results still in order."""
+    ahead in that many processes (``initializer`` runs in each), results still in order.
+    Closing the iterator (or an exception in the consumer, Ctrl-C included) ends the workers."""
     if workers <= 1:
         i = 0
         while True:
@@ -284,17 +315,22 @@ def ordered_map(
     # spawn: a fresh interpreter per worker (forking a process with torch threads can hang)
     context = multiprocessing.get_context("spawn")
     pool = ProcessPoolExecutor(workers, mp_context=context, initializer=initializer)
+
+    def submit(i: int):
+        with _sigint_blocked():  # a submit may spawn a worker
+            return pool.submit(fn, *args(i))
+
     try:
         ahead = 2 * workers
-        pending = deque(pool.submit(fn, *args(i)) for i in range(ahead))
+        pending = deque(submit(i) for i in range(ahead))
         i = ahead
         while True:
             result = pending.popleft().result()
-            pending.append(pool.submit(fn, *args(i)))
+            pending.append(submit(i))
             i += 1
             yield result
     finally:
-        pool.shutdown(wait=True, cancel_futures=True)
+        _stop_workers(pool)
 
 
 def generate_split(
@@ -308,9 +344,12 @@ def generate_split(
     workers: int = 1,
     progress: bool = False,
     holdout: bool = False,
+    pace: Pace | None = None,
 ) -> Mazes:
     """``count`` distinct mazes of one split (module docstring), none with a wall layout in
-    ``exclude`` (keys of :meth:`Mazes.layouts`); ``holdout``: under the held-out rule."""
+    ``exclude`` (keys of :meth:`Mazes.layouts`); ``holdout``: under the held-out rule.
+    ``pace`` (:mod:`pace`) counts the candidates and raises
+    :class:`~rimppl.tasks.maze.pace.TooSlow` when its time bound cannot be met."""
     check_parameters(size, min_path, count)
     if split not in SPLIT_KEYS:
         raise TaskError(f"maze split must be one of {sorted(SPLIT_KEYS)}, got {split!r}")
@@ -334,12 +373,15 @@ def generate_split(
         disable=not progress or count == 0,
         dynamic_ncols=True,
     )
+    bar.set_postfix_str("candidates=0", refresh=False)
+    ticker = Ticker(bar)  # redraws every second: the candidates move while none is accepted
     chunk_args = lambda i: (size, min_path, seed, split, i, holdout)  # noqa: E731
     chunks = ordered_map(sample_chunk, chunk_args, workers, initializer=_single_thread)
     try:
         while len(inputs) < count:
             x, y, r, drawn = next(chunks)
             proposals += drawn
+            before = len(inputs)
             keys = layout_keys(x)
             for i in range(len(x)):
                 if len(inputs) == count:
@@ -361,8 +403,12 @@ def generate_split(
                 labels.append(y[i])
                 ratings.append(r[i])
                 bar.update(1)
-            bar.set_postfix(candidates=proposals, refresh=False)
+            kept = f"candidates={proposals:,}, kept={rate_text(len(inputs), proposals)}"
+            bar.set_postfix_str(kept, refresh=False)
+            if pace is not None:
+                pace.record(drawn, len(inputs) - before)
     finally:
+        ticker.close()
         chunks.close()
         bar.close()
     source = f"rimppl-maze-v{GENERATOR_VERSION}:size={size}:min_path={min_path}:seed={seed}"
@@ -386,12 +432,31 @@ def generate_dataset(
     workers: int = 1,
     progress: bool = False,
     holdout: bool = False,
+    max_minutes: float | None = None,
 ) -> tuple[Mazes, Mazes]:
     """(test, train) splits with disjoint wall layouts; the test split depends only on
     (size, min_path, test, seed), and under the held-out rule (``holdout``) the training
-    split only on (size, min_path, train, seed)."""
+    split only on (size, min_path, train, seed).
+
+    ``max_minutes`` bounds the whole: when the acceptance rate so far shows (with 99.9%
+    confidence) that the mazes cannot all come in time, :class:`~rimppl.tasks.maze.pace.TooSlow`
+    is raised after a few seconds of sampling, instead of running on (None or 0: no bound).
+    """
     check_parameters(size, min_path, train, test)
-    common = dict(seed=seed, workers=workers, progress=progress, holdout=holdout)
+    if max_minutes is not None and (
+        isinstance(max_minutes, bool) or not isinstance(max_minutes, int | float) or max_minutes < 0
+    ):
+        raise TaskError(
+            f"maze max_minutes must be a number >= 0 (0: no bound), got {max_minutes!r}"
+        )
+    pace = Pace(
+        train + test,
+        max_minutes * 60 if max_minutes else None,
+        f"{size}x{size} mazes with paths longer than {min_path} moves",
+        fix="ask for fewer mazes, a lower min_path or a larger size, or a larger max_minutes "
+        "(0: no bound)",
+    )
+    common = dict(seed=seed, workers=workers, progress=progress, holdout=holdout, pace=pace)
     held_out = generate_split(size, min_path, test, split="test", **common)
     exclude = frozenset() if holdout else frozenset(held_out.layouts())
     training = generate_split(size, min_path, train, split="train", exclude=exclude, **common)
