@@ -26,22 +26,16 @@ sys.path.insert(0, str(Path(__file__).parent))
 import torch  # noqa: E402
 from _timing import median_times, parse_with_threads  # noqa: E402
 
-from rimppl.cli.checkpoints import read_training_checkpoint  # noqa: E402
+from rimppl.evaluation.compare import compare  # noqa: E402
+from rimppl.evaluation.particles import ParticleConfig, run_particles  # noqa: E402
 from rimppl.programs import PROGRAMS  # noqa: E402
-from rimppl.training.config import apply_overrides  # noqa: E402
-from rimppl.training.particles import ParticleConfig, compare, run_particles  # noqa: E402
-from rimppl.training.trainer import build_reasoner  # noqa: E402
+from rimppl.training.trained import load_trained  # noqa: E402
 
 
 def load(args):
-    config, state = read_training_checkpoint(args.checkpoint)
-    trained = config.build_task().meta
-    config = apply_overrides(config, args.set)
-    task = config.build_task()
-    assert task.meta == trained, "evaluation options must not change the network's shape"
-    model = build_reasoner(config, task.meta)
-    model.load_state_dict(state["ema"] if state.get("ema") else state["model"])
-    return config, task, task.test_split(), model.eval()
+    trained = load_trained(args.checkpoint, args.set)
+    model = trained.reasoner("ema" if trained.has_ema else "raw")
+    return trained.config, trained.task, trained.task.test_split(), model.eval()
 
 
 def overhead(args, config, task, split, model) -> None:

@@ -29,7 +29,7 @@ sys.path.insert(0, str(Path(__file__).parent))
 from _timing import median_times, parse_with_threads  # noqa: E402
 
 import rimppl as rim  # noqa: E402
-from rimppl.cli.demo import A, Q, R, kalman, lgssm  # noqa: E402  (the model and its exact filter)
+from rimppl.evaluation.lgssm import A, Q, R, kalman, lgssm  # noqa: E402  (model, exact filter)
 from rimppl.interpreters.resampling import systematic  # noqa: E402
 
 SQ, SR = math.sqrt(Q), math.sqrt(R)

@@ -2,6 +2,7 @@
 
 from __future__ import annotations
 
+import json
 import os
 import pickle
 import random
@@ -258,3 +259,82 @@ def test_ordered_dict_and_dict_stay_distinct(path):
     save_checkpoint(path, state)
     loaded, _ = load_checkpoint(path)
     assert type(loaded["o"]) is OrderedDict and type(loaded["d"]) is dict
+
+
+# --- training checkpoints: the format rimppl train writes (rimppl.training.trained) ----------
+
+
+@pytest.fixture(scope="module")
+def trained_run(tmp_path_factory):
+    from dataclasses import replace
+
+    from rimppl.training.presets import PRESETS
+    from rimppl.training.trainer import Trainer
+
+    out = tmp_path_factory.mktemp("trained")
+    cfg = replace(PRESETS.build("tiny"), train_steps=1, eval_every=0, progress=False)
+    Trainer(cfg, out).fit()
+    return out / "checkpoint.safetensors"
+
+
+def _eval_fails(capsys, ckpt, *needles):
+    from rimppl.cli import main
+
+    capsys.readouterr()
+    assert main(["eval", "--checkpoint", str(ckpt), "--no-progress"]) == 2
+    err = capsys.readouterr().err.strip()
+    assert "\n" not in err and "Traceback" not in err, err
+    for needle in needles:
+        assert needle in err, (needle, err)
+
+
+def test_metadata_that_disagrees_with_the_state_is_refused_in_one_line(trained_run, tmp_path,
+                                                                       capsys):  # fmt: skip
+    state, meta = load_checkpoint(trained_run)
+    assert meta["task"] == "sudoku" and json.loads(state["config"])["task"] == "sudoku"
+    # The config says maze, the metadata sudoku: same header fields a splice would leave.
+    config = {**json.loads(state["config"]), "task": "maze", "task_options": {}}
+    spliced = tmp_path / "spliced.safetensors"
+    save_checkpoint(spliced, {**state, "config": json.dumps(config)}, meta)
+    _eval_fails(capsys, spliced, "metadata says task 'sudoku'", "config says 'maze'")
+    future = tmp_path / "future.safetensors"
+    save_checkpoint(future, state, {**meta, "format": "rimppl-train-9"})
+    _eval_fails(capsys, future, "metadata format 'rimppl-train-9'", "rimppl-train-2")
+    program = tmp_path / "program.safetensors"
+    save_checkpoint(program, state, {**meta, "program": "hrm"})
+    _eval_fails(capsys, program, "metadata says program 'hrm'")
+
+
+def test_a_version_1_checkpoint_still_loads_with_its_task_options(trained_run, tmp_path):
+    from rimppl.training.trained import load_trained
+
+    state, meta = load_checkpoint(trained_run)
+    new = json.loads(state["config"])
+    # rimppl-train-1: the Sudoku options at the top level, and the interpreter key.
+    old = {k: v for k, v in new.items() if k != "task_options"}
+    old.update(new["task_options"], interpreter="unroll")
+    v1 = tmp_path / "v1.safetensors"
+    save_checkpoint(v1, {**state, "format": "rimppl-train-1", "config": json.dumps(old)},
+                    {**meta, "format": "rimppl-train-1"})  # fmt: skip
+    a, b = load_trained(trained_run), load_trained(v1)
+    assert b.config == a.config and b.task.options_dict() == a.task.options_dict()
+    for kind in ("ema", "raw"):
+        wa, wb = a.reasoner(kind).state_dict(), b.reasoner(kind).state_dict()
+        assert wa.keys() == wb.keys() and all(torch.equal(wa[k], wb[k]) for k in wa)
+
+
+def test_resume_reads_its_checkpoint_once(trained_run, tmp_path, monkeypatch):
+    from rimppl.cli import main
+
+    calls = []
+    real = checkpoint.load_checkpoint
+    monkeypatch.setattr(
+        checkpoint, "load_checkpoint", lambda *a, **k: calls.append(a) or real(*a, **k)
+    )
+    run = tmp_path / "run"
+    run.mkdir()
+    ckpt = run / "checkpoint.safetensors"
+    ckpt.write_bytes(trained_run.read_bytes())
+    (run / "config.json").write_bytes((trained_run.parent / "config.json").read_bytes())
+    assert main(["train", "--resume", str(ckpt), "--set", "train_steps=2"]) == 0
+    assert len([c for c in calls if str(c[0]) == str(ckpt)]) == 1

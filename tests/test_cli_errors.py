@@ -37,9 +37,9 @@ def _fails(capsys, argv, *needles):
 
 def test_checkpoint_mistakes(run_dir, tmp_path, capsys):
     _fails(capsys, ["eval", "--checkpoint", str(tmp_path / "nope.safetensors")], "does not exist")
-    _fails(
-        capsys, ["eval", "--checkpoint", str(run_dir)], "is a run folder", "checkpoint.safetensors"
-    )
+    (tmp_path / "empty").mkdir()
+    _fails(capsys, ["eval", "--checkpoint", str(tmp_path / "empty")],
+           "is a folder without a checkpoint.safetensors")  # fmt: skip
     plain = tmp_path / "plain.safetensors"
     save_file({"w": torch.zeros(2)}, str(plain))
     _fails(capsys, ["eval", "--checkpoint", str(plain)], "without rimppl's training metadata")
@@ -64,6 +64,9 @@ def test_configuration_mistakes(tmp_path, capsys):
     _fails(capsys, ["train", *out, "--preset", "tiny", "--set", "task.grid=7x7"], "grid")
     _fails(capsys, ["train", *out, "--preset", "tiny", "--set", "task.size=3"], "no option 'size'")
     _fails(capsys, ["train", *out, "--preset", "tiny", "--interpreter", "smc"], "rimppl eval")
+    lookback = ["--program", "trm", "--reweighter", "lookback"]
+    _fails(capsys, ["train", *out, "--preset", "tiny", *lookback],
+           "program 'trm' does not keep", "['rimformer']", "identity")  # fmt: skip
     _fails(capsys, ["train", *out, "--preset", "tiny", "--task", "nosuch"], "nosuch")
     if not torch.cuda.is_available():
         _fails(capsys, ["train", *out, "--preset", "tiny", "--device", "cuda"], "no CUDA")
@@ -75,6 +78,17 @@ def test_configuration_mistakes(tmp_path, capsys):
     _fails(capsys, ["train", *out, "--config", str(bad)], "unknown config key")
     _fails(capsys, ["train", *out, "--config", str(tmp_path / "none.json")], "no such file")
     assert not (tmp_path / "r" / "config.json").exists()  # nothing was started
+
+
+def test_eval_of_a_run_folder_uses_the_checkpoint_inside_and_says_so(run_dir, tmp_path, capsys):
+    capsys.readouterr()
+    assert main(["eval", "--checkpoint", str(run_dir), "--no-progress", "--out",
+                 str(tmp_path / "ev")]) == 0  # fmt: skip
+    header = capsys.readouterr().out.splitlines()[1]
+    assert f"checkpoint {run_dir / 'checkpoint.safetensors'} (step 2" in header
+    assert f"run folder {run_dir}" in header
+    results = json.loads((tmp_path / "ev" / "results.json").read_text())
+    assert results["checkpoint"] == str(run_dir / "checkpoint.safetensors")
 
 
 def test_eval_refuses_non_positive_compute(run_dir, capsys):

@@ -1,12 +1,13 @@
 """The layer rule (README "Layout"): each layer imports only the layers below it.
 
 language (rimppl/ top level, rimppl/interpreters/) < tasks < programs < models
-< training, tabrim < cli
+< training (with evaluation), tabrim < cli
 
 plus: programs import only the language; programs and models never import an interpreter
 module directly (they use the language's public API); interpreters never import programs or
-models; training and tabrim do not import each other. Checked on every import statement of
-every module (function-level imports included), so a lazy import cannot hide a violation.
+models; training (and evaluation) and tabrim do not import each other; benchmarks import
+library code, never the CLI. Checked on every import statement of every module
+(function-level imports included), so a lazy import cannot hide a violation.
 """
 
 from __future__ import annotations
@@ -30,6 +31,7 @@ def layer_of(module: str) -> int | None:
         "programs": PROGRAMS,
         "models": MODELS,
         "training": TRAINING,
+        "evaluation": TRAINING,  # evaluating a trained reasoner: training's layer
         "tabrim": TABRIM,
         "cli": CLI,
         "__main__": CLI,
@@ -101,12 +103,24 @@ def test_every_import_respects_the_layer_rule():
     assert not bad, "\n".join(bad)
 
 
+def test_benchmarks_import_library_code_not_the_cli():
+    bad = []
+    for path in sorted((ROOT / "benchmarks").glob("*.py")):
+        for line, dst in imports(path, f"benchmarks.{path.stem}"):
+            if layer_of(dst) == CLI:
+                bad.append(f"{path.relative_to(ROOT)}:{line}: imports {dst}")
+    assert not bad, "\n".join(bad)
+
+
 def test_the_checker_catches_violations():
     assert violation("rimppl.tasks.sudoku.task", "rimppl.training.config")
     assert violation("rimppl.programs.simrim", "rimppl.models.trm")
     assert violation("rimppl.models.trm", "rimppl.interpreters.smc")
     assert violation("rimppl.interpreters.smc", "rimppl.models.trm")
     assert violation("rimppl.training.trainer", "rimppl.tabrim.machine")
+    assert violation("rimppl.evaluation.particles", "rimppl.cli.eval")
+    assert violation("rimppl.tabrim.machine", "rimppl.evaluation.particles")
+    assert not violation("rimppl.training.trainer", "rimppl.evaluation.unroll")
     assert violation("rimppl.machine", "rimppl.tasks")
     assert not violation("rimppl.cli.train", "rimppl.training.trainer")
     assert not violation("rimppl.models.tabular.emission", "rimppl.tasks.tabular")

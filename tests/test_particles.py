@@ -6,12 +6,14 @@ import pytest
 import torch
 
 import rimppl as rim
+from rimppl.evaluation import compare as C
+from rimppl.evaluation import decoders as D
+from rimppl.evaluation import particles as P
 from rimppl.models.answer_weights import AnswerWeight
 from rimppl.models.trm import TRMConfig
 from rimppl.programs import PROGRAMS
 from rimppl.programs.episode import deep_supervision
 from rimppl.tasks import TASKS
-from rimppl.training import particles as P
 from rimppl.training.reasoner import Reasoner
 
 TASK = TASKS.build("sudoku", grid="4x4", num_blanks=6, test_size=6)
@@ -117,16 +119,16 @@ def test_increment_weights_telescope_to_the_final_potential():
 def test_decoders_pick_what_they_say():
     answers = torch.tensor([[[1, 1], [2, 2], [2, 2], [3, 3]]])  # (b=1, K=4, L=2)
     w = torch.tensor([[0.4, 0.25, 0.25, 0.1]])
-    assert P._vote(answers, w).item() in (1, 2)  # [2, 2] holds 0.5 > 0.4
-    assert P._vote(answers, torch.tensor([[0.6, 0.15, 0.15, 0.1]])).item() == 0
-    assert P._distinct(answers).tolist() == [3]
+    assert D.vote(answers, w).item() in (1, 2)  # [2, 2] holds 0.5 > 0.4
+    assert D.vote(answers, torch.tensor([[0.6, 0.15, 0.15, 0.1]])).item() == 0
+    assert D.count_distinct(answers).tolist() == [3]
     lw = w.log()
     q = torch.tensor([[0.0, 1.0, -1.0, 2.0]])
     defects = torch.tensor([[3, 0, 0, 1]])
-    out = P._decode(("best", "verified", "vote"), answers, q, lw, defects, None, 1, 4)
+    out = D.decode(("best", "verified", "vote"), answers, q, lw, defects, None, 1, 4)
     assert out["best"][0].tolist() == [[1, 1]]
     assert out["verified"][0].tolist() == [[2, 2]]  # the heaviest verified particle
-    out = P._decode(("verifier", "qhalt"), answers, q, lw, defects, {}, 1, 4)
+    out = D.decode(("verifier", "qhalt"), answers, q, lw, defects, {}, 1, 4)
     assert out["verifier"][0].tolist() == [[2, 2]] and out["qhalt"][0].tolist() == [[3, 3]]
     record = {  # particle 2 halts first (step 1), with the answer it had then
         "q_halt": [torch.tensor([-1.0, -1.0, -1.0, -1.0]), torch.tensor([-1.0, -1.0, 2.0, 0.5]),
@@ -134,7 +136,7 @@ def test_decoders_pick_what_they_say():
         "answers": [torch.zeros(4, 2, dtype=torch.long), torch.arange(8).view(4, 2),
                     torch.ones(4, 2, dtype=torch.long)],
     }  # fmt: skip
-    chosen, q_at = P._halt_first(record, answers, q, 1, 4)
+    chosen, q_at = D.halt_first(record, answers, q, 1, 4)
     assert chosen.tolist() == [[4, 5]] and q_at.tolist() == [2.0]
 
 
@@ -161,7 +163,7 @@ def test_calls_are_counted_per_problem():
     res = P.run_particles(r, TASK, TASK.test_split(), P.ParticleConfig(particles=4, noise=0.1),
                           sup_steps=2)  # fmt: skip
     assert res.calls_per_problem == 4 * 2 * 2 * (2 + 1)
-    rows = P.compare(r, TASK, TASK.test_split(), P.ParticleConfig(particles=4, noise=0.1),
+    rows = C.compare(r, TASK, TASK.test_split(), P.ParticleConfig(particles=4, noise=0.1),
                      sup_steps=2)  # fmt: skip
     calls = {(row["method"], row["decoder"]): row["calls"] for row in rows}
     assert calls[("unroll", "8 steps")] == calls[("smc", "best")] == calls[("independent", "vote")]

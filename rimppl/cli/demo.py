@@ -24,28 +24,7 @@ import torch
 from torch.distributions import Bernoulli, Categorical, Normal
 
 import rimppl as rim
-
-A, Q, R = 0.9, 0.5, 1.0
-
-
-@rim.program
-def lgssm(x0, ys):
-    """x_t = A x_{t-1} + N(0, Q) proposed by solve; y_t | x_t ~ N(x_t, R) weighed by reweight."""
-    x = rim.solve("init", x0)
-    for t in range(ys.shape[1]):
-        x = rim.reweight("x", rim.solve("x", x), x, ys[:, t])
-    return x
-
-
-def kalman(ys: torch.Tensor) -> tuple[float, float]:
-    m, p, log_z = 0.0, 1.0, 0.0
-    for y in ys.double().tolist():
-        m, p = A * m, A * A * p + Q
-        s = p + R
-        log_z += -0.5 * (math.log(2 * math.pi * s) + (y - m) ** 2 / s)
-        g = p / s
-        m, p = m + g * (y - m), (1 - g) * p
-    return log_z, m
+from rimppl.evaluation.lgssm import A, Q, R, kalman, lgssm
 
 
 def smc_demo(particles: int = 2000, steps: int = 50) -> None:
@@ -147,7 +126,8 @@ def reasoner_demo(out=None, train_steps: int = 200, particles: int = 16, test_si
     import tempfile
     from dataclasses import replace
 
-    from rimppl.training.particles import ParticleConfig, compare
+    from rimppl.evaluation.compare import compare
+    from rimppl.evaluation.particles import ParticleConfig
     from rimppl.training.presets import PRESETS
     from rimppl.training.trainer import Trainer
 

@@ -121,14 +121,15 @@ def _non_negative(text: str) -> float:
 
 
 def load_for_eval(args):
-    """(config, task, split, state) for the checkpoint and flags; mistakes are one line."""
+    """(trained reasoner, held-out split) for the checkpoint and flags; mistakes are one line.
+
+    ``--checkpoint`` may name a run folder: its checkpoint.safetensors is used, and
+    ``args.checkpoint`` becomes that file (the results sit beside it and name it)."""
     from dataclasses import replace
 
     from rimppl.cli.app import UsageError
-    from rimppl.cli.checkpoints import read_training_checkpoint
-    from rimppl.training.config import apply_overrides
+    from rimppl.training.trained import load_trained, resolve_checkpoint
 
-    config, state = read_training_checkpoint(args.checkpoint)
     sets = list(args.set or [])
     bad = [s for s in sets if not s.strip().startswith("task.")]
     if bad:
@@ -136,26 +137,23 @@ def load_for_eval(args):
             f"--set {bad[0]}: rimppl eval takes only task.<key>=value (the model is the "
             "checkpoint's); use --steps/--cycles/--latent-steps for test-time compute"
         )
-    trained = config.build_task()
+    path = resolve_checkpoint(args.checkpoint)
+    args.checkpoint_folder = str(args.checkpoint) if str(path) != str(args.checkpoint) else None
+    args.checkpoint = str(path)
+    trained = load_trained(path)
     if args.test_size:
-        if "test_size" not in trained.options_dict():
+        options = trained.task.options_dict()
+        if "test_size" not in options:
             raise UsageError(
-                f"--test-size: task {trained.name!r} fixes its held-out rows by its own options "
-                f"({', '.join(sorted(trained.options_dict()))}), not by a count: drop "
-                "--test-size, or pass --set task.KEY=VALUE"
+                f"--test-size: task {trained.task.name!r} fixes its held-out rows by its own "
+                f"options ({', '.join(sorted(options))}), not by a count: drop --test-size, "
+                "or pass --set task.KEY=VALUE"
             )
         sets.append(f"task.test_size={args.test_size}")
-    trained_meta = trained.meta
-    config = apply_overrides(config, sets)
+    trained = trained.with_task_overrides(sets)
     if args.device is not None:
-        config = replace(config, device=args.device)
-    task = config.build_task()
-    if task.meta != trained_meta:
-        raise UsageError(
-            f"those task options change the network's shape ({trained_meta} -> {task.meta}): "
-            "evaluation can only change the held-out rows"
-        )
-    return config, task, task.test_split(), state
+        trained = replace(trained, config=replace(trained.config, device=args.device))
+    return trained, trained.task.test_split()
 
 
 def run(args) -> None:
@@ -163,17 +161,17 @@ def run(args) -> None:
 
     from rimppl.cli.app import UsageError
     from rimppl.cli.devices import check_device
+    from rimppl.evaluation.unroll import predict, score_steps
     from rimppl.files import check_writable
     from rimppl.training.config import resolve_device
-    from rimppl.training.evaluate import predict, score_steps
-    from rimppl.training.trainer import build_reasoner
 
     if args.raw:
         args.weights = "raw"
     check_device(args.device)
-    config, task, split, state = load_for_eval(args)
+    trained, split = load_for_eval(args)
+    config, task = trained.config, trained.task
     particles = particle_config(args, task) if args.interpreter == "smc" else None
-    step = int(state["step"])
+    step = trained.step
     name = f"eval-step{step}"
     if particles is not None:  # its own folder: an unroll eval of the same step stays
         name += f"-smc-K{particles.particles}-{particles.weight}"
@@ -186,7 +184,7 @@ def run(args) -> None:
     if threads:
         torch.set_num_threads(threads)
     device = resolve_device(config)
-    has_ema = bool(state.get("ema"))
+    has_ema = trained.has_ema
     kinds = ["ema", "raw"] if args.weights == "both" else [args.weights]
     if "ema" in kinds and not has_ema:
         if args.weights == "ema":
@@ -195,26 +193,20 @@ def run(args) -> None:
     sup_steps = args.steps or config.eval_sup_steps or config.max_sup_steps
     print(
         f"rimppl eval: {config.program} on {config.task} {task.options_dict()}\n"
-        f"  checkpoint {args.checkpoint} (step {step}); weights: "
+        f"  checkpoint {args.checkpoint} (step {step}"
+        + (f", the one in run folder {args.checkpoint_folder}" if args.checkpoint_folder else "")
+        + "); weights: "
         + " and ".join(_describe(k, config) for k in kinds)
         + f"\n  {len(split)} held-out rows, {sup_steps} supervision steps x "
         f"{args.cycles or config.cycles} recursions x {args.latent_steps or config.steps} "
         f"latent updates; device {device}"
     )
     if args.interpreter == "smc":
-        return _run_particles(args, config, task, split, state, kinds, sup_steps, device, out,
+        return _run_particles(args, trained, split, kinds, sup_steps, device, out,
                               particles)  # fmt: skip
     results = {}
     for kind in kinds:
-        model = build_reasoner(config, task.meta).to(device)
-        try:
-            model.load_state_dict(state["ema"] if kind == "ema" else state["model"])
-        except (KeyError, RuntimeError, TypeError) as err:
-            raise UsageError(
-                f"{args.checkpoint}: the {kind} weights do not fit the checkpoint's config "
-                f"({' '.join(str(err).split())[:160]}); the file is damaged or not from this "
-                "rimppl"
-            ) from None
+        model = trained.reasoner(kind, device)
         preds, q_halt = predict(
             model,
             split,
@@ -278,7 +270,7 @@ def _print_table(results: dict) -> None:
 
 def particle_config(args, task):
     """The particle settings of the flags, checked against the task (before any work)."""
-    from rimppl.training.particles import ParticleConfig
+    from rimppl.evaluation.particles import ParticleConfig
 
     return ParticleConfig(
         particles=args.particles, weight=args.weight, form=args.form, lam=args.lam,
@@ -288,20 +280,21 @@ def particle_config(args, task):
     ).validate(task)  # fmt: skip
 
 
-def _run_particles(args, config, task, split, state, kinds, sup_steps, device, out, cfg) -> None:
+def _run_particles(args, trained, split, kinds, sup_steps, device, out, cfg) -> None:
+    from rimppl.evaluation.compare import compare, score_particles
+    from rimppl.evaluation.particles import run_particles
     from rimppl.files import atomic_write
-    from rimppl.training.particles import compare, run_particles, score_particles
-    from rimppl.training.trainer import build_reasoner
+
+    config, task = trained.config, trained.task
 
     print(f"  particles: K={cfg.particles}, weight {cfg.weight} ({cfg.form}), noise "
           f"{cfg.noise} (z0 {cfg.sigma0}), resample {cfg.resample} at ESS < "
           f"{cfg.ess_threshold} K")  # fmt: skip
-    payload = {"checkpoint": str(args.checkpoint), "step": int(state["step"]),
+    payload = {"checkpoint": str(args.checkpoint), "step": trained.step,
                "task": config.task, "particles": cfg.__dict__,
                "sup_steps": sup_steps, "results": {}}  # fmt: skip
     for kind in kinds:
-        model = build_reasoner(config, task.meta).to(device)
-        model.load_state_dict(state["ema"] if kind == "ema" else state["model"])
+        model = trained.reasoner(kind, device)
         common = dict(sup_steps=sup_steps, cycles=args.cycles, steps=args.latent_steps,
                       batch_size=args.problems_per_batch)  # fmt: skip
         progress = not args.no_progress
@@ -324,7 +317,7 @@ def _run_particles(args, config, task, split, state, kinds, sup_steps, device, o
 
 
 def _print_rows(rows: list[dict], task) -> None:
-    from rimppl.training.particles import ROW_FIELDS
+    from rimppl.evaluation.compare import ROW_FIELDS
 
     skip = set(ROW_FIELDS)
     metrics = [k for k in rows[0] if k not in skip]

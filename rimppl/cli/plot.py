@@ -93,7 +93,7 @@ def plot_particles(results: dict, path, title: str = "") -> str:
     plt, _ = _pyplot()
     kinds = list(results)
     rows = results[kinds[0]]
-    from rimppl.training.particles import ROW_FIELDS
+    from rimppl.evaluation.compare import ROW_FIELDS
 
     metric = next(k for k in rows[0] if k not in ROW_FIELDS)
     colours = {"unroll": "tab:gray", "independent": "tab:blue", "smc": "tab:red"}

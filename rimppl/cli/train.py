@@ -87,18 +87,23 @@ def add_parser(sub):
     return p
 
 
-def build_config(args):
-    """The TrainConfig of these arguments (see the module docstring for the order)."""
+def build_config(args, checkpoint=None):
+    """The TrainConfig of these arguments (see the module docstring for the order);
+    ``checkpoint``: the one ``--resume`` names, read already."""
     from rimppl.cli.app import UsageError
     from rimppl.training.config import TrainConfig, apply_overrides
     from rimppl.training.presets import PRESETS, default_preset, preset_task
 
+    if args.interpreter not in (None, "unroll"):
+        raise UsageError(
+            f"--interpreter {args.interpreter}: training differentiates through the unrolled "
+            "program; run other interpreters at evaluation (rimppl eval --checkpoint C "
+            "--interpreter smc)"
+        )
     if args.resume:
-        from rimppl.cli.checkpoints import read_training_checkpoint
-
         if args.config or args.preset:
             raise UsageError("--resume continues a run with its own config: drop --config/--preset")
-        config, _ = read_training_checkpoint(args.resume)
+        config = (checkpoint or _read(args.resume)).config
     elif args.config:
         path = Path(args.config)
         if not path.is_file():
@@ -122,7 +127,6 @@ def build_config(args):
         "program": args.program,
         "reweighter": args.reweighter,
         "seed": args.seed,
-        "interpreter": args.interpreter,
         "device": args.device,
         "threads": args.threads,
     }
@@ -146,10 +150,12 @@ def run(args) -> None:
     from rimppl.cli.devices import check_device
     from rimppl.training.trainer import train
 
-    config = build_config(args)
+    # --resume's checkpoint is read once: its config is the base, the Trainer takes its state.
+    checkpoint = _read(args.resume) if args.resume else None
+    config = build_config(args, checkpoint)
     check_device(config.device)
     out = default_out(args, config)
-    summary = train(config, out, resume=args.resume, overwrite=args.overwrite)
+    summary = train(config, out, resume=checkpoint, overwrite=args.overwrite)
     if summary is not None and _is_main():
         ev = summary["eval"]
         line = {"step": summary["step"], "weights": summary["weights"]}
@@ -167,3 +173,9 @@ def _is_main() -> bool:
     import os
 
     return int(os.environ.get("RANK", "0")) == 0
+
+
+def _read(path):
+    from rimppl.training.trained import read_checkpoint
+
+    return read_checkpoint(path)

@@ -27,7 +27,7 @@ from typing import Any
 import torch
 
 from rimppl.errors import RimError
-from rimppl.models.reweighters import REWEIGHTERS
+from rimppl.models.reweighters import REWEIGHTERS, needs_history
 from rimppl.models.trm import TRMConfig
 from rimppl.programs import PROGRAMS
 from rimppl.tasks import TASKS, TaskMeta
@@ -48,7 +48,6 @@ class TrainConfig:
     reweighter: str | None = None  # None: the program's own (models.reweighters.REWEIGHTERS)
     alpha: float = 0.5  # EMA rate (fixed) or initial rate (learnable / gated)
     k: int = 4  # lookback window (rimformer)
-    interpreter: str = "unroll"
     # the network (models.trm.TRMConfig; vocabulary and length come from the task)
     dim: int = 512
     layers: int = 2
@@ -129,6 +128,7 @@ class TrainConfig:
         PROGRAMS.get(self.program)
         if self.reweighter is not None:
             REWEIGHTERS.get(self.reweighter)
+            self._check_pairing()
         TASKS.get(self.task)
         checks = [
             ("halting", self.halting in HALTING, f"one of {HALTING}"),
@@ -162,6 +162,18 @@ class TrainConfig:
                 raise ConfigError(f"{key}={getattr(self, key)!r}: must be {want}")
         return self
 
+    def _check_pairing(self) -> None:
+        """A reweighter that weighs against a history needs a program that keeps one."""
+        if not needs_history(self.reweighter) or PROGRAMS.build(self.program).history:
+            return
+        keep = [n for n in PROGRAMS.names() if PROGRAMS.build(n).history]
+        plain = [n for n in REWEIGHTERS.names() if not needs_history(n)]
+        raise ConfigError(
+            f"reweighter={self.reweighter!r} weighs against a history that program "
+            f"{self.program!r} does not keep: programs {keep} take every reweighter, the others "
+            f"take {plain} (pick one, or --program {keep[0]})"
+        )
+
     # -- (de)serialisation ---------------------------------------------------------------
     def to_dict(self) -> dict:
         return dataclasses.asdict(self)
@@ -170,6 +182,10 @@ class TrainConfig:
     def from_dict(cls, d: dict, where: str = "config") -> TrainConfig:
         if not isinstance(d, dict):
             raise ConfigError(f"{where}: a config is a JSON object of fields, got {type(d)}")
+        if d.get("interpreter") == "unroll":
+            # Configs written before the key was dropped hold it; training only ever ran
+            # under unroll (other interpreters are rimppl eval's), so it carries nothing.
+            d = {k: v for k, v in d.items() if k != "interpreter"}
         known = {f.name for f in dataclasses.fields(cls)}
         unknown = sorted(set(d) - known)
         if unknown:
@@ -284,3 +300,12 @@ def resolve_device(config: TrainConfig) -> torch.device:
     if config.device:
         return torch.device(config.device)
     return torch.device("cuda" if torch.cuda.is_available() else "cpu")
+
+
+def use_bf16(config: TrainConfig, device: torch.device) -> bool:
+    """Whether autocast runs in bf16: ``bf16="auto"`` on CUDA devices that support it (off
+    on CPU, where ``on`` asks for it)."""
+    choice = str(config.bf16).lower()
+    if choice == "auto":
+        return device.type == "cuda" and torch.cuda.is_bf16_supported()
+    return choice in ("1", "true", "yes", "on")

@@ -64,7 +64,6 @@ class Reasoner(nn.Module):
         reweighter: a name from ``models.reweighters.REWEIGHTERS``; None: the program's own.
         alpha: fixed EMA rate ("ema") or the initial rate ("learnable", "gated*").
         k: lookback window (rimformer).
-        interpreter: what a call runs under (default Unroll); a call may pass another.
 
     Parameters: ``trm`` holds embeddings, f (= f_L for HRM), heads, y0 and z0; ``net_h`` is
     HRM's f_H; the reweighters live in ``machine``. ``puzzle_embedding_parameters`` are the
@@ -81,7 +80,6 @@ class Reasoner(nn.Module):
         reweighter: str | None = None,
         alpha: float = 0.5,
         k: int = 4,
-        interpreter: Any = "unroll",
     ):
         super().__init__()
         spec = PROGRAMS.build(program)  # unknown names fail with the list
@@ -109,7 +107,6 @@ class Reasoner(nn.Module):
             solve=self.trm.net,
             generate=generate,
             reweight=rw or None,
-            interpreter=interpreter,
         )
 
     @property

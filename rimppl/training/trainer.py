@@ -12,7 +12,7 @@ One optimizer step is one supervision step for every row of the batch (TRM/HRM):
 
 Nothing here knows a particular task: the network's vocabulary, length and number of puzzle
 identifiers come from ``task.meta``, rows from ``task.stream(seed)``, held-out scores from
-``task.score`` (:mod:`rimppl.training.evaluate`). The task's ignore label (ARC's PAD) is
+``task.score`` (:mod:`rimppl.evaluation.unroll`). The task's ignore label (ARC's PAD) is
 excluded from the loss.
 
 Determinism and resume: every random draw of a step (its rows, augmentations, exploration)
@@ -46,9 +46,6 @@ so N ranks reproduce a single process with the same global batch (up to float su
 from __future__ import annotations
 
 import json
-import platform
-import subprocess
-import sys
 import time
 from dataclasses import replace
 from pathlib import Path
@@ -58,104 +55,34 @@ import torch
 from tqdm.auto import tqdm
 
 from rimppl.errors import RimError
-from rimppl.tasks import TaskMeta
+from rimppl.evaluation.unroll import evaluate
 from rimppl.training import distributed as dist
 from rimppl.training.act import ACT, ACTCarry
-from rimppl.training.config import ConfigError, TrainConfig, resume_changes
+from rimppl.training.config import ConfigError, TrainConfig, resume_changes, use_bf16
 from rimppl.training.ema import EMA
-from rimppl.training.evaluate import evaluate
 from rimppl.training.loss import IGNORE_INDEX, deep_supervision_loss
 from rimppl.training.metrics import MetricsWriter, summary_writer
+from rimppl.training.provenance import run_info
 from rimppl.training.reasoner import Reasoner
 from rimppl.training.rundir import RunDir
 from rimppl.training.schedule import WarmupConstant, make_optimizers
-
-CHECKPOINT_NAME = "checkpoint.safetensors"
-FORMAT = "rimppl-train-2"
-_OLD_FORMATS = ("rimppl-train-1",)
-# rimppl-train-1 configs held the Sudoku options at the top level.
-_V1_TASK_KEYS = ("grid", "num_blanks", "pool", "augment", "data_path", "data_limit",
-                 "test_path", "test_size", "test_seed")  # fmt: skip
+from rimppl.training.trained import (
+    CHECKPOINT_NAME,
+    FORMAT,
+    TrainingCheckpoint,
+    build_reasoner,
+    read_checkpoint,
+)
 
 
 class TrainingDiverged(RimError):
     """The loss (or the weights) became non-finite; the last good checkpoint is kept."""
 
 
-def build_reasoner(config: TrainConfig, meta: TaskMeta | None = None) -> Reasoner:
-    """The Reasoner a config describes, shaped for its task (``meta``, or the task's own)."""
-    meta = meta or config.build_task().meta
-    return Reasoner(
-        config.program,
-        config.net(meta),
-        cycles=config.cycles,
-        steps=config.steps,
-        reweighter=config.reweighter,
-        alpha=config.alpha,
-        k=config.k,
-    )
-
-
-def config_from_checkpoint(state: dict, where: str) -> TrainConfig:
-    """The TrainConfig a training checkpoint records (older formats migrated)."""
-    fmt = state.get("format")
-    if fmt not in (FORMAT, *_OLD_FORMATS):
-        raise ConfigError(
-            f"{where} is not a rimppl training checkpoint (format {fmt!r}, expected {FORMAT!r})"
-        )
-    try:
-        d = json.loads(state["config"])
-    except (KeyError, TypeError, ValueError):
-        raise ConfigError(f"{where}: the checkpoint holds no readable config") from None
-    if fmt in _OLD_FORMATS:
-        d = dict(d)
-        d["task_options"] = {k: d.pop(k) for k in _V1_TASK_KEYS if k in d}
-        d.pop("interpreter", None)
-    return TrainConfig.from_dict(d, where)
-
-
-def use_bf16(config: TrainConfig, device: torch.device) -> bool:
-    choice = str(config.bf16).lower()
-    if choice == "auto":
-        return device.type == "cuda" and torch.cuda.is_bf16_supported()
-    return choice in ("1", "true", "yes", "on")
-
-
 def _step_generator(seed: int, step: int, stream: int) -> torch.Generator:
     """The random stream ``stream`` of optimizer step ``step`` (0: refills, 1: exploration)."""
     key = np.random.SeedSequence([seed, step, stream, 0xAC7]).generate_state(1)[0]
     return torch.Generator().manual_seed(int(key))
-
-
-def run_info(resumed_from: str | None = None) -> dict:
-    """What produced a run: package and torch versions, git revision, command line, host."""
-    import rimppl
-
-    return {
-        "rimppl_version": rimppl.__version__,
-        "git_revision": git_revision(),
-        "torch_version": torch.__version__,
-        "python": platform.python_version(),
-        "command": sys.argv,
-        "host": platform.node(),
-        "started": time.strftime("%Y-%m-%dT%H:%M:%S%z"),
-        "resumed_from": resumed_from,
-    }
-
-
-def git_revision() -> str | None:
-    """The git commit of the source tree rimppl runs from (with "+dirty"), or None."""
-    root = Path(__file__).resolve().parents[2]
-    try:
-        rev = subprocess.run(["git", "rev-parse", "HEAD"], cwd=root, capture_output=True,
-                             text=True, timeout=5)  # fmt: skip
-        if rev.returncode != 0:
-            return None
-        dirty = subprocess.run(["git", "status", "--porcelain", "--untracked-files=no"],
-                               cwd=root, capture_output=True, text=True, timeout=5)  # fmt: skip
-        return rev.stdout.strip() + ("+dirty" if dirty.stdout.strip() else "")
-    except (OSError, subprocess.SubprocessError):
-        return None
 
 
 class Trainer:
@@ -171,26 +98,23 @@ class Trainer:
         config: TrainConfig,
         out_dir: str | Path | None = None,
         *,
-        resume: str | Path | None = None,
+        resume: str | Path | TrainingCheckpoint | None = None,
         ctx: dist.DistContext | None = None,
         overwrite: bool = False,
     ):
         config.validate()
-        if config.interpreter != "unroll":
-            raise ConfigError(
-                f"interpreter={config.interpreter!r}: training differentiates through the "
-                "unrolled program; run other interpreters at evaluation "
-                "(rimppl eval --checkpoint C --interpreter smc)"
-            )
         if config.tensorboard:
             summary_writer()  # before any work, so a missing extra leaves no half-made run
         if config.threads:
             torch.set_num_threads(config.threads)
         self.ctx = ctx or dist.init_distributed(config.device or None)
         self.device = self.ctx.device
-        self.resume_path = str(resume) if resume is not None else None
-        if resume is not None:
-            config = self._config_from(resume, config)
+        checkpoint = resume
+        if resume is not None and not isinstance(resume, TrainingCheckpoint):
+            checkpoint = read_checkpoint(resume)  # once: the config check and the state
+        if checkpoint is not None:
+            config = self._config_from(checkpoint, config)
+        self.resume_path = str(checkpoint.path) if checkpoint is not None else None
         self.config = config
         self.overwrite = overwrite
         self.q_learning = config.q_learning  # resolved once; fails early on an unknown rule
@@ -232,8 +156,8 @@ class Trainer:
         )
         self.last_eval: dict | None = None
         self.metrics: MetricsWriter | None = None
-        if resume is not None:
-            self.load(resume)
+        if checkpoint is not None:
+            self.load(checkpoint)
 
     # ---- one supervision step ------------------------------------------------------------
 
@@ -371,28 +295,27 @@ class Trainer:
         return path
 
     @staticmethod
-    def _config_from(path, config: TrainConfig) -> TrainConfig:
+    def _config_from(checkpoint: TrainingCheckpoint, config: TrainConfig) -> TrainConfig:
         """The checkpoint's config with the run-length settings of ``config``; any other
         difference is refused (a resume continues a run; it cannot change what it trains)."""
-        from rimppl.checkpoint import load_checkpoint
-
-        state, _ = load_checkpoint(str(path))
-        saved = config_from_checkpoint(state, str(path))
-        changed = resume_changes(saved, config)
+        changed = resume_changes(checkpoint.config, config)
         if changed:
             text = ", ".join(f"{k}: {a!r} -> {b!r}" for k, (a, b) in sorted(changed.items()))
             raise ConfigError(
-                f"--resume {path} cannot change what the run trains ({text}); only "
+                f"--resume {checkpoint.path} cannot change what the run trains ({text}); only "
                 "run-length and logging settings may change (start a new run to change the "
                 "rest)"
             )
         return config
 
-    def load(self, path: str | Path) -> None:
-        from rimppl.checkpoint import load_checkpoint, set_rng_state
+    def load(self, checkpoint: TrainingCheckpoint | str | Path) -> None:
+        """Continue from ``checkpoint`` (read already, or a path): weights, EMA, optimizers,
+        schedule, this rank's ACT carry, counters and RNG states."""
+        from rimppl.checkpoint import set_rng_state
 
-        state, _ = load_checkpoint(str(path), map_location="cpu")
-        config_from_checkpoint(state, str(path))  # a training checkpoint, readable
+        if not isinstance(checkpoint, TrainingCheckpoint):
+            checkpoint = read_checkpoint(checkpoint)
+        state, path = checkpoint.state, checkpoint.path
         try:
             self.model.load_state_dict(state["model"])
             if self.ema is not None:
@@ -500,12 +423,7 @@ def train(config: TrainConfig, out_dir=None, *, resume=None, overwrite: bool = F
 
 
 __all__ = [
-    "CHECKPOINT_NAME",
-    "FORMAT",
     "Trainer",
     "TrainingDiverged",
-    "build_reasoner",
-    "config_from_checkpoint",
-    "git_revision",
     "train",
 ]

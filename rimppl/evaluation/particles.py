@@ -9,15 +9,9 @@ particles of a problem when their ESS drops, moving y, z (and a RIMformer's hist
 one ancestry. The same machine with ``weight="none", resample="never"`` is K independent noisy
 runs, from which the baselines select after the run.
 
-Decoders (one answer per problem out of K particles):
-
-- SMC: ``best`` (the highest final weight), ``vote`` (the weighted vote over distinct
-  decoded answers), ``verified`` (the highest-weight particle whose answer passes the
-  verifier; the best otherwise).
-- independent runs: ``verifier`` (fewest defects: best-of-K by the verifier), ``qhalt``
-  (highest final halting logit), ``vote`` (majority vote), ``top1`` (highest mean top-1
-  probability over supervision steps: C-Voting), ``halt_first`` (the particle whose q_halt
-  crosses 0 first, with its answer at that step: "speed is confidence").
+The decoders that pick one answer per problem out of K particles are
+:mod:`rimppl.evaluation.decoders`; :mod:`rimppl.evaluation.compare` scores them against the
+baselines.
 
 Network calls are counted per problem: K x supervision steps x recursions x (latent
 updates + 1), the same count an Unroll of K x as many supervision steps costs.
@@ -47,13 +41,16 @@ from tqdm.auto import tqdm
 
 import rimppl as rim
 from rimppl.errors import RimError
+from rimppl.evaluation.decoders import (
+    INDEPENDENT_DECODERS,
+    SMC_DECODERS,
+    count_distinct,
+    decode,
+)
 from rimppl.models.answer_weights import FORMS, WEIGHTS, AnswerWeight
 from rimppl.models.proposals import NoisyInit, NoisyUpdate, StepClock
 from rimppl.programs import PROGRAMS
 from rimppl.programs.episode import deep_supervision
-
-SMC_DECODERS = ("best", "vote", "verified")
-INDEPENDENT_DECODERS = ("verifier", "qhalt", "vote", "top1", "halt_first")
 
 
 class ParticleError(RimError, ValueError):
@@ -188,7 +185,8 @@ class _Recording:
         return self.inner(y, y_previous, tokens)
 
 
-def _calls(reasoner, sup_steps: int, cycles: int, steps: int, particles: int) -> int:
+def network_calls(sup_steps: int, cycles: int, steps: int, particles: int) -> int:
+    """Network calls per problem: K x supervision steps x recursions x (latent updates + 1)."""
     return particles * sup_steps * cycles * (steps + 1)
 
 
@@ -261,10 +259,10 @@ def run_particles(
                     defects = task.verify(tokens.repeat_interleave(K, 0),
                                           answers.reshape(b * K, -1)).view(b, K)  # fmt: skip
                     verified.append((defects == 0).any(1).cpu())
-                distinct.append(_distinct(answers).cpu())
+                distinct.append(count_distinct(answers).cpu())
                 ess.append(res.ess.cpu())
                 resampled.append(res.resampled.cpu())
-                chosen = _decode(decoders, answers, q, lw, defects, record, b, K)
+                chosen = decode(decoders, answers, q, lw, defects, record, b, K)
                 for d, (ans, qq) in chosen.items():
                     parts[d].append(ans.cpu())
                     q_parts[d].append(qq.cpu())
@@ -275,7 +273,7 @@ def run_particles(
     return ParticleResult(
         answers={d: torch.cat(v) for d, v in parts.items()},
         q_halt={d: torch.cat(v) for d, v in q_parts.items()},
-        calls_per_problem=_calls(reasoner, sup_steps, cycles, steps, cfg.particles),
+        calls_per_problem=network_calls(sup_steps, cycles, steps, cfg.particles),
         distinct=torch.cat(distinct),
         any_verified=torch.cat(verified) if verified else None,
         ess=torch.cat(ess, 1) if ess and ess[0].numel() else torch.zeros(0, n),
@@ -297,84 +295,6 @@ def _seeded(seed: int | None, device: torch.device):
         yield
 
 
-def _pick(values: torch.Tensor, idx: torch.Tensor) -> torch.Tensor:
-    """values (b, K, ...) at particle idx (b,) -> (b, ...)."""
-    return values[torch.arange(values.shape[0], device=values.device), idx]
-
-
-def _distinct(answers: torch.Tensor) -> torch.Tensor:
-    """(b,) number of distinct answers among each problem's K particles."""
-    b, K, L = answers.shape
-    _, inverse = torch.unique(answers.reshape(b * K, L), dim=0, return_inverse=True)
-    ids = inverse.view(b, K).sort(1).values
-    return 1 + (ids[:, 1:] != ids[:, :-1]).sum(1)
-
-
-def _vote(answers: torch.Tensor, weights: torch.Tensor) -> torch.Tensor:
-    """(b,) the particle holding the answer with the largest total weight (ties: the
-    heaviest single particle among the tied answers' holders, then the lowest index)."""
-    b, K, L = answers.shape
-    _, inverse = torch.unique(answers.reshape(b * K, L), dim=0, return_inverse=True)
-    groups = inverse.view(b, K)  # (b, K) answer id of each particle
-    totals = torch.zeros(b, int(inverse.max()) + 1, dtype=weights.dtype, device=weights.device)
-    totals.scatter_add_(1, groups, weights)
-    mass = totals.gather(1, groups)  # (b, K) total weight of each particle's answer
-    # Lexicographic: answer mass first, then the particle's own weight.
-    best = mass.max(1, keepdim=True).values
-    candidate = torch.where(mass >= best, weights, torch.full_like(weights, -1.0))
-    return candidate.argmax(1)
-
-
-def _decode(decoders, answers, q, lw, defects, record, b, K):
-    """{decoder: (answers (b, L), q_halt (b,))}."""
-    out = {}
-    weights = torch.nan_to_num(lw.exp(), nan=0.0)  # a failed problem: all weights 0
-    big = torch.finfo(torch.float32).max
-    for d in decoders:
-        if d == "best":
-            idx = torch.nan_to_num(lw, nan=-big).argmax(1)
-        elif d == "verified":
-            ok = defects == 0
-            score = torch.where(ok, torch.nan_to_num(lw, nan=-big), torch.full_like(lw, -big))
-            idx = torch.where(ok.any(1), score.argmax(1), torch.nan_to_num(lw, nan=-big).argmax(1))
-        elif d == "vote":
-            w = weights if record is None else torch.ones_like(weights)
-            idx = _vote(answers, w)
-        elif d == "verifier":
-            # fewest defects; ties by the halting head
-            key = -defects.double() * 1e6 + q.double().clamp(-1e5, 1e5)
-            idx = key.argmax(1)
-        elif d == "qhalt":
-            idx = q.argmax(1)
-        elif d == "top1":
-            top1 = torch.stack(record["top1"]).mean(0).view(b, K)  # (b, K) mean over steps
-            idx = top1.argmax(1)
-        elif d == "halt_first":
-            out[d] = _halt_first(record, answers, q, b, K)
-            continue
-        else:  # pragma: no cover - the tuples above list every decoder
-            raise ParticleError(f"unknown decoder {d!r}")
-        out[d] = (_pick(answers, idx), _pick(q, idx))
-    return out
-
-
-def _halt_first(record, answers, q, b, K):
-    """The particle whose q_halt crosses 0 at the earliest step, with its answer then."""
-    qs = torch.stack(record["q_halt"]).view(-1, b, K)  # (S, b, K)
-    steps_ = qs.shape[0]
-    halted = qs > 0
-    first = torch.where(halted.any(0), halted.float().argmax(0), steps_)  # (b, K)
-    # earliest step, ties by the q_halt at that step
-    q_at = qs.gather(0, first.clamp(max=steps_ - 1)[None]).squeeze(0)
-    key = -first.double() * 1e6 + q_at.double().clamp(-1e5, 1e5)
-    idx = key.argmax(1)  # (b,)
-    step = first.gather(1, idx[:, None]).squeeze(1).clamp(max=steps_ - 1)  # (b,)
-    all_answers = torch.stack(record["answers"]).view(steps_, b, K, -1)  # (S, b, K, L)
-    rows = torch.arange(b, device=idx.device)
-    chosen = all_answers[step, rows, idx]  # (b, L)
-    return chosen, qs[step, rows, idx]
-
-
 __all__ = [
     "INDEPENDENT_DECODERS",
     "SMC_DECODERS",
@@ -382,67 +302,6 @@ __all__ = [
     "ParticleError",
     "ParticleResult",
     "episode_machine",
+    "network_calls",
     "run_particles",
 ]
-
-
-def score_particles(task, split, result: ParticleResult) -> dict[str, dict[str, float]]:
-    """{decoder: task metrics} of a particle run's answers."""
-    return {d: task.score(split, a, result.q_halt[d]) for d, a in result.answers.items()}
-
-
-# The fields of a result row that say what ran; the rest of a row is the task's metrics.
-ROW_FIELDS = ("method", "decoder", "particles", "weight", "calls")
-
-
-def compare(
-    reasoner,
-    task,
-    split,
-    cfg: ParticleConfig,
-    *,
-    sup_steps: int,
-    cycles: int | None = None,
-    steps: int | None = None,
-    batch_size: int = 16,
-    eval_batch_size: int = 256,
-    progress: bool = False,
-    baselines: bool = True,
-) -> list[dict[str, Any]]:
-    """SMC against its baselines at equal network calls, on one split (``baselines=False``:
-    the SMC rows only).
-
-    Rows: the deterministic unroll (``sup_steps``, and K x ``sup_steps`` supervision steps:
-    the same calls as K particles), K independent noisy runs with every selection rule, and
-    SMC with ``cfg``'s weight and every SMC decoder. Each row: method, decoder, particles,
-    weight, network calls per problem, the task's metrics (and, with a verifier, the share of
-    problems where some particle's answer verifies).
-    """
-    from rimppl.training.evaluate import predict
-
-    cycles, steps = cycles or reasoner.cycles, steps or reasoner.steps
-    K = cfg.particles
-    rows: list[dict[str, Any]] = []
-    for mult in sorted({1, K}) if baselines else ():
-        preds, q = predict(reasoner, split, sup_steps=mult * sup_steps,
-                           batch_size=eval_batch_size, cycles=cycles, steps=steps)  # fmt: skip
-        rows.append(dict(method="unroll", decoder=f"{mult * sup_steps} steps", particles=1,
-                         weight="-", calls=_calls(reasoner, mult * sup_steps, cycles, steps, 1),
-                         **task.score(split, preds[-1], q[-1])))  # fmt: skip
-    runs = [("independent", ParticleConfig(**{**asdict(cfg), "weight": "none",
-                                               "resample": "never"}))]  # fmt: skip
-    runs = (runs if baselines else []) + [("smc", cfg)]
-    for method, c in runs:
-        res = run_particles(reasoner, task, split, c, sup_steps=sup_steps, cycles=cycles,
-                            steps=steps, batch_size=batch_size, progress=progress)  # fmt: skip
-        for decoder, metrics in score_particles(task, split, res).items():
-            row = dict(method=method, decoder=decoder, particles=K, weight=c.weight,
-                       calls=res.calls_per_problem, **metrics)  # fmt: skip
-            if res.any_verified is not None:
-                row["some_particle_verified"] = res.any_verified.double().mean().item()
-            row["distinct_answers"] = res.distinct.double().mean().item()
-            if res.ess.numel():
-                row["mean_ess"] = res.ess.mean().item()
-                row["resampled_steps"] = res.resampled.double().sum(0).mean().item()
-            rows.append(row)
-    return rows

@@ -1,0 +1,90 @@
+"""Scoring particle runs, and SMC against its baselines at equal network calls.
+
+>>> import torch
+>>> from rimppl.tasks import TASKS
+>>> from rimppl.models.trm import TRMConfig
+>>> from rimppl.training.reasoner import Reasoner
+>>> task = TASKS.build("sudoku", grid="4x4", num_blanks=6, test_size=4)
+>>> meta = task.meta
+>>> r = Reasoner("trm", TRMConfig(vocab_size=meta.vocab_size, seq_len=meta.seq_len, dim=16,
+...                               layers=1, puzzle_emb_len=1), cycles=1, steps=1)
+>>> rows = compare(r, task, task.test_split(), ParticleConfig(particles=4), sup_steps=2)
+>>> sorted({(row["method"], row["calls"]) for row in rows})
+[('independent', 16), ('smc', 16), ('unroll', 4), ('unroll', 16)]
+"""
+
+from __future__ import annotations
+
+from dataclasses import asdict
+from typing import Any
+
+from rimppl.evaluation.particles import (
+    ParticleConfig,
+    ParticleResult,
+    network_calls,
+    run_particles,
+)
+from rimppl.evaluation.unroll import predict
+
+
+def score_particles(task, split, result: ParticleResult) -> dict[str, dict[str, float]]:
+    """{decoder: task metrics} of a particle run's answers."""
+    return {d: task.score(split, a, result.q_halt[d]) for d, a in result.answers.items()}
+
+
+# The fields of a result row that say what ran; the rest of a row is the task's metrics.
+ROW_FIELDS = ("method", "decoder", "particles", "weight", "calls")
+
+
+def compare(
+    reasoner,
+    task,
+    split,
+    cfg: ParticleConfig,
+    *,
+    sup_steps: int,
+    cycles: int | None = None,
+    steps: int | None = None,
+    batch_size: int = 16,
+    eval_batch_size: int = 256,
+    progress: bool = False,
+    baselines: bool = True,
+) -> list[dict[str, Any]]:
+    """SMC against its baselines at equal network calls, on one split (``baselines=False``:
+    the SMC rows only).
+
+    Rows: the deterministic unroll (``sup_steps``, and K x ``sup_steps`` supervision steps:
+    the same calls as K particles), K independent noisy runs with every selection rule, and
+    SMC with ``cfg``'s weight and every SMC decoder. Each row: method, decoder, particles,
+    weight, network calls per problem, the task's metrics (and, with a verifier, the share of
+    problems where some particle's answer verifies).
+    """
+    cycles, steps = cycles or reasoner.cycles, steps or reasoner.steps
+    K = cfg.particles
+    rows: list[dict[str, Any]] = []
+    for mult in sorted({1, K}) if baselines else ():
+        preds, q = predict(reasoner, split, sup_steps=mult * sup_steps,
+                           batch_size=eval_batch_size, cycles=cycles, steps=steps)  # fmt: skip
+        rows.append(dict(method="unroll", decoder=f"{mult * sup_steps} steps", particles=1,
+                         weight="-", calls=network_calls(mult * sup_steps, cycles, steps, 1),
+                         **task.score(split, preds[-1], q[-1])))  # fmt: skip
+    runs = [("independent", ParticleConfig(**{**asdict(cfg), "weight": "none",
+                                               "resample": "never"}))]  # fmt: skip
+    runs = (runs if baselines else []) + [("smc", cfg)]
+    for method, c in runs:
+        res = run_particles(reasoner, task, split, c, sup_steps=sup_steps, cycles=cycles,
+                            steps=steps, batch_size=batch_size, progress=progress)  # fmt: skip
+        for decoder, metrics in score_particles(task, split, res).items():
+            row = dict(method=method, decoder=decoder, particles=K, weight=c.weight,
+                       calls=res.calls_per_problem, **metrics)  # fmt: skip
+            if res.any_verified is not None:
+                row["some_particle_verified"] = res.any_verified.double().mean().item()
+            row["distinct_answers"] = res.distinct.double().mean().item()
+            if res.ess.numel():
+                row["mean_ess"] = res.ess.mean().item()
+                row["resampled_steps"] = res.resampled.double().sum(0).mean().item()
+            rows.append(row)
+    return rows
+
+
+__all__ = ["ROW_FIELDS", "compare", "score_particles"]
