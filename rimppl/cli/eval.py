@@ -295,8 +295,9 @@ def _run_particles(args, trained, split, kinds, sup_steps, device, out, cfg) -> 
                "sup_steps": sup_steps, "results": {}}  # fmt: skip
     for kind in kinds:
         model = trained.reasoner(kind, device)
+        batch = _problems_per_batch(args, model, device, cfg.particles, len(split))
         common = dict(sup_steps=sup_steps, cycles=args.cycles, steps=args.latent_steps,
-                      batch_size=args.problems_per_batch)  # fmt: skip
+                      batch_size=batch)  # fmt: skip
         progress = not args.no_progress
         if args.baselines:
             eval_batch = args.batch_size or config.eval_batch_size
@@ -314,6 +315,31 @@ def _run_particles(args, trained, split, kinds, sup_steps, device, out, cfg) -> 
     path = out / "results.json"
     atomic_write(path, (json.dumps(payload, indent=2) + "\n").encode())
     print(f"wrote {path}")
+
+
+def _problems_per_batch(args, model, device, particles: int, problems: int) -> int:
+    """--problems-per-batch, shrunk to what the device's free memory holds (one line says
+    so); refused in one line when one problem's particles alone do not fit."""
+    from rimppl.cli.app import UsageError
+    from rimppl.evaluation import memory
+
+    wanted = min(args.problems_per_batch, max(problems, 1))
+    per_particle = memory.particle_bytes(model)
+    per_problem = particles * per_particle
+    free = memory.available_bytes(device)
+    fit = memory.problems_that_fit(per_problem, wanted=wanted, available=free)
+    if fit == 0:
+        most = int(free * memory.BUDGET) // per_particle
+        raise UsageError(
+            f"--particles {particles}: one problem's particles need about "
+            f"{memory.gib(per_problem)} and {device} has {memory.gib(free)} free: lower "
+            f"--particles (about {most} fit) or run on a device with more memory"
+        )
+    if fit < wanted:
+        print(f"note: --problems-per-batch {wanted} x {particles} particles would need about "
+              f"{memory.gib(wanted * per_problem)} of the {memory.gib(free)} free on {device}: "
+              f"running {fit} problems at a time")  # fmt: skip
+    return fit
 
 
 def _print_rows(rows: list[dict], task) -> None:
