@@ -1,13 +1,13 @@
 """Sudoku as a task: n x n grids, parsing, files, an exact solver, generators, tokens,
-augmentations, metrics and a Dataset. The pieces live in ``sudoku_*.py``; import them here.
+augmentations, metrics and token tensors. The pieces live in ``sudoku_*.py``; import them here.
 
 A grid is a flat array of n*n digits (0 blank); a batch is (B, n*n). Sizes 4x4 (2x2 boxes),
 6x6 (2x3) and 9x9 (3x3) are ``SUDOKU_4``, ``SUDOKU_6`` and ``SUDOKU_9`` (the default).
 
 >>> from rimppl.tasks import sudoku as sd
 >>> puzzles, solutions = sd.make_puzzles(8, 8, rng=0, spec=sd.SUDOKU_4, unique=True)
->>> ds = sd.SudokuDataset(puzzles, solutions, sd.SUDOKU_4, augment=True, seed=0)
->>> x, y = ds.batch(range(8))  # (8, 16) token tensors
+>>> p, s = sd.augment(puzzles, solutions, 0, sd.SUDOKU_4)   # one random symmetry each
+>>> x, y = sd.sudoku_tensors(p, s, sd.SUDOKU_4)  # (8, 16) token tensors
 >>> bool(sd.valid_solutions(y, x, sd.SUDOKU_4).all()), sd.exact_match_accuracy(y, y).item()
 (True, 1.0)
 >>> first = sd.decode(x, sd.SUDOKU_4)[0]  # augmented puzzles keep their unique solution
@@ -28,7 +28,7 @@ from rimppl.tasks.sudoku.augment import (
     shuffle_stacks,
     transpose,
 )
-from rimppl.tasks.sudoku.dataset import SudokuDataset, sudoku_tensors
+from rimppl.tasks.sudoku.dataset import sudoku_tensors
 from rimppl.tasks.sudoku.generate import (
     make_puzzle,
     make_puzzles,
@@ -78,7 +78,6 @@ __all__ = [
     "SUDOKU_9",
     "MultipleSolutionsError",
     "NoSolutionError",
-    "SudokuDataset",
     "SudokuExtreme",
     "SudokuFormatError",
     "SudokuSolveError",
