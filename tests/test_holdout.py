@@ -20,7 +20,8 @@ from rimppl.tasks.maze import generate as gen
 from rimppl.tasks.maze.encoding import GOAL, START, WALL
 from rimppl.tasks.sudoku.holdout import reserved, symmetry_hash
 from rimppl.training.presets import PRESETS
-from rimppl.training.trainer import Trainer, config_from_checkpoint
+from rimppl.training.trained import config_from_checkpoint
+from rimppl.training.trainer import Trainer
 
 
 def _cell_maps_4x4() -> np.ndarray:
@@ -215,7 +216,8 @@ def test_the_eval_header_says_where_the_split_comes_from(tmp_path, capsys):
     assert "not the run's own split (test_size 16 -> 40)" in line and "WARNING" not in line
     assert "can be drawn by the run's training stream" in line
     state, meta = load_checkpoint(ckpt)
-    save_checkpoint(ckpt, {**state, "format": "rimppl-train-2"}, meta)  # made before the rule
+    old = {"format": "rimppl-train-2"}  # a checkpoint made before the rule says so twice
+    save_checkpoint(ckpt, {**state, **old}, {**meta, **old})
     assert "holdout=1, before the rule), the run's own split" in header()
     line = header("--test-size", "40")
     assert line.startswith("  held-out split: WARNING") and "only its own 16-row split" in line
