@@ -19,6 +19,7 @@ sites, and an interpreter chosen at run time: ``Unroll``, ``SMC`` or ``Gibbs``.
 torch.Size([2, 4])
 """
 
+from rimppl import _source_tree
 from rimppl.errors import (
     InterpreterOptionError,
     InvalidWeightError,
@@ -45,6 +46,10 @@ from rimppl.primitives import generate, reweight, solve
 from rimppl.program import Program, program
 from rimppl.trace import Site, trace
 from rimppl.weighted import Weighted
+
+# From a source checkout's root, ./rimppl/ shadows an install and lacks models/ and programs/
+# (they live at the top level): map them in from there, or say why they cannot be found.
+_source_tree.install(__path__[0])
 
 __version__ = "0.1.0"
 
