@@ -77,6 +77,11 @@ class Registry:
     def names(self) -> list[str]:
         return sorted(self._entries)
 
+    def help(self, name: str) -> str:
+        """The one-line description ``name`` was registered with ("" if none)."""
+        self.get(name)  # an unknown name fails as everywhere else
+        return self._help.get(name, "")
+
     def __contains__(self, name: object) -> bool:
         return name in self._entries
 

@@ -17,7 +17,7 @@ from rimppl.registry import Registry
 
 # name -> "module:add_parser"; each module also defines run(args).
 SUBCOMMANDS = Registry("subcommand")
-for _name in ("demo", "train", "eval", "plot", "tabular", "data", "pretrain"):
+for _name in ("demo", "train", "presets", "eval", "plot", "tabular", "data", "pretrain"):
     SUBCOMMANDS.register(_name, f"rimppl.cli.{_name}:add_parser")
 
 
@@ -56,7 +56,14 @@ def build_parser() -> argparse.ArgumentParser:
 def main(argv: list[str] | None = None) -> int:
     argv = sys.argv[1:] if argv is None else list(argv)
     try:
-        args = build_parser().parse_args(argv)
+        parser = build_parser()
+        args, extra = parser.parse_known_args(argv)
+        if extra and args.command == "train":  # most settings are --set keys, not flags
+            from rimppl.cli.suggest import unknown_flags_message
+
+            raise UsageError(unknown_flags_message(extra))
+        if extra:
+            parser.error(f"unrecognized arguments: {' '.join(extra)}")
     except UsageError as err:
         command = next((a for a in argv if a in SUBCOMMANDS), None)
         print(f"rimppl{' ' + command if command else ''}: error: {one_line(err)}", file=sys.stderr)
@@ -74,8 +81,9 @@ def main(argv: list[str] | None = None) -> int:
             raise
         print(f"rimppl {args.command}: error: {one_line(err)}", file=sys.stderr)
         return 2
-    except KeyboardInterrupt:
-        print(f"rimppl {args.command}: interrupted", file=sys.stderr)
+    except KeyboardInterrupt as err:  # a command may say what was kept and how to go on
+        detail = f": {one_line(err)}" if str(err) else ""
+        print(f"rimppl {args.command}: interrupted{detail}", file=sys.stderr)
         return 130
     return 0
 

@@ -1,6 +1,8 @@
-"""``rimppl plot``: accuracy per supervision step, and held-out accuracy over training, as PNG.
+"""``rimppl plot``: the training loss, accuracy per supervision step, and held-out accuracy over
+training, as PNG.
 
-rimppl plot runs/s4                       # runs/s4/accuracy_per_step.png and
+rimppl plot runs/s4                       # runs/s4/loss_over_training.png,
+                                          # runs/s4/accuracy_per_step.png and
                                           # runs/s4/accuracy_over_training.png
 rimppl plot runs/s4/eval-step500/results.json
 rimppl plot runs/s4/eval-step500-smc-K16-verifier/results.json   # particles vs baselines
@@ -16,7 +18,7 @@ from pathlib import Path
 
 
 def add_parser(sub):
-    p = sub.add_parser("plot", help="accuracy plots (PNG) from a run folder or eval results")
+    p = sub.add_parser("plot", help="loss and accuracy plots (PNG) of a run folder or eval results")
     p.add_argument("run", help="a run folder (with metrics.jsonl) or an eval results.json")
     p.add_argument("--out", default=None, help="folder for the PNGs (default: beside the input)")
     return p
@@ -86,6 +88,30 @@ def plot_training(evals: list[dict], path, title: str = "") -> str:
     return f"wrote {path}"
 
 
+def plot_loss(trains: list[dict], path, title: str = "") -> str:
+    """The training loss (and its two terms: the answer's cross-entropy, the halting loss)
+    against the training step, on a log scale when every value is positive."""
+    plt, MaxNLocator = _pyplot()
+    fig, ax = plt.subplots(figsize=(5.5, 3.8))
+    steps = [r["step"] for r in trains]
+    labels = {"loss": "loss", "lm_loss": "answer cross-entropy", "q_loss": "halting loss"}
+    shown = [k for k in labels if all(k in r for r in trains)]
+    for key in shown:
+        ax.plot(steps, [r[key] for r in trains], label=labels[key],
+                linewidth=2 if key == "loss" else 1)  # fmt: skip
+    if all(r[k] > 0 for r in trains for k in shown):
+        ax.set_yscale("log")
+    ax.xaxis.set_major_locator(MaxNLocator(integer=True))
+    ax.set_xlabel("training step (optimizer updates)")
+    ax.set_ylabel("training loss (per row)")
+    ax.set_title(title or "training loss")
+    ax.legend(fontsize=8)
+    fig.tight_layout()
+    fig.savefig(path, dpi=120)
+    plt.close(fig)
+    return f"wrote {path}"
+
+
 def plot_particles(results: dict, path, title: str = "") -> str:
     """One bar per (method, decoder) row of a particle evaluation: its first metric (exact
     match) with the network calls per problem, so equal-compute rows are compared at a glance;
@@ -145,13 +171,27 @@ def plot_run(run, out=None) -> list[str]:
         return [plot_accuracy(results, folder / "accuracy_per_step.png", title)]
     if not run.is_dir():
         raise UsageError(f"{run} is neither a run folder nor an eval results.json")
-    evals = [r for r in read_records(run / "metrics.jsonl") if r["kind"] == "eval"]
-    if not evals:
-        raise UsageError(f"no eval records in {run / 'metrics.jsonl'}: has the run evaluated yet?")
+    metrics = run / "metrics.jsonl"
+    if not metrics.is_file():
+        raise UsageError(
+            f"{run} holds no metrics.jsonl, so it is not a training run folder: pass the --out "
+            "of rimppl train, or an eval results.json"
+        )
+    records = read_records(metrics)
+    trains = [r for r in records if r["kind"] == "train" and "loss" in r]
+    evals = [r for r in records if r["kind"] == "eval"]
+    if not trains and not evals:
+        raise UsageError(f"{metrics} holds no records yet: has the run logged a step?")
     folder = Path(out) if out else run
     folder.mkdir(parents=True, exist_ok=True)
+    written = []
+    if trains:
+        written.append(plot_loss(trains, folder / "loss_over_training.png"))
+    if not evals:
+        written.append(f"no accuracy plots: {metrics} holds no eval records yet")
+        return written
     last = evals[-1]
-    written = [plot_accuracy(last, folder / "accuracy_per_step.png", f"step {last['step']}")]
+    written.append(plot_accuracy(last, folder / "accuracy_per_step.png", f"step {last['step']}"))
     written.append(plot_training(evals, folder / "accuracy_over_training.png"))
     return written
 

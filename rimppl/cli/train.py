@@ -16,6 +16,7 @@ from __future__ import annotations
 
 import argparse
 import json
+import sys
 from dataclasses import replace
 from pathlib import Path
 
@@ -30,7 +31,10 @@ def add_parser(sub):
     p = sub.add_parser(
         "train",
         help="train a recursive reasoner with deep supervision",
-        description="Train a RIM (TRM, HRM, RIMA, RIMformer) with deep supervision and ACT.",
+        description="Train a RIM (TRM, HRM, RIMA, RIMformer) with deep supervision and ACT. "
+        "The defaults listed below are the base config's, not a preset's: `rimppl presets` "
+        "lists the presets, `rimppl presets NAME` shows one's values, and --show-config "
+        "prints the config a command would train.",
         epilog=help_text(),
         formatter_class=argparse.RawDescriptionHelpFormatter,
     )
@@ -84,6 +88,14 @@ def add_parser(sub):
         help="config fields, e.g. --set lr=3e-4 task.grid=4x4 (keys listed below)",
     )
     p.add_argument("--plot", action="store_true", help="write the accuracy plots at the end")
+    p.add_argument(
+        "--no-progress",
+        action="store_true",
+        help="no progress bar: one plain line per log interval and evaluation (progress=false)",
+    )
+    p.add_argument(
+        "--show-config", action="store_true", help="print the resolved config (JSON) and exit"
+    )
     return p
 
 
@@ -125,6 +137,7 @@ def build_config(args):
         "interpreter": args.interpreter,
         "device": args.device,
         "threads": args.threads,
+        "progress": False if getattr(args, "no_progress", False) else None,
     }
     changes = {k: v for k, v in flags.items() if v is not None}
     if args.task and args.task != config.task:
@@ -132,6 +145,28 @@ def build_config(args):
     config = replace(config, **changes)
     config = apply_overrides(config, args.set)
     return config.validate()
+
+
+def config_origin(args) -> str:
+    """Where the config came from, for the run's header: the preset, file or checkpoint, and
+    the flags and --set values applied on top."""
+    from rimppl.training.presets import PRESETS, default_preset
+
+    if args.resume:
+        origin = f"the checkpoint {args.resume}"
+    elif args.config:
+        origin = f"--config {args.config}"
+    else:
+        name = args.preset or default_preset(args.task or "sudoku")
+        origin = f"preset {name} ({PRESETS.help(name)})"
+    flags = [f"--{k.replace('_', '-')} {getattr(args, k)}"
+             for k in ("program", "reweighter", "interpreter", "seed", "device", "threads")
+             if getattr(args, k) is not None]  # fmt: skip
+    if getattr(args, "no_progress", False):
+        flags.append("--no-progress")
+    if args.set:
+        flags.append("--set " + " ".join(args.set))
+    return origin + (", then " + " ".join(flags) if flags else "")
 
 
 def default_out(args, config) -> Path:
@@ -147,10 +182,18 @@ def run(args) -> None:
     from rimppl.training.trainer import train
 
     config = build_config(args)
+    if args.show_config:
+        print(config.to_json())
+        return
     check_device(config.device)
     out = default_out(args, config)
     try:
-        summary = train(config, out, resume=args.resume, overwrite=args.overwrite)
+        summary = train(config, out, resume=args.resume, overwrite=args.overwrite,
+                        echo=sys.stdout, origin=config_origin(args))  # fmt: skip
+    except KeyboardInterrupt:
+        from rimppl.cli.runhints import Interrupted, resume_hint
+
+        raise Interrupted(resume_hint(out, args.resume)) from None
     except OSError as err:
         from rimppl.files import DiskFullError, is_disk_full
 

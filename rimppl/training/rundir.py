@@ -28,6 +28,7 @@ from rimppl.files import FolderError, OwnedFolder
 RUN_FILES = (
     "config.json", "run.json", "metrics.jsonl", "train.csv", "eval.csv", "summary.json",
     "checkpoint.safetensors", "accuracy_per_step.png", "accuracy_over_training.png",
+    "loss_over_training.png",
 )  # fmt: skip
 RUN_DIRS = ("tensorboard",)
 
@@ -61,15 +62,31 @@ class RunDir(OwnedFolder):
     def open(self) -> RunDir:
         return super().open() if self.enabled else self
 
+    def check(self) -> None:
+        """The refusals of :meth:`open` (another command's folder, a run that is not ours),
+        without the lock and without changing anything: a run calls it before it builds its
+        data, so pointing ``--out`` at the wrong folder fails at once, not after minutes of
+        data generation. ``open`` checks again, under the lock."""
+        from rimppl import folderkind
+
+        if self.enabled and self.path.is_dir():
+            folderkind.refuse_foreign(self.path, self.kind)
+            self._refuse_held()
+
     def claim(self) -> None:
-        held = held_files(self.path)
+        held = self._refuse_held()
         if held and not self.resume:
-            if not self.overwrite:
-                raise RunDirError(
-                    f"{self.path} already holds a run ({', '.join(held)}); pass --overwrite "
-                    "to replace it, --resume to continue it, or choose another --out"
-                )
             self._remove(held)
+
+    def _refuse_held(self) -> list[str]:
+        """The run files found; raises when they are another run's and may not be replaced."""
+        held = held_files(self.path)
+        if held and not self.resume and not self.overwrite:
+            raise RunDirError(
+                f"{self.path} already holds a run ({', '.join(held)}); pass --overwrite "
+                "to replace it, --resume to continue it, or choose another --out"
+            )
+        return held
 
     def _remove(self, held: list[str]) -> None:
         import shutil

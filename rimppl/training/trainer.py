@@ -29,6 +29,11 @@ Precision: ``bf16="auto"`` turns autocast on for CUDA devices that support bf16 
 off on CPU, where it is an option (``--set bf16=on``); see benchmarks/preset_throughput.py
 for its speed and learning curves on the CPU presets.
 
+Reporting: ``echo`` (the CLI passes stdout) gets a start-of-run header
+(:mod:`rimppl.training.header`) and, off a terminal or with progress off, one plain line per
+log interval and evaluation instead of a bar (:mod:`rimppl.training.logline`). ``elapsed_s``
+counts every session of a run (a checkpoint records it).
+
 Distributed (torchrun): each rank holds its slice of the global batch (its own rows and ACT
 carry), gradients are averaged over ranks, metrics averaged, and only rank 0 writes files.
 Every rank draws the whole batch's replacement rows from the one stream and keeps its own,
@@ -55,7 +60,6 @@ from pathlib import Path
 
 import numpy as np
 import torch
-from tqdm.auto import tqdm
 
 from rimppl.errors import RimError
 from rimppl.tasks import TaskMeta
@@ -64,6 +68,8 @@ from rimppl.training.act import ACT, ACTCarry
 from rimppl.training.config import ConfigError, TrainConfig, resume_changes
 from rimppl.training.ema import EMA
 from rimppl.training.evaluate import evaluate
+from rimppl.training.header import format_header, header_rows
+from rimppl.training.logline import Progress
 from rimppl.training.loss import IGNORE_INDEX, deep_supervision_loss
 from rimppl.training.metrics import MetricsWriter, summary_writer
 from rimppl.training.reasoner import Reasoner
@@ -174,6 +180,8 @@ class Trainer:
         resume: str | Path | None = None,
         ctx: dist.DistContext | None = None,
         overwrite: bool = False,
+        echo=None,
+        origin: str | None = None,
     ):
         config.validate()
         if config.interpreter != "unroll":
@@ -195,6 +203,10 @@ class Trainer:
         self.overwrite = overwrite
         self.q_learning = config.q_learning  # resolved once; fails early on an unknown rule
         self.out_dir = Path(out_dir) if out_dir is not None else None
+        self.echo, self.origin = echo, origin  # the header and plain log lines (logline.py)
+        if self.out_dir is not None:  # a folder we may not use fails before the data is built
+            RunDir(self.out_dir, overwrite=overwrite, resume=resume is not None,
+                   enabled=self.ctx.is_main).check()  # fmt: skip
         self.task = config.build_task()
         self.meta = self.task.meta
         torch.manual_seed(config.seed)  # the initial weights (and y0, z0) depend on the seed
@@ -227,11 +239,14 @@ class Trainer:
         self.carry = self.act.initial_carry(y0, z0, self.meta.seq_len)
         self.step = 0
         self.samples = 0  # rows started so far (all ranks)
+        self.elapsed_s = 0.0  # wall-clock seconds of the sessions before this one (resume)
+        self._t0 = time.perf_counter()
         self.autocast = lambda: torch.autocast(
             self.device.type, dtype=torch.bfloat16, enabled=use_bf16(config, self.device)
         )
         self.last_eval: dict | None = None
         self.metrics: MetricsWriter | None = None
+        self.progress: Progress | None = None  # the bar or plain lines, while fit() runs
         if resume is not None:
             self.load(resume)
 
@@ -349,6 +364,7 @@ class Trainer:
             "schedule": self.schedule.state_dict(),
             "carry": {k: v.cpu() for k, v in self._gather_carry().items()},
             "stream": {"seed": self.config.seed, "step": self.step},
+            "elapsed_s": self.elapsed(),
             "rng": rng_state(),
         }
 
@@ -403,6 +419,7 @@ class Trainer:
             carry = {k: v[self.local_rows] for k, v in state["carry"].items()}
             self.carry = ACTCarry.from_state_dict(carry).to(self.device)
             self.step, self.samples = int(state["step"]), int(state["samples"])
+            self.elapsed_s = float(state.get("elapsed_s", 0.0))  # older checkpoints: none
             set_rng_state(state["rng"])
         except (KeyError, RuntimeError, ValueError, TypeError) as err:
             raise ConfigError(
@@ -412,6 +429,10 @@ class Trainer:
 
     # ---- the loop ------------------------------------------------------------------------
 
+    def elapsed(self) -> float:
+        """Wall-clock seconds of the run so far, earlier sessions (before a resume) included."""
+        return self.elapsed_s + time.perf_counter() - self._t0
+
     def _log_eval(self) -> None:
         t = time.perf_counter()
         res = self.evaluate()
@@ -419,6 +440,8 @@ class Trainer:
         record = {"kind": "eval", "step": self.step, "weights": self.eval_weights, **res,
                   "eval_s": time.perf_counter() - t}  # fmt: skip
         self.metrics.log(record)
+        if self.progress is not None:
+            self.progress.eval(record)
 
     def _write_run_files(self) -> None:
         from rimppl.files import atomic_write
@@ -450,25 +473,27 @@ class Trainer:
             resume_step=self.step if self.resume_path is not None else None,
             tensorboard=cfg.tensorboard,
         )
-        bar = tqdm(total=cfg.train_steps, initial=self.step, unit="step", dynamic_ncols=True,
-                   disable=not (cfg.progress and self.ctx.is_main))  # fmt: skip
-        t0, s0, train_time = time.perf_counter(), self.samples, 0.0
         headline = getattr(self.task, "headline", "exact")
+        self.progress = Progress(cfg.train_steps, self.step, progress=cfg.progress, echo=self.echo,
+                                 enabled=self.ctx.is_main, headline=headline)  # fmt: skip
+        if self.echo is not None and self.ctx.is_main:
+            print(format_header(header_rows(self, self.origin)), file=self.echo, flush=True)
+        t0, s0, train_time = time.perf_counter(), self.samples, 0.0
+        self._t0 = t0
         try:
             while self.step < cfg.train_steps:
                 ts = time.perf_counter()
                 record = self.train_step()
                 train_time += time.perf_counter() - ts
-                bar.update(1)
+                self.progress.update(1)
                 last = self.step == cfg.train_steps
                 if cfg.log_every and (self.step % cfg.log_every == 0 or last):
-                    record["elapsed_s"] = time.perf_counter() - t0
+                    record["elapsed_s"] = self.elapsed()  # cumulative across resumes
                     record["samples_per_s"] = (self.samples - s0) / max(train_time, 1e-9)
                     self.metrics.log(record)
-                    bar.set_postfix(loss=f"{record['loss']:.3f}", exact=f"{record['exact']:.2f}")
+                    self.progress.train(record)
                 if cfg.eval_every and self.step % cfg.eval_every == 0:
                     self._log_eval()
-                    bar.set_postfix({f"test_{headline}": f"{self.last_eval[headline][-1]:.3f}"})
                 if cfg.checkpoint_every and self.step % cfg.checkpoint_every == 0:
                     if self.out_dir is not None:
                         self.save()
@@ -478,7 +503,7 @@ class Trainer:
                 if not (cfg.checkpoint_every and self.step % cfg.checkpoint_every == 0):
                     self.save()
         finally:
-            bar.close()
+            self.progress.close()
             self.metrics.close()
         summary = {"step": self.step, "samples": self.samples, "task": cfg.task,
                    "weights": self.eval_weights, "eval": self.last_eval,
@@ -490,11 +515,15 @@ class Trainer:
         return summary
 
 
-def train(config: TrainConfig, out_dir=None, *, resume=None, overwrite: bool = False) -> dict:
-    """Train (or resume) one run; returns its summary (final held-out eval, steps, time)."""
+def train(config: TrainConfig, out_dir=None, *, resume=None, overwrite: bool = False,
+          echo=None, origin: str | None = None) -> dict:  # fmt: skip
+    """Train (or resume) one run; returns its summary (final held-out eval, steps, time).
+    ``echo``: a stream for the start-of-run header and plain log lines (the CLI's stdout);
+    ``origin``: where the config came from, for the header."""
     ctx = dist.init_distributed(config.device or None)
     try:
-        return Trainer(config, out_dir, resume=resume, ctx=ctx, overwrite=overwrite).fit()
+        return Trainer(config, out_dir, resume=resume, ctx=ctx, overwrite=overwrite, echo=echo,
+                       origin=origin).fit()  # fmt: skip
     finally:
         dist.cleanup(ctx)
 

@@ -1,0 +1,80 @@
+"""An unknown flag of ``rimppl train`` names the ``--set`` key it probably meant.
+
+Most settings are config keys (``--set lr=1e-3``), not flags, so ``--lr 1e-3`` is a common
+slip; the closest config key (difflib) or task option (``task.<key>``) is suggested with the
+value the user typed.
+
+>>> unknown_flags_message(["--lr", "1e-3"])
+'unknown flag --lr: did you mean --set lr=1e-3?'
+>>> unknown_flags_message(["--train-step=50", "--grid", "4x4"])
+'unknown flags --train-step, --grid: did you mean --set train_steps=50 task.grid=4x4?'
+>>> unknown_flags_message(["--compile"])
+'unknown flag --compile: did you mean --set compile=true?'
+>>> unknown_flags_message(["--zzz"])
+'unrecognized arguments: --zzz (rimppl train --help lists the flags and the --set keys)'
+"""
+
+from __future__ import annotations
+
+import dataclasses
+import difflib
+
+
+def _keys() -> dict[str, str]:
+    """{name: the --set key} for every config key and every task's options (config keys
+    win where both have a name)."""
+    from rimppl.tasks import TASKS
+    from rimppl.training.config import TrainConfig
+
+    keys: dict[str, str] = {}
+    for name in TASKS.names():
+        try:
+            options = TASKS.get(name).Options
+        except ImportError:  # an optional task that cannot load suggests nothing
+            continue
+        keys.update({f.name: f"task.{f.name}" for f in dataclasses.fields(options)})
+    keys.update(
+        {f.name: f.name for f in dataclasses.fields(TrainConfig) if f.name != "task_options"}
+    )
+    return keys
+
+
+def _is_bool(key: str) -> bool:
+    from rimppl.training.config import TrainConfig
+
+    field = {f.name: f for f in dataclasses.fields(TrainConfig)}.get(key)
+    return field is not None and isinstance(field.default, bool)
+
+
+def unknown_flags_message(extra: list[str]) -> str:
+    """The one-line error for the arguments argparse did not recognise (``extra``)."""
+    keys = _keys()
+    flags, sets = [], []
+    i = 0
+    while i < len(extra):
+        token = extra[i]
+        i += 1
+        if not token.startswith("--"):
+            sets = None  # a stray value: no flag to map it to
+            break
+        name, eq, value = token[2:].partition("=")
+        if not eq and i < len(extra) and not extra[i].startswith("--"):
+            value = extra[i]
+            i += 1
+        flags.append(f"--{name}")
+        normal = name.replace("-", "_")
+        match = difflib.get_close_matches(normal, list(keys), n=1, cutoff=0.75)
+        if not match:
+            sets = None
+            break
+        key = keys[match[0]]
+        if not (eq or value):
+            value = "true" if _is_bool(key) else "VALUE"
+        sets.append(f"{key}={value}")
+    if not sets:
+        return (
+            f"unrecognized arguments: {' '.join(extra)} (rimppl train --help lists the flags "
+            "and the --set keys)"
+        )
+    noun = "flag" if len(flags) == 1 else "flags"
+    return f"unknown {noun} {', '.join(flags)}: did you mean --set {' '.join(sets)}?"

@@ -1,0 +1,56 @@
+"""The few lines a run prints before its first step: what it trains, on what, and where.
+
+A log should say, without reading the config: the task and its data, where the config came
+from (a preset, a config file, a resumed checkpoint), the network and its parameter count,
+the device, threads, precision, compile, the steps to run, and the output folder.
+
+>>> print(format_header([("task", "sudoku"), ("parameters", "1,234")]))
+rimppl train
+  task        sudoku
+  parameters  1,234
+"""
+
+from __future__ import annotations
+
+import torch
+
+
+def format_header(rows: list[tuple[str, str]], title: str = "rimppl train") -> str:
+    width = max(len(k) for k, _ in rows) + 2
+    return "\n".join([title] + [f"  {k:<{width}}{v}" for k, v in rows])
+
+
+def header_rows(trainer, origin: str | None = None) -> list[tuple[str, str]]:
+    """The header of a built :class:`~rimppl.training.trainer.Trainer` (before it trains)."""
+    from rimppl.training.trainer import use_bf16
+
+    cfg, meta = trainer.config, trainer.meta
+    options = ", ".join(f"{k}={v}" for k, v in sorted(cfg.task_options.items()))
+    params = sum(p.numel() for p in trainer.model.parameters())
+    emb = sum(p.numel() for p in trainer.model.puzzle_embedding_parameters())
+    device = str(trainer.device)
+    if trainer.ctx.world_size > 1:
+        device += f" x {trainer.ctx.world_size} ranks"
+    bf16 = use_bf16(cfg, trainer.device)
+    start = f"from step {trainer.step}" if trainer.step else "from scratch"
+    rows = [
+        ("task", f"{cfg.task}" + (f" ({options})" if options else "")),
+        ("data", f"{len(trainer.test):,} held-out rows of {meta.seq_len} tokens "
+                 f"(vocabulary {meta.vocab_size}, {_n(meta.num_puzzle_identifiers, 'puzzle id')})"),
+        ("config", origin or "given by the caller"),
+        ("model", f"{cfg.program}, {cfg.mixer} dim {cfg.dim} x {cfg.layers} layers, "
+                  f"T={cfg.cycles} n={cfg.steps}, N_sup={cfg.max_sup_steps}"),
+        ("parameters", f"{params:,} ({emb:,} in the puzzle embedding)"),
+        ("device", f"{device}, {_n(torch.get_num_threads(), 'thread')}"),
+        ("precision", f"bf16 autocast (bf16={cfg.bf16})" if bf16 else
+                      f"float32 (bf16={cfg.bf16})"),
+        ("compile", "on" if cfg.compile else "off"),
+        ("steps", f"{cfg.train_steps:,} of batch {cfg.batch_size}, {start}; eval every "
+                  f"{cfg.eval_every}, checkpoint every {cfg.checkpoint_every}"),
+        ("out", str(trainer.out_dir) if trainer.out_dir is not None else "(no files)"),
+    ]  # fmt: skip
+    return rows
+
+
+def _n(count: int, noun: str) -> str:
+    return f"{count:,} {noun}{'' if count == 1 else 's'}"
