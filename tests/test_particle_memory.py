@@ -10,6 +10,7 @@ import pytest
 import torch
 
 from rimppl.cli import main
+from rimppl.evaluation import compare as compare_module
 from rimppl.evaluation import memory
 from rimppl.evaluation import particles as particles_module
 from rimppl.training.trained import load_trained
@@ -40,6 +41,7 @@ def batches(monkeypatch):
         return real(*args, batch_size=batch_size, **kwargs)
 
     monkeypatch.setattr(particles_module, "run_particles", spy)
+    monkeypatch.setattr(compare_module, "run_particles", spy)  # eval runs them through compare
     return seen
 
 

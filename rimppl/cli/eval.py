@@ -11,6 +11,13 @@ evaluation-side options (a test file, its size), never the network's shape. The 
 (and task reports such as ARC's submission.json) go to ``--out`` (default: a folder named
 after the step beside the checkpoint), which is never overwritten without ``--overwrite``,
 never another command's folder (a run, a data set), and locked while the eval runs.
+
+The particle flags (--particles, --weight, --noise, ..., --baselines) act only with
+``--interpreter smc``; given without it they are refused in one line. Under SMC the table
+shows a few columns with a legend under it (every field is in results.json), ``--plot``
+writes particles.png, and the task's reports (ARC's submission.json) are made from each
+row's weighted particle vote (:data:`SUBMITTED_DECODER`), voted across augmentations as
+after an unroll.
 """
 
 from __future__ import annotations
@@ -172,6 +179,7 @@ def _run(args, held) -> None:
 
     from rimppl.cli.app import UsageError
     from rimppl.cli.devices import check_device
+    from rimppl.cli.eval_checks import eval_parser, refuse_ignored_flags
     from rimppl.evaluation.unroll import predict, score_steps
     from rimppl.files import FolderLock, check_writable
     from rimppl.folderkind import claim
@@ -179,6 +187,7 @@ def _run(args, held) -> None:
 
     if args.raw:
         args.weights = "raw"
+    refuse_ignored_flags(args, eval_parser())  # before any work: nothing ignored silently
     check_device(args.device)
     trained, split = load_for_eval(args)
     config, task = trained.config, trained.task
@@ -211,7 +220,7 @@ def _run(args, held) -> None:
         + (f", the one in run folder {args.checkpoint_folder}" if args.checkpoint_folder else "")
         + "); weights: "
         + " and ".join(_describe(k, config) for k in kinds)
-        + f"\n  {len(split)} held-out rows, {sup_steps} supervision steps x "
+        + f"\n  {task.describe_split(split)}, {sup_steps} supervision steps x "
         f"{args.cycles or config.cycles} recursions x {args.latent_steps or config.steps} "
         f"latent updates; device {device}\n  held-out split: {split.info['provenance']}"
     )
@@ -295,8 +304,10 @@ def particle_config(args, task):
 
 
 def _run_particles(args, trained, split, kinds, sup_steps, device, out, cfg) -> None:
-    from rimppl.evaluation.compare import compare, score_particles
-    from rimppl.evaluation.particles import run_particles
+    """The particle rows of every weights kind: one table each, one legend, results.json,
+    the task's reports of the SMC answers (see :data:`SUBMITTED_DECODER`), and --plot."""
+    from rimppl.cli.particle_table import legend_lines, table_lines
+    from rimppl.evaluation.compare import compare
     from rimppl.files import atomic_write
 
     config, task = trained.config, trained.task
@@ -305,30 +316,47 @@ def _run_particles(args, trained, split, kinds, sup_steps, device, out, cfg) -> 
           f"{cfg.noise} (z0 {cfg.sigma0}), resample {cfg.resample} at ESS < "
           f"{cfg.ess_threshold} K")  # fmt: skip
     payload = {"checkpoint": str(args.checkpoint), "step": trained.step,
-               "task": config.task, "particles": cfg.__dict__,
-               "sup_steps": sup_steps, "results": {}}  # fmt: skip
+               "task": config.task, "program": config.program, "particles": cfg.__dict__,
+               "sup_steps": sup_steps, "submitted_decoder": SUBMITTED_DECODER,
+               "results": {}, "reports": {}}  # fmt: skip
     for kind in kinds:
         model = trained.reasoner(kind, device)
         batch = _problems_per_batch(args, model, device, cfg.particles, len(split))
-        common = dict(sup_steps=sup_steps, cycles=args.cycles, steps=args.latent_steps,
-                      batch_size=batch)  # fmt: skip
-        progress = not args.no_progress
-        if args.baselines:
-            eval_batch = args.batch_size or config.eval_batch_size
-            rows = compare(
-                model, task, split, cfg, eval_batch_size=eval_batch, progress=progress, **common
-            )
-        else:
-            res = run_particles(model, task, split, cfg, progress=progress, **common)
-            rows = [dict(method="smc", decoder=d, particles=cfg.particles, weight=cfg.weight,
-                         calls=res.calls_per_problem, **m)
-                    for d, m in score_particles(task, split, res).items()]  # fmt: skip
+        runs: dict = {}
+        rows = compare(model, task, split, cfg, sup_steps=sup_steps, cycles=args.cycles,
+                       steps=args.latent_steps, batch_size=batch,
+                       eval_batch_size=args.batch_size or config.eval_batch_size,
+                       progress=not args.no_progress, baselines=args.baselines,
+                       results=runs)  # fmt: skip
         payload["results"][kind] = rows
-        print(f"weights: {_describe(kind, config)}")
-        _print_rows(rows, task)
+        if len(kinds) > 1:  # the header named the weights once; two tables need a title
+            print(f"{_describe(kind, config)}:")
+        print("\n".join(table_lines(rows, task.headline)))
+        smc = runs["smc"]
+        report_dir = out if len(kinds) == 1 else out / kind
+        reports = task.report(split, smc.answers[SUBMITTED_DECODER],
+                              smc.q_halt[SUBMITTED_DECODER], report_dir)  # fmt: skip
+        payload["reports"][kind] = [str(p) for p in reports]
+    print("\n".join(legend_lines(rows)))
     path = out / "results.json"
     atomic_write(path, (json.dumps(payload, indent=2) + "\n").encode())
     print(f"wrote {path}")
+    for kind in kinds:
+        for report in payload["reports"][kind]:
+            print(f"wrote {report}")
+    if args.plot:
+        from rimppl.cli.plot import plot_particles
+
+        title = f"{config.program} on {config.task}, step {trained.step}"
+        print(plot_particles(payload["results"], out / "particles.png", title))
+
+
+# The SMC decoder whose answers go into the task's reports (ARC's submission.json): per row
+# (one augmentation of one test input) the answer holding the most particle weight; the
+# task then votes those answers across the augmentations exactly as after an unroll (count,
+# ties by the chosen particle's halting confidence), so the submission scores what the
+# table's smc/vote row says.
+SUBMITTED_DECODER = "vote"
 
 
 def _problems_per_batch(args, model, device, particles: int, problems: int) -> int:
@@ -354,22 +382,3 @@ def _problems_per_batch(args, model, device, particles: int, problems: int) -> i
               f"{memory.gib(wanted * per_problem)} of the {memory.gib(free)} free on {device}: "
               f"running {fit} problems at a time")  # fmt: skip
     return fit
-
-
-def _print_rows(rows: list[dict], task) -> None:
-    from rimppl.evaluation.compare import ROW_FIELDS
-
-    skip = set(ROW_FIELDS)
-    metrics = [k for k in rows[0] if k not in skip]
-    extra = sorted({k for r in rows for k in r} - skip - set(metrics))
-    metrics += extra
-    head = f"{'method':>11} {'decoder':>10} {'K':>4} {'weight':>8} {'calls':>7}  "
-    widths = [max(8, len(m)) for m in metrics]  # whole names: a cut name reads as a typo
-    print(head + "  ".join(f"{m:>{w}}" for m, w in zip(metrics, widths, strict=True)))
-    for r in rows:
-        cells = "  ".join(
-            f"{r[m]:{w}.4f}" if isinstance(r.get(m), float) else " " * w
-            for m, w in zip(metrics, widths, strict=True)
-        )
-        print(f"{r['method']:>11} {r['decoder']:>10} {r['particles']:>4} {r['weight']:>8} "
-              f"{r['calls']:>7}  " + cells)  # fmt: skip

@@ -34,6 +34,10 @@ def score_particles(task, split, result: ParticleResult) -> dict[str, dict[str, 
 
 # The fields of a result row that say what ran; the rest of a row is the task's metrics.
 ROW_FIELDS = ("method", "decoder", "particles", "weight", "calls")
+# What a particle row adds after the task's metrics: some_particle_verified (with a verifier:
+# the share of problems where some particle's answer verifies), distinct_answers (mean
+# distinct final answers among the K), mean_ess and resampled_steps (with weights).
+DIAGNOSTIC_FIELDS = ("some_particle_verified", "distinct_answers", "mean_ess", "resampled_steps")
 
 
 def compare(
@@ -49,6 +53,7 @@ def compare(
     eval_batch_size: int = 256,
     progress: bool = False,
     baselines: bool = True,
+    results: dict[str, ParticleResult] | None = None,
 ) -> list[dict[str, Any]]:
     """SMC against its baselines at equal network calls, on one split (``baselines=False``:
     the SMC rows only).
@@ -57,7 +62,8 @@ def compare(
     the same calls as K particles), K independent noisy runs with every selection rule, and
     SMC with ``cfg``'s weight and every SMC decoder. Each row: method, decoder, particles,
     weight, network calls per problem, the task's metrics (and, with a verifier, the share of
-    problems where some particle's answer verifies).
+    problems where some particle's answer verifies). ``results``, when given, receives
+    each particle run's :class:`ParticleResult` by method ("independent", "smc").
     """
     cycles, steps = cycles or reasoner.cycles, steps or reasoner.steps
     K = cfg.particles
@@ -74,6 +80,8 @@ def compare(
     for method, c in runs:
         res = run_particles(reasoner, task, split, c, sup_steps=sup_steps, cycles=cycles,
                             steps=steps, batch_size=batch_size, progress=progress)  # fmt: skip
+        if results is not None:
+            results[method] = res
         for decoder, metrics in score_particles(task, split, res).items():
             row = dict(method=method, decoder=decoder, particles=K, weight=c.weight,
                        calls=res.calls_per_problem, **metrics)  # fmt: skip
@@ -87,4 +95,4 @@ def compare(
     return rows
 
 
-__all__ = ["ROW_FIELDS", "compare", "score_particles"]
+__all__ = ["DIAGNOSTIC_FIELDS", "ROW_FIELDS", "compare", "score_particles"]

@@ -156,6 +156,10 @@ class Task:
         their splits say whether the run's stream could have drawn any of its rows."""
         return self.whose_split(trained)
 
+    def describe_split(self, split: Split) -> str:
+        """What an evaluation header says the held-out split holds."""
+        return f"{len(split)} held-out rows"
+
     def options_dict(self) -> dict[str, Any]:
         """The options as JSON-able values: what a run's config records."""
         return dataclasses.asdict(self.options)

@@ -29,6 +29,8 @@ TaskMeta(vocab_size=12, seq_len=16, num_puzzle_identifiers=9, ignore_label=0)
 >>> split = arc.test_split()
 >>> arc.score(split, split.labels, q_halt=None)["pass@2"]           # a perfect predictor
 1.0
+>>> arc.describe_split(split)
+'4 held-out rows (1 task, 1 test input x their augmentations)'
 """
 
 from __future__ import annotations
@@ -137,6 +139,12 @@ class ARCTask(Task):
 
     def test_split(self) -> Split:
         return self._test
+
+    def describe_split(self, split: Split) -> str:
+        """Rows, and the tasks and test inputs they are augmentations of."""
+        tasks, inputs = len(split.info["task_ids"]), len(split.info["answers"])
+        return (f"{len(split)} held-out rows ({tasks} task{'s' * (tasks != 1)}, {inputs} test "
+                f"input{'s' * (inputs != 1)} x their augmentations)")  # fmt: skip
 
     def votes(self, split: Split, predictions: torch.Tensor, q_halt=None) -> Votes:
         """The ranked answers of every (task, test input) of ``split``."""
