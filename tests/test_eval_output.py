@@ -44,7 +44,8 @@ def test_particle_flags_without_smc_are_refused_by_name(ckpt, tmp_path, capsys, 
     out = tmp_path / "ev"
     assert main(["eval", "--checkpoint", ckpt, "--no-progress", "--out", str(out), *extra]) == 2
     err = _one_line_error(capsys)
-    assert f"{named} only act on particles" in err and "add --interpreter smc" in err, err
+    assert err.startswith(f"rimppl eval: error: {named} ") and "particle option" in err, err
+    assert "that the unroll ignores: add --interpreter smc" in err, err
     assert not (out / "results.json").exists()
 
 

@@ -12,8 +12,8 @@ not given: it changes nothing either way).
 >>> refuse_ignored_flags(args, parser)
 Traceback (most recent call last):
 ...
-rimppl.cli.app.UsageError: --particles, --noise only act on particles: add --interpreter smc \
-(or drop them)
+rimppl.cli.app.UsageError: --particles, --noise are particle options that the unroll ignores: \
+add --interpreter smc (or drop them)
 """
 
 from __future__ import annotations
@@ -44,8 +44,14 @@ def refuse_ignored_flags(args, parser) -> None:
     if args.interpreter != "smc":
         stray = given(args, parser, smc_only_dests())
         if stray:
+            what, it = (
+                ("is a particle option", "it")
+                if len(stray) == 1
+                else ("are particle options", "them")
+            )
             raise UsageError(
-                f"{', '.join(stray)} only act on particles: add --interpreter smc (or drop them)"
+                f"{', '.join(stray)} {what} that the unroll ignores: add --interpreter smc "
+                f"(or drop {it})"
             )
     elif not args.baselines and given(args, parser, ("batch_size",)):
         raise UsageError(
