@@ -40,7 +40,7 @@ def load(args):
 
 def overhead(args, config, task, split, model) -> None:
     """Seconds per network call: SMC (independent runs, no weights) vs a plain batched loop."""
-    K, S = args.particles[-1], config.eval_sup_steps or config.max_sup_steps
+    K, S = args.particles[-1], config.test_time()[0]
     b = min(len(split), args.problems_per_batch)
     rows = slice(0, b)
     sub = type(split)(split.name, split.inputs[rows], split.labels[rows], split.puzzle_ids[rows])
@@ -92,7 +92,7 @@ def main() -> None:
     if args.overhead:
         overhead(args, config, task, split, model)
         return
-    S = config.eval_sup_steps or config.max_sup_steps
+    S = config.test_time()[0]
     print(f"{config.program} on {config.task} {task.options_dict()}: {len(split)} held-out rows, "
           f"{S} supervision steps, noise {args.noise}")  # fmt: skip
     all_rows = []

@@ -59,7 +59,14 @@ def test_configuration_mistakes(tmp_path, capsys):
     out = ["--out", str(tmp_path / "r")]
     _fails(capsys, ["train", *out, "--preset", "tiny", "--set", "lr=fast"], "lr must be a number")
     _fails(capsys, ["train", *out, "--preset", "tiny", "--set", "speed=3"], "unknown key 'speed'")
-    _fails(capsys, ["train", *out, "--preset", "tiny", "--set", "lr=-1"], "lr=-1.0", ">= 0")
+    _fails(
+        capsys,
+        ["train", *out, "--preset", "tiny", "--set", "lr=-1"],
+        "lr: must be",
+        ">= 0, got -1.0",
+    )
+    # n's old key: one line naming its new one
+    _fails(capsys, ["train", *out, "--preset", "tiny", "--set", "steps=3"], "latent_steps=3")
     _fails(capsys, ["train", *out, "--preset", "tiny", "--set", "lr=nan"], "finite")
     _fails(capsys, ["train", *out, "--preset", "tiny", "--set", "task.grid=7x7"], "grid")
     _fails(capsys, ["train", *out, "--preset", "tiny", "--set", "task.size=3"], "no option 'size'")
@@ -93,9 +100,11 @@ def test_eval_of_a_run_folder_uses_the_checkpoint_inside_and_says_so(run_dir, tm
 
 def test_eval_refuses_non_positive_compute(run_dir, capsys):
     ckpt = str(run_dir / "checkpoint.safetensors")
-    for flag in ("--steps", "--cycles", "--latent-steps"):
-        _fails(capsys, ["eval", "--checkpoint", ckpt, flag, "0"], flag, "must be >= 1")
-    _fails(capsys, ["eval", "--checkpoint", ckpt, "--steps", "-3"], "must be >= 1")
+    for flag in ("--sup-steps", "--cycles", "--latent-steps"):
+        _fails(capsys, ["eval", "--checkpoint", ckpt, flag, "0"], flag, "must be an integer >= 1")
+    _fails(capsys, ["eval", "--checkpoint", ckpt, "--sup-steps", "-3"], "must be an integer >= 1")
+    # the old name of --sup-steps: one line naming the new ones
+    _fails(capsys, ["eval", "--checkpoint", ckpt, "--steps", "3"], "--sup-steps", "--latent-steps")
     _fails(capsys, ["eval", "--checkpoint", ckpt, "--set", "lr=1"], "only task.<key>")
 
 

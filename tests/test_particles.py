@@ -143,7 +143,7 @@ def test_decoders_pick_what_they_say():
 def test_particle_settings_that_cannot_run_are_refused():
     with pytest.raises(P.ParticleError, match="copies of one deterministic run"):
         P.ParticleConfig(particles=8, noise=0.0, init_noise=0.0).validate(TASK)
-    with pytest.raises(P.ParticleError, match="unknown weight"):
+    with pytest.raises(P.ParticleError, match="weight: .oracle. is not one of"):
         P.ParticleConfig(weight="oracle").validate(TASK)
     with pytest.raises(rim.RimError, match="nope"):
         P.ParticleConfig(resampler="nope").validate(TASK)

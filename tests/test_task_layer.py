@@ -147,7 +147,7 @@ def test_arc_trains_and_writes_a_submission(tmp_path, capsys):
                  "eval_batch_size=64", "threads=1", "progress=false"])  # fmt: skip
     assert code == 0
     code = main(["eval", "--checkpoint", str(out / "checkpoint.safetensors"), "--no-progress",
-                 "--steps", "1"])  # fmt: skip
+                 "--sup-steps", "1"])  # fmt: skip
     assert code == 0
     assert (out / "eval-step2" / "submission.json").exists()
     capsys.readouterr()  # ARC's held-out rows are its test tasks: a count is refused, by name

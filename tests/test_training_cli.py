@@ -63,7 +63,7 @@ def test_cli_train_writes_metrics_and_checkpoint_then_eval(tmp_path, capsys):
             "eval",
             "--checkpoint",
             str(out / "checkpoint.safetensors"),
-            "--steps",
+            "--sup-steps",
             "5",
             "--cycles",
             "3",

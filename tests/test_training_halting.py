@@ -64,7 +64,7 @@ def test_halting_rule_resolves_per_program_and_rejects_unknown_names():
     assert replace(tiny, program="hrm").q_learning and not tiny.q_learning
     assert replace(tiny, halting="q_learning").q_learning
     assert not replace(tiny, program="hrm", halting="threshold").q_learning
-    with pytest.raises(ValueError, match="halting=.sometimes.: must be one of"):
+    with pytest.raises(ValueError, match="halting: .sometimes. is not one of"):
         trainer_mod.Trainer(replace(tiny, halting="sometimes"))
 
 

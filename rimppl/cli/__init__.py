@@ -7,7 +7,7 @@ naming the problem and the fix, with exit status 2; ``--debug`` shows the traceb
 
 rimppl demo                                  # train a small reasoner, run it under SMC
 rimppl train --task sudoku --preset sudoku4-cpu --out runs/s4
-rimppl eval --checkpoint runs/s4/checkpoint.safetensors --steps 8
+rimppl eval --checkpoint runs/s4/checkpoint.safetensors --sup-steps 8
 rimppl plot runs/s4
 rimppl tabular --dataset cleveland --seeds 10
 python -m rimppl --help

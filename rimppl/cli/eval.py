@@ -1,7 +1,7 @@
 """``rimppl eval``: score a checkpoint on its task's held-out split, per supervision step.
 
 rimppl eval --checkpoint runs/s4/checkpoint.safetensors                 # EMA weights
-rimppl eval --checkpoint runs/s4/checkpoint.safetensors --weights both --steps 8
+rimppl eval --checkpoint runs/s4/checkpoint.safetensors --weights both --sup-steps 8
 rimppl eval --checkpoint C --set task.test_size=2000 --device cuda
 rimppl eval --checkpoint C --interpreter smc --particles 16 --weight verifier --noise 0.3
 rimppl eval --checkpoint C --interpreter smc --particles 16 --weight qhalt --baselines
@@ -15,6 +15,7 @@ never another command's folder (a run, a data set), and locked while the eval ru
 
 from __future__ import annotations
 
+import argparse
 import json
 from pathlib import Path
 
@@ -23,8 +24,6 @@ def _int_at_least(low: int):
     """An argparse type: an integer >= low, refused by name otherwise."""
 
     def parse(text: str) -> int:
-        import argparse
-
         try:
             value = int(text)
         except ValueError:
@@ -37,7 +36,6 @@ def _int_at_least(low: int):
 
 
 _positive = _int_at_least(1)
-_non_negative_int = _int_at_least(0)
 
 
 def add_parser(sub):
@@ -47,11 +45,7 @@ def add_parser(sub):
         description=__doc__.split("\n\n")[0],
     )
     p.add_argument("--checkpoint", required=True, help="a checkpoint.safetensors from training")
-    p.add_argument(
-        "--steps", type=_positive, default=None, help="supervision steps (default: the run's N_sup)"
-    )
-    p.add_argument("--cycles", type=_positive, default=None, help="recursions per step (T)")
-    p.add_argument("--latent-steps", type=_positive, default=None, help="latent updates (n)")
+    _compute_flags(p)
     p.add_argument(
         "--weights",
         choices=["ema", "raw", "both"],
@@ -74,51 +68,54 @@ def add_parser(sub):
         help="evaluation-side task options, e.g. task.test_path=test.csv",
     )
     p.add_argument("--device", default=None, help="cpu, cuda, ... (default: cuda if any)")
-    p.add_argument("--threads", type=int, default=None)
     p.add_argument("--out", default=None, help="results folder (default: beside the checkpoint)")
     p.add_argument("--overwrite", action="store_true", help="replace results in --out")
     p.add_argument("--no-progress", action="store_true", help="no progress bar")
     p.add_argument("--plot", action="store_true", help="also write accuracy_per_step.png")
-    g = p.add_argument_group("particles (--interpreter smc)")
+    _particle_flags(p.add_argument_group("particles (--interpreter smc)"))
+    return p
+
+
+def _compute_flags(p) -> None:
+    """Test-time compute, each flag typed by the TrainConfig field it overrides (None: the
+    run's own value)."""
+    from rimppl.settings import add_arguments
+    from rimppl.training.config import TrainConfig
+
+    add_arguments(p, TrainConfig, only=("max_sup_steps", "cycles", "latent_steps", "threads"),
+                  defaults=False, flags={"max_sup_steps": "--sup-steps"},
+                  extra_help={"max_sup_steps": " (default: the run's eval_sup_steps or N_sup)",
+                              "cycles": " (default: the run's)",
+                              "latent_steps": " (default: the run's)"})  # fmt: skip
+    p.add_argument("--steps", action=_Renamed, help=argparse.SUPPRESS)
+
+
+class _Renamed(argparse.Action):
+    """The old ``--steps``: one line naming the flags that replaced it."""
+
+    def __init__(self, option_strings, dest, **kwargs):
+        super().__init__(option_strings, dest, nargs="?", **kwargs)
+
+    def __call__(self, parser, namespace, values, option_string=None):
+        raise argparse.ArgumentError(
+            self, "renamed: --sup-steps N (supervision steps, N_sup); --latent-steps is n"
+        )
+
+
+def _particle_flags(g) -> None:
+    """The particle group: one flag per ParticleConfig field, built from its description."""
+    from rimppl.evaluation.particles import ParticleConfig
+    from rimppl.settings import add_arguments
+
     g.add_argument("--interpreter", choices=["unroll", "smc"], default="unroll",
                    help="unroll: the deterministic reasoner; smc: particles with noisy "
                         "proposals, weighed after each supervision step")  # fmt: skip
-    g.add_argument("--particles", type=_positive, default=16, help="K per problem")
-    g.add_argument("--weight", choices=["verifier", "qhalt", "both", "none"], default="verifier",
-                   help="what weighs a particle's answer (qhalt: learned only)")  # fmt: skip
-    g.add_argument("--noise", type=_non_negative, default=0.3,
-                   help="sigma of the Gaussian around every output of f")  # fmt: skip
-    g.add_argument("--init-noise", type=_non_negative, default=None,
-                   help="sigma around z0 (default: --noise)")  # fmt: skip
-    g.add_argument("--noise-decay", type=float, default=1.0, help="sigma factor per step")
-    g.add_argument("--form", choices=["increment", "potential"], default="increment")
-    g.add_argument("--lam", type=_non_negative, default=1.0, help="verifier inverse temperature")
-    g.add_argument("--resample", choices=["adaptive", "always", "never"], default="adaptive")
-    g.add_argument("--every", choices=["step", "recursion"], default="step",
-                   help="weigh and resample per supervision step or per recursion")  # fmt: skip
-    g.add_argument("--ess-threshold", type=float, default=0.5)
-    g.add_argument("--seed", type=_non_negative_int, default=0,
-                   help="seed of the noise and resampling draws")  # fmt: skip
-    g.add_argument("--resampler", default="systematic")
+    add_arguments(g, ParticleConfig)
     g.add_argument("--baselines", action="store_true",
                    help="also the unroll with K x the steps and K independent noisy runs "
                         "(best-of-K, vote, top-1, halt-first) at equal network calls")  # fmt: skip
     g.add_argument("--problems-per-batch", type=_positive, default=16,
                    help="problems run at once (x K particle rows)")  # fmt: skip
-    return p
-
-
-def _non_negative(text: str) -> float:
-    import argparse
-    import math
-
-    try:
-        value = float(text)
-    except ValueError:
-        raise argparse.ArgumentTypeError(f"{text!r} is not a number") from None
-    if not (value >= 0 and math.isfinite(value)):
-        raise argparse.ArgumentTypeError(f"must be a finite number >= 0, got {text}")
-    return value
 
 
 def load_for_eval(args):
@@ -136,7 +133,7 @@ def load_for_eval(args):
     if bad:
         raise UsageError(
             f"--set {bad[0]}: rimppl eval takes only task.<key>=value (the model is the "
-            "checkpoint's); use --steps/--cycles/--latent-steps for test-time compute"
+            "checkpoint's); use --sup-steps/--cycles/--latent-steps for test-time compute"
         )
     path = resolve_checkpoint(args.checkpoint)
     args.checkpoint_folder = str(args.checkpoint) if str(path) != str(args.checkpoint) else None
@@ -204,7 +201,8 @@ def _run(args, held) -> None:
         if args.weights == "ema":
             print("note: this run kept no EMA copy (ema_rate=0): evaluating the raw weights")
         kinds = ["raw"]
-    sup_steps = args.steps or config.eval_sup_steps or config.max_sup_steps
+    sup_steps, cycles, latent_steps = config.test_time(args.sup_steps, args.cycles,
+                                                        args.latent_steps)  # fmt: skip
     print(
         f"rimppl eval: {config.program} on {config.task} {task.options_dict()}\n"
         f"  checkpoint {args.checkpoint} (step {step}"
@@ -212,7 +210,7 @@ def _run(args, held) -> None:
         + "); weights: "
         + " and ".join(_describe(k, config) for k in kinds)
         + f"\n  {len(split)} held-out rows, {sup_steps} supervision steps x "
-        f"{args.cycles or config.cycles} recursions x {args.latent_steps or config.steps} "
+        f"{cycles} recursions x {latent_steps} "
         f"latent updates; device {device}\n  held-out split: {split.info['provenance']}"
     )
     if args.interpreter == "smc":
@@ -242,8 +240,8 @@ def _run(args, held) -> None:
         "task_options": task.options_dict(),
         "program": config.program,
         "sup_steps": sup_steps,
-        "cycles": args.cycles or config.cycles,
-        "latent_steps": args.latent_steps or config.steps,
+        "cycles": cycles,
+        "latent_steps": latent_steps,
         "results": results,
     }
     from rimppl.files import atomic_write
@@ -283,15 +281,12 @@ def _print_table(results: dict) -> None:
 
 
 def particle_config(args, task):
-    """The particle settings of the flags, checked against the task (before any work)."""
+    """The particle settings of the flags (each already in its bounds: the flags are typed
+    from the fields), checked against the task before any work: the one check."""
     from rimppl.evaluation.particles import ParticleConfig
+    from rimppl.settings import from_args
 
-    return ParticleConfig(
-        particles=args.particles, weight=args.weight, form=args.form, lam=args.lam,
-        noise=args.noise, noise_decay=args.noise_decay, init_noise=args.init_noise,
-        resample=args.resample, ess_threshold=args.ess_threshold, resampler=args.resampler,
-        every=args.every, seed=args.seed,
-    ).validate(task)  # fmt: skip
+    return from_args(ParticleConfig, args).validate(task)
 
 
 def _run_particles(args, trained, split, kinds, sup_steps, device, out, cfg) -> None:

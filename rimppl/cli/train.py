@@ -23,8 +23,9 @@ from pathlib import Path
 def add_parser(sub):
     from rimppl.models.reweighters import REWEIGHTERS
     from rimppl.programs import PROGRAMS
+    from rimppl.settings import add_arguments
     from rimppl.tasks import TASKS
-    from rimppl.training.config import help_text
+    from rimppl.training.config import TrainConfig, help_text
     from rimppl.training.presets import PRESETS
 
     p = sub.add_parser(
@@ -64,9 +65,8 @@ def add_parser(sub):
         default=None,
         help="training runs under unroll; other interpreters are for rimppl eval",
     )
-    p.add_argument("--seed", type=int, default=None)
-    p.add_argument("--device", default=None, help="cpu, cuda, cuda:1, ... (default: cuda if any)")
-    p.add_argument("--threads", type=int, default=None, help="torch threads (0: torch's default)")
+    # typed by their TrainConfig fields; None: the preset's (or --config's) value
+    add_arguments(p, TrainConfig, only=("seed", "device", "threads"), defaults=False)
     p.add_argument(
         "--out",
         default=None,

@@ -15,7 +15,7 @@
 
 from __future__ import annotations
 
-from dataclasses import asdict
+from dataclasses import replace
 from typing import Any
 
 from rimppl.evaluation.particles import (
@@ -59,7 +59,8 @@ def compare(
     weight, network calls per problem, the task's metrics (and, with a verifier, the share of
     problems where some particle's answer verifies).
     """
-    cycles, steps = cycles or reasoner.cycles, steps or reasoner.steps
+    cfg.validate(task)  # once: the runs below take it as checked
+    cycles, steps = reasoner.compute(cycles, steps)
     K = cfg.particles
     rows: list[dict[str, Any]] = []
     for mult in sorted({1, K}) if baselines else ():
@@ -68,12 +69,12 @@ def compare(
         rows.append(dict(method="unroll", decoder=f"{mult * sup_steps} steps", particles=1,
                          weight="-", calls=network_calls(mult * sup_steps, cycles, steps, 1),
                          **task.score(split, preds[-1], q[-1])))  # fmt: skip
-    runs = [("independent", ParticleConfig(**{**asdict(cfg), "weight": "none",
-                                               "resample": "never"}))]  # fmt: skip
+    runs = [("independent", replace(cfg, weight="none", resample="never"))]
     runs = (runs if baselines else []) + [("smc", cfg)]
     for method, c in runs:
         res = run_particles(reasoner, task, split, c, sup_steps=sup_steps, cycles=cycles,
-                            steps=steps, batch_size=batch_size, progress=progress)  # fmt: skip
+                            steps=steps, batch_size=batch_size, progress=progress,
+                            checked=True)  # fmt: skip
         for decoder, metrics in score_particles(task, split, res).items():
             row = dict(method=method, decoder=decoder, particles=K, weight=c.weight,
                        calls=res.calls_per_problem, **metrics)  # fmt: skip

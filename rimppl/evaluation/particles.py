@@ -40,6 +40,7 @@ import torch
 from tqdm.auto import tqdm
 
 import rimppl as rim
+from rimppl import settings
 from rimppl.errors import RimError
 from rimppl.evaluation.decoders import (
     INDEPENDENT_DECODERS,
@@ -47,69 +48,94 @@ from rimppl.evaluation.decoders import (
     count_distinct,
     decode,
 )
+from rimppl.interpreters.resampling import RESAMPLE_MODES, RESAMPLERS
 from rimppl.models.answer_weights import FORMS, WEIGHTS, AnswerWeight
 from rimppl.models.proposals import NoisyInit, NoisyUpdate, StepClock
 from rimppl.programs import PROGRAMS
 from rimppl.programs.episode import deep_supervision
+from rimppl.settings import setting
 
 
 class ParticleError(RimError, ValueError):
     """Particle settings that cannot run (the message names the option)."""
 
+    @classmethod
+    def of(cls, field: str, problem: str) -> ParticleError:
+        return cls(f"{field}: {problem}")
+
+
+EVERY = ("step", "recursion")
+
+
+def _resamplers() -> tuple[str, ...]:
+    return tuple(RESAMPLERS.names())
+
 
 @dataclass(frozen=True)
 class ParticleConfig:
-    """How a trained reasoner runs with particles.
+    """How a trained reasoner runs with particles; each field's bounds, choices and help are
+    written once, here (:mod:`rimppl.settings`): ``rimppl eval``'s particle flags are built
+    from them and :meth:`validate` checks them.
 
-    particles: K per problem. weight: "none" | "verifier" | "qhalt" | "both". form:
-    "increment" | "potential". lam: the verifier's inverse temperature. noise: sigma of the
-    Gaussian around every output of f; noise_decay: its factor per supervision step.
-    init_noise: sigma around z0 (default: ``noise``). resample: "adaptive" | "always" |
-    "never"; ess_threshold; resampler: a scheme of ``rim.interpreters.resampling``.
-    every: "step" (weigh and resample after every supervision step) or "recursion" (after
-    every recursion; the noise decay then counts recursions). seed: the noise and the
-    resampling draws, so one command gives one answer (None: torch's global generator as it
-    stands).
+    every: "step" weighs and resamples after every supervision step, "recursion" after every
+    recursion (the noise decay then counts recursions). seed: None leaves torch's global
+    generator as it stands (one command gives one answer only with a seed).
     """
 
-    particles: int = 16
-    weight: str = "verifier"
-    form: str = "increment"
-    lam: float = 1.0
-    noise: float = 0.3
-    noise_decay: float = 1.0
-    init_noise: float | None = None
-    resample: str = "adaptive"
-    ess_threshold: float = 0.5
-    resampler: str = "systematic"
-    every: str = "step"
-    seed: int | None = 0
+    particles: int = setting(16, low=1, help="K, particles per problem")
+    weight: str = setting(
+        "verifier",
+        choices=WEIGHTS,
+        help="what weighs a particle's answer (qhalt: the learned halting "
+        "head only; none: independent runs)",
+    )
+    form: str = setting(
+        "increment",
+        choices=FORMS,
+        help="weigh the change of the answer's potential per step, or the potential itself",
+    )
+    lam: float = setting(
+        1.0,
+        low=0.0,
+        low_open=True,
+        help="lambda, the verifier's inverse temperature (weight "
+        "exp(-lambda x defects); > 0: lambda 0 would ignore the "
+        "verifier, use --weight none or qhalt for that)",
+    )
+    noise: float = setting(0.3, low=0.0, help="sigma of the Gaussian around every output of f")
+    noise_decay: float = setting(
+        1.0,
+        low=0.0,
+        low_open=True,
+        high=1.0,
+        help="sigma's factor per supervision step (or recursion)",
+    )
+    init_noise: float | None = setting(
+        None, low=0.0, help="sigma around z0 (none: the same as noise)"
+    )
+    resample: str = setting(
+        "adaptive",
+        choices=RESAMPLE_MODES,
+        help="adaptive: when ESS < ess_threshold x K; always; never",
+    )
+    ess_threshold: float = setting(0.5, low=0.0, high=1.0, help="ESS fraction of K")
+    resampler: str = setting("systematic", choices=_resamplers, help="the resampling scheme")
+    every: str = setting(
+        "step", choices=EVERY, help="weigh and resample per supervision step or per recursion"
+    )
+    seed: int | None = setting(
+        0, low=0, help="seed of the noise and resampling draws (none: torch's global generator)"
+    )
 
     def validate(self, task) -> ParticleConfig:
-        if not isinstance(self.particles, int) or self.particles < 1:
-            raise ParticleError(f"particles must be a positive integer, got {self.particles!r}")
-        if self.weight not in WEIGHTS:
-            raise ParticleError(f"unknown weight {self.weight!r}; choose one of {WEIGHTS}")
-        if self.form not in FORMS:
-            raise ParticleError(f"unknown weight form {self.form!r}; choose one of {FORMS}")
+        """Every field against its description, then what depends on the task or on two
+        fields; the first problem raises a ParticleError naming the field. Returns self."""
+        settings.validate(self, error=ParticleError.of)
         if self.weight in ("verifier", "both") and not getattr(task, "has_verifier", False):
             raise ParticleError(
                 f"weight {self.weight!r} needs a verifier, and task {task.name!r} has none: "
                 "use weight qhalt (the learned halting head)"
             )
-        for key in ("noise", "lam"):
-            v = getattr(self, key)
-            if not (v >= 0 and v < float("inf")):
-                raise ParticleError(f"{key} must be a finite number >= 0, got {v}")
-        if self.init_noise is not None and not self.init_noise >= 0:
-            raise ParticleError(f"init_noise must be >= 0, got {self.init_noise}")
-        if self.every not in ("step", "recursion"):
-            raise ParticleError(f"every must be 'step' or 'recursion', got {self.every!r}")
-        if self.seed is not None and (not isinstance(self.seed, int) or self.seed < 0):
-            raise ParticleError(f"seed must be a non-negative integer or None, got {self.seed!r}")
-        if not 0 < self.noise_decay <= 1:
-            raise ParticleError(f"noise_decay must lie in (0, 1], got {self.noise_decay}")
-        self.interpreter()  # the SMC options (resampler, resample, ess_threshold) are valid
         if self.particles > 1 and self.noise == 0 and (self.init_noise or 0) == 0:
             raise ParticleError(
                 f"{self.particles} particles without noise are {self.particles} copies of one "
@@ -150,7 +176,7 @@ def episode_machine(reasoner, task, cfg: ParticleConfig, *, record=None) -> rim.
         task if cfg.weight in ("verifier", "both") else None,
         weight=cfg.weight,
         form=cfg.form,
-        lam=cfg.lam if cfg.lam > 0 else 1.0,
+        lam=cfg.lam,
         clock=clock,
     )
     if record is not None:
@@ -202,17 +228,21 @@ def run_particles(
     steps: int | None = None,
     batch_size: int = 16,
     progress: bool = False,
+    checked: bool = False,
 ) -> ParticleResult:
     """Run every problem of ``split`` with ``cfg.particles`` particles (see module doc).
 
-    ``batch_size`` problems run at once (batch_size x K rows per network call).
+    ``batch_size`` problems run at once (batch_size x K rows per network call). ``cycles`` and
+    ``steps`` (None: the reasoner's own) are the recursions T and latent updates n per
+    supervision step. ``cfg`` is validated here, once (``checked=True``: the caller did).
     """
-    cfg.validate(task)
+    if not checked:
+        cfg.validate(task)
     if sup_steps < 1:
         raise ParticleError(f"sup_steps must be >= 1, got {sup_steps}")
     independent = cfg.weight == "none" and cfg.resample == "never"
     device = next(reasoner.parameters()).device
-    cycles, steps = cycles or reasoner.cycles, steps or reasoner.steps
+    cycles, steps = reasoner.compute(cycles, steps)
     kwargs: dict[str, Any] = dict(cycles=cycles, steps=steps)
     if reasoner.history:
         kwargs["k"] = reasoner.k

@@ -19,17 +19,18 @@ from __future__ import annotations
 
 import dataclasses
 import json
-import math
 import typing
 from dataclasses import dataclass, field, replace
 from typing import Any
 
 import torch
 
+from rimppl import settings
 from rimppl.errors import RimError
 from rimppl.models.reweighters import REWEIGHTERS, needs_history
 from rimppl.models.trm import TRMConfig
 from rimppl.programs import PROGRAMS
+from rimppl.settings import setting
 from rimppl.tasks import TASKS, TaskMeta
 from rimppl.tasks.base import TaskError, coerce
 
@@ -41,59 +42,85 @@ class ConfigError(RimError, ValueError):
     """A configuration value that cannot be used (the message names the key)."""
 
 
+def _int(default: int, low: int, help: str) -> Any:
+    return setting(default, low=low, help=help)
+
+
+def _unit(default: float, help: str, *, low_open: bool = False, high_open: bool = True) -> Any:
+    return setting(default, low=0.0, high=1.0, low_open=low_open, high_open=high_open, help=help)
+
+
 @dataclass(frozen=True)
 class TrainConfig:
+    """A training run. Each field's type, bounds and help are written once, here
+    (:mod:`rimppl.settings`); :meth:`validate` checks them and what spans fields.
+
+    The compute of one episode, in the paper's and the reference code's names: ``cycles`` is
+    T (the reference's H_cycles), the recursions per supervision step; ``latent_steps`` is n
+    (L_cycles), the latent updates per recursion; ``max_sup_steps`` is N_sup, the supervision
+    steps. (``train_steps`` counts optimizer steps.)
+    """
+
     # the RIM
-    program: str = "trm"  # a name from programs.PROGRAMS
-    reweighter: str | None = None  # None: the program's own (models.reweighters.REWEIGHTERS)
-    alpha: float = 0.5  # EMA rate (fixed) or initial rate (learnable / gated)
-    k: int = 4  # lookback window (rimformer)
+    program: str = setting("trm", help="a name from programs.PROGRAMS")
+    reweighter: str | None = setting(
+        None, help="None: the program's own (models.reweighters.REWEIGHTERS)"
+    )
+    alpha: float = _unit(0.5, "EMA rate (fixed) or initial rate (learnable / gated)",
+                         low_open=True)  # fmt: skip
+    k: int = _int(4, 1, "lookback window (rimformer)")
     # the network (models.trm.TRMConfig; vocabulary and length come from the task)
-    dim: int = 512
-    layers: int = 2
-    heads: int = 8
-    expansion: float = 4.0
-    mixer: str = "mlp_t"  # mlp_t | attention
-    pos_encoding: str = "none"  # none | rope
-    puzzle_emb_len: int = 16
-    sparse_puzzle_emb: bool = False  # sparse SignSGD rows (worth it with many identifiers)
-    cycles: int = 3  # T, the RIM's N recursions
-    steps: int = 6  # n, the RIM's T latent updates per recursion
+    dim: int = _int(512, 1, "width")
+    layers: int = _int(2, 1, "blocks of the reasoning net")
+    heads: int = _int(8, 1, "attention heads")
+    expansion: float = setting(4.0, help="MLP expansion factor")
+    mixer: str = setting("mlp_t", help="mlp_t | attention")
+    pos_encoding: str = setting("none", help="none | rope")
+    puzzle_emb_len: int = _int(16, 1, "puzzle-embedding positions")
+    sparse_puzzle_emb: bool = setting(
+        False, help="sparse SignSGD rows (worth it with many identifiers)"
+    )
+    cycles: int = _int(3, 1, "T (the reference's H_cycles): recursions per supervision step")
+    latent_steps: int = _int(6, 1, "n (the reference's L_cycles): latent updates per recursion")
     # the task: a name from rimppl.tasks.TASKS and its options (``--set task.<key>=...``)
-    task: str = "sudoku"
+    task: str = setting("sudoku", help="a name from rimppl.tasks.TASKS")
     task_options: dict = field(default_factory=dict)
     # deep supervision and ACT
-    max_sup_steps: int = 16  # N_sup
-    exploration_prob: float = 0.1
-    eval_sup_steps: int = 0  # 0: N_sup
+    max_sup_steps: int = _int(16, 1, "N_sup: supervision steps")
+    exploration_prob: float = _unit(0.1, "ACT exploration probability", high_open=False)
+    eval_sup_steps: int = _int(0, 0, "supervision steps at evaluation (0: N_sup)")
     # halting: "threshold" (TRM: halt when q_halt > 0), "q_learning" (HRM: halt when
     # q_halt > q_continue, whose target takes one more no-grad step), "auto" (the program's)
-    halting: str = "auto"
+    halting: str = setting("auto", choices=HALTING, help="threshold (TRM), q_learning (HRM), "
+                                                         "auto (the program's)")  # fmt: skip
     # optimisation
-    batch_size: int = 768  # global
-    optimizer: str = "adam_atan2"  # adam_atan2 | adamw
-    lr: float = 1e-4
-    warmup: int = 2000
-    weight_decay: float = 1.0
-    beta1: float = 0.9
-    beta2: float = 0.95
-    emb_lr: float = 1e-4
-    emb_weight_decay: float = 1.0
-    ema_rate: float = 0.999  # 0 disables the EMA copy
-    ema_warmup: bool = True  # rate min(ema_rate, 1 - (1 + step)^-2/3): no cold start
+    batch_size: int = _int(768, 1, "global batch size")
+    optimizer: str = setting("adam_atan2", choices=OPTIMIZERS, help="the optimizer")
+    lr: float = setting(1e-4, low=0.0, help="learning rate (< 0 would ascend the loss)")
+    warmup: int = _int(2000, 0, "learning-rate warmup steps")
+    weight_decay: float = setting(1.0, low=0.0, help="weight decay")
+    beta1: float = _unit(0.9, "Adam beta1")
+    beta2: float = _unit(0.95, "Adam beta2")
+    emb_lr: float = setting(1e-4, low=0.0, help="puzzle-embedding learning rate")
+    emb_weight_decay: float = setting(1.0, low=0.0, help="puzzle-embedding weight decay")
+    ema_rate: float = _unit(0.999, "EMA rate of the weights (0 disables the EMA copy)")
+    ema_warmup: bool = setting(True, help="rate min(ema_rate, 1 - (1 + step)^-2/3): no cold start")
     # the run
-    train_steps: int = 100_000
-    seed: int = 0
-    eval_every: int = 2000
-    eval_batch_size: int = 256
-    checkpoint_every: int = 2000
-    log_every: int = 50
-    device: str = ""  # "" = cuda if available, else cpu
-    bf16: str = "auto"  # autocast: auto (on for CUDA with bf16, off on CPU) | on | off
-    compile: bool = False  # torch.compile the ReasoningNet(s)
-    threads: int = 0  # torch.set_num_threads; 0 leaves torch's default
-    progress: bool = True
-    tensorboard: bool = False  # also write TensorBoard events (the 'tensorboard' extra)
+    train_steps: int = _int(100_000, 1, "optimizer steps")
+    seed: int = _int(0, 0, "the run's seed")
+    eval_every: int = _int(2000, 0, "optimizer steps between evaluations (0: at the end)")
+    eval_batch_size: int = _int(256, 1, "rows per evaluation forward pass")
+    checkpoint_every: int = _int(2000, 0, "optimizer steps between checkpoints")
+    log_every: int = _int(50, 0, "optimizer steps between log lines")
+    device: str = setting("", help="cpu, cuda, cuda:1, ... ('': cuda if available, else cpu)")
+    bf16: str = setting("auto", help="autocast: auto (on for CUDA with bf16, off on CPU) | on | "
+                                     "off")  # fmt: skip
+    compile: bool = setting(False, help="torch.compile the ReasoningNet(s)")
+    threads: int = _int(0, 0, "torch threads (0: torch's default)")
+    progress: bool = setting(True, help="a progress bar")
+    tensorboard: bool = setting(
+        False, help="also write TensorBoard events (the 'tensorboard' extra)"
+    )
 
     # -- derived ---------------------------------------------------------------------------
     @property
@@ -102,6 +129,16 @@ class TrainConfig:
         if self.halting == "auto":
             return PROGRAMS.build(self.program).halting == "q_learning"
         return self.halting == "q_learning"
+
+    def test_time(self, sup_steps: int | None = None, cycles: int | None = None,
+                  latent_steps: int | None = None) -> tuple[int, int, int]:  # fmt: skip
+        """(N_sup, T, n) of an evaluation: the given ones, None meaning this run's own
+        (``eval_sup_steps``, 0 meaning ``max_sup_steps``): the one place these defaults are
+        resolved."""
+        if sup_steps is None:
+            sup_steps = self.eval_sup_steps or self.max_sup_steps
+        return (sup_steps, self.cycles if cycles is None else cycles,
+                self.latent_steps if latent_steps is None else latent_steps)  # fmt: skip
 
     def build_task(self):
         """The task this run trains on, rebuilt from its name and options."""
@@ -130,36 +167,9 @@ class TrainConfig:
             REWEIGHTERS.get(self.reweighter)
             self._check_pairing()
         TASKS.get(self.task)
-        checks = [
-            ("halting", self.halting in HALTING, f"one of {HALTING}"),
-            ("optimizer", self.optimizer in OPTIMIZERS, f"one of {OPTIMIZERS}"),
-            ("bf16", str(self.bf16).lower() in ("auto", "on", "off", "true", "false", "1", "0"),
-             "auto, on or off"),
-        ]  # fmt: skip
-        for key in ("lr", "emb_lr", "weight_decay", "emb_weight_decay", "alpha", "ema_rate",
-                    "beta1", "beta2", "exploration_prob", "expansion"):  # fmt: skip
-            v = getattr(self, key)
-            checks.append((key, math.isfinite(v), "a finite number"))
-        checks += [
-            ("lr", self.lr >= 0, ">= 0 (a negative learning rate ascends the loss)"),
-            ("emb_lr", self.emb_lr >= 0, ">= 0"),
-            ("weight_decay", self.weight_decay >= 0, ">= 0"),
-            ("emb_weight_decay", self.emb_weight_decay >= 0, ">= 0"),
-            ("ema_rate", 0 <= self.ema_rate < 1, "in [0, 1)"),
-            ("alpha", 0 < self.alpha < 1, "in (0, 1)"),
-            ("beta1", 0 <= self.beta1 < 1, "in [0, 1)"),
-            ("beta2", 0 <= self.beta2 < 1, "in [0, 1)"),
-            ("exploration_prob", 0 <= self.exploration_prob <= 1, "in [0, 1]"),
-        ]
-        for key in ("dim", "layers", "heads", "cycles", "steps", "max_sup_steps", "batch_size",
-                    "train_steps", "eval_batch_size", "k", "puzzle_emb_len"):  # fmt: skip
-            checks.append((key, getattr(self, key) >= 1, ">= 1"))
-        for key in ("warmup", "eval_every", "checkpoint_every", "log_every", "eval_sup_steps",
-                    "threads", "seed"):  # fmt: skip
-            checks.append((key, getattr(self, key) >= 0, ">= 0"))
-        for key, ok, want in checks:
-            if not ok:
-                raise ConfigError(f"{key}={getattr(self, key)!r}: must be {want}")
+        settings.validate(self, error=lambda key, problem: ConfigError(f"{key}: {problem}"))
+        if str(self.bf16).lower() not in ("auto", "on", "off", "true", "false", "1", "0"):
+            raise ConfigError(f"bf16: {self.bf16!r} is not one of auto, on, off")
         return self
 
     def _check_pairing(self) -> None:
@@ -186,6 +196,9 @@ class TrainConfig:
             # Configs written before the key was dropped hold it; training only ever ran
             # under unroll (other interpreters are rimppl eval's), so it carries nothing.
             d = {k: v for k, v in d.items() if k != "interpreter"}
+        if "steps" in d and "latent_steps" not in d:
+            # Configs written before the rename call n (latent updates) "steps".
+            d = {("latent_steps" if k == "steps" else k): v for k, v in d.items()}
         known = {f.name for f in dataclasses.fields(cls)}
         unknown = sorted(set(d) - known)
         if unknown:
@@ -226,6 +239,11 @@ def apply_overrides(config: TrainConfig, overrides: list[str] | None) -> TrainCo
         if key.startswith("task."):
             task_changes[key[5:]] = value
             continue
+        if key == "steps":
+            raise ConfigError(
+                f"--set {item}: 'steps' is now latent_steps (n, latent updates per recursion): "
+                f"--set latent_steps={value} (optimizer steps: train_steps)"
+            )
         if key not in hints or key == "task_options":
             keys = sorted(set(hints) - {"task_options"})
             raise ConfigError(f"--set {item}: unknown key {key!r}; keys: {keys} and task.<option>")
@@ -254,12 +272,21 @@ def apply_overrides(config: TrainConfig, overrides: list[str] | None) -> TrainCo
 def help_text() -> str:
     """Every ``--set`` key with its type and default, and each task's options."""
     hints = typing.get_type_hints(TrainConfig)
-    lines = ["configuration keys (--set key=value):"]
+    lines = [
+        "configuration keys (--set key=value); one episode's compute, in the paper's (and the "
+        "reference's) names: max_sup_steps = N_sup, cycles = T (H_cycles), latent_steps = n "
+        "(L_cycles):"
+    ]
+    described = settings.specs(TrainConfig)
     for f in dataclasses.fields(TrainConfig):
         if f.name == "task_options":
             continue
         default = f.default if f.default is not dataclasses.MISSING else f.default_factory()
-        lines.append(f"  {f.name} ({_type_name(hints[f.name])}, default {default!r})")
+        spec = described[f.name][0]
+        bounds = f", {spec.bounds()}" if spec.bounds() else ""
+        choices = f", one of {', '.join(spec.options())}" if spec.choices is not None else ""
+        lines.append(f"  {f.name} ({_type_name(hints[f.name])}, default {default!r}{bounds}"
+                     f"{choices}): {spec.help}")  # fmt: skip
     lines.append("task options (--set task.<key>=value), per task:")
     for name in TASKS.names():
         try:

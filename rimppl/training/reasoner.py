@@ -109,6 +109,11 @@ class Reasoner(nn.Module):
             reweight=rw or None,
         )
 
+    def compute(self, cycles: int | None = None, steps: int | None = None) -> tuple[int, int]:
+        """(recursions T, latent updates n) of one supervision step: the given ones, None
+        meaning this reasoner's own (the one place that default is resolved)."""
+        return (self.cycles if cycles is None else cycles, self.steps if steps is None else steps)
+
     @property
     def config(self) -> TRMConfig:
         return self.trm.config
@@ -147,7 +152,8 @@ class Reasoner(nn.Module):
             keep = ~reset.to(y.device)[:, None, None]  # (B, 1, 1)
             y, z = torch.where(keep, y, y0), torch.where(keep, z, z0)
         x = self.trm.embed(tokens, puzzle_ids)  # (B, P + L, D)
-        kwargs = dict(cycles=cycles or self.cycles, steps=steps or self.steps)
+        cycles, steps = self.compute(cycles, steps)
+        kwargs = dict(cycles=cycles, steps=steps)
         if self.history:
             kwargs["k"] = self.k
         if interpreter is None:

@@ -55,7 +55,7 @@ def build_reasoner(config: TrainConfig, meta: TaskMeta | None = None) -> Reasone
         config.program,
         config.net(meta),
         cycles=config.cycles,
-        steps=config.steps,
+        steps=config.latent_steps,
         reweighter=config.reweighter,
         alpha=config.alpha,
         k=config.k,

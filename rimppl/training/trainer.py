@@ -244,7 +244,7 @@ class Trainer:
     def evaluate(self, **overrides) -> dict:
         cfg = self.config
         kwargs = dict(
-            sup_steps=cfg.eval_sup_steps or cfg.max_sup_steps,
+            sup_steps=cfg.test_time()[0],
             batch_size=cfg.eval_batch_size,
             ctx=self.ctx,
             autocast=self.autocast,
