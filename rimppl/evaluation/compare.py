@@ -15,7 +15,7 @@
 
 from __future__ import annotations
 
-from dataclasses import asdict
+from dataclasses import replace
 from typing import Any
 
 from rimppl.evaluation.particles import (
@@ -65,7 +65,8 @@ def compare(
     problems where some particle's answer verifies). ``results``, when given, receives
     each particle run's :class:`ParticleResult` by method ("independent", "smc").
     """
-    cycles, steps = cycles or reasoner.cycles, steps or reasoner.steps
+    cfg.validate(task)  # once: the runs below take it as checked
+    cycles, steps = reasoner.compute(cycles, steps)
     K = cfg.particles
     rows: list[dict[str, Any]] = []
     for mult in sorted({1, K}) if baselines else ():
@@ -74,12 +75,12 @@ def compare(
         rows.append(dict(method="unroll", decoder=f"{mult * sup_steps} steps", particles=1,
                          weight="-", calls=network_calls(mult * sup_steps, cycles, steps, 1),
                          **task.score(split, preds[-1], q[-1])))  # fmt: skip
-    runs = [("independent", ParticleConfig(**{**asdict(cfg), "weight": "none",
-                                               "resample": "never"}))]  # fmt: skip
+    runs = [("independent", replace(cfg, weight="none", resample="never"))]
     runs = (runs if baselines else []) + [("smc", cfg)]
     for method, c in runs:
         res = run_particles(reasoner, task, split, c, sup_steps=sup_steps, cycles=cycles,
-                            steps=steps, batch_size=batch_size, progress=progress)  # fmt: skip
+                            steps=steps, batch_size=batch_size, progress=progress,
+                            checked=True)  # fmt: skip
         if results is not None:
             results[method] = res
         for decoder, metrics in score_particles(task, split, res).items():
