@@ -108,7 +108,7 @@ def test_arc_smc_writes_a_submission_and_the_header_counts_tasks(tmp_path, capsy
                  "eval_batch_size=64", "threads=1", "progress=false", *sets]) == 0  # fmt: skip
     capsys.readouterr()
     out = tmp_path / "smc"
-    assert main(["eval", "--checkpoint", str(run), "--no-progress", "--steps", "1",
+    assert main(["eval", "--checkpoint", str(run), "--no-progress", "--sup-steps", "1",
                  "--interpreter", "smc", "--weight", "qhalt", "--particles", "3",
                  "--out", str(out)]) == 0  # fmt: skip
     text = capsys.readouterr().out

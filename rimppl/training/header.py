@@ -39,7 +39,7 @@ def header_rows(trainer, origin: str | None = None) -> list[tuple[str, str]]:
                  f"(vocabulary {meta.vocab_size}, {_n(meta.num_puzzle_identifiers, 'puzzle id')})"),
         ("config", origin or "given by the caller"),
         ("model", f"{cfg.program}, {cfg.mixer} dim {cfg.dim} x {cfg.layers} layers, "
-                  f"T={cfg.cycles} n={cfg.steps}, N_sup={cfg.max_sup_steps}"),
+                  f"T={cfg.cycles} n={cfg.latent_steps}, N_sup={cfg.max_sup_steps}"),
         ("parameters", f"{params:,} ({emb:,} in the puzzle embedding)"),
         ("device", f"{device}, {_n(torch.get_num_threads(), 'thread')}"),
         ("precision", f"bf16 autocast (bf16={cfg.bf16})" if bf16 else
