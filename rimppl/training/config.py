@@ -90,8 +90,8 @@ class TrainConfig:
     checkpoint_every: int = 2000
     log_every: int = 50
     device: str = ""  # "" = cuda if available, else cpu
-    bf16: str = "auto"  # autocast: auto (on for CUDA with bf16, off on CPU) | on | off
-    compile: bool = False  # torch.compile the ReasoningNet(s)
+    bf16: str = "auto"  # autocast: auto (measured: rimppl.training.precision) | on | off
+    compile: str = "auto"  # torch.compile the networks: auto (long runs) | on | off
     threads: int = 0  # torch.set_num_threads; 0 leaves torch's default
     progress: bool = True
     tensorboard: bool = False  # also write TensorBoard events (the 'tensorboard' extra)
@@ -135,6 +135,7 @@ class TrainConfig:
             ("optimizer", self.optimizer in OPTIMIZERS, f"one of {OPTIMIZERS}"),
             ("bf16", str(self.bf16).lower() in ("auto", "on", "off", "true", "false", "1", "0"),
              "auto, on or off"),
+            ("compile", _is_choice(self.compile), "auto, on or off"),
         ]  # fmt: skip
         for key in ("lr", "emb_lr", "weight_decay", "emb_weight_decay", "alpha", "ema_rate",
                     "beta1", "beta2", "exploration_prob", "expansion"):  # fmt: skip
@@ -181,12 +182,24 @@ class TrainConfig:
                 if not isinstance(value, dict):
                     raise ConfigError(f"{where}: task_options must be an object")
                 values[key] = dict(value)
+            elif key == "compile" and isinstance(value, bool):
+                values[key] = "on" if value else "off"  # configs before compile=auto|on|off
             else:
                 values[key] = _typed(key, value, hints[key], where)
         return cls(**values)
 
     def to_json(self) -> str:
         return json.dumps(self.to_dict(), indent=2, sort_keys=False)
+
+
+def _is_choice(value: Any) -> bool:
+    from rimppl.training.compiling import parse_choice
+
+    try:
+        parse_choice(value)
+    except ConfigError:
+        return False
+    return True
 
 
 def _typed(key: str, value: Any, kind: Any, where: str) -> Any:

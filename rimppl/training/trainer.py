@@ -25,9 +25,11 @@ Faults: a non-finite loss stops the run with :class:`TrainingDiverged` before th
 the last checkpoint written stays the last good one; a checkpoint is never written from
 non-finite weights. Checkpoints are atomic (rimppl.checkpoint).
 
-Precision: ``bf16="auto"`` turns autocast on for CUDA devices that support bf16 and leaves it
-off on CPU, where it is an option (``--set bf16=on``); see benchmarks/preset_throughput.py
-for its speed and learning curves on the CPU presets.
+Precision and compilation are chosen at start-up and said in the run's header:
+``bf16="auto"`` autocasts to bf16 only on hardware that computes it fast
+(:mod:`rimppl.training.precision`), ``compile="auto"`` compiles the networks when the run is
+long enough to repay it (:mod:`rimppl.training.compiling`; the first step's time, which
+includes the compile, is in the summary).
 
 Distributed (torchrun): each rank holds its slice of the global batch (its own rows and ACT
 carry), gradients are averaged over ranks, metrics averaged, and only rank 0 writes files.
@@ -58,14 +60,17 @@ import torch
 from tqdm.auto import tqdm
 
 from rimppl.errors import RimError
+from rimppl.models.layers import swiglu_width
 from rimppl.tasks import TaskMeta
 from rimppl.training import distributed as dist
 from rimppl.training.act import ACT, ACTCarry
+from rimppl.training.compiling import compile_reasoner, decide_compile
 from rimppl.training.config import ConfigError, TrainConfig, resume_changes
 from rimppl.training.ema import EMA
 from rimppl.training.evaluate import evaluate
 from rimppl.training.loss import IGNORE_INDEX, deep_supervision_loss
 from rimppl.training.metrics import MetricsWriter, summary_writer
+from rimppl.training.precision import decide_bf16
 from rimppl.training.reasoner import Reasoner
 from rimppl.training.rundir import RunDir
 from rimppl.training.schedule import WarmupConstant, make_optimizers
@@ -115,10 +120,7 @@ def config_from_checkpoint(state: dict, where: str) -> TrainConfig:
 
 
 def use_bf16(config: TrainConfig, device: torch.device) -> bool:
-    choice = str(config.bf16).lower()
-    if choice == "auto":
-        return device.type == "cuda" and torch.cuda.is_bf16_supported()
-    return choice in ("1", "true", "yes", "on")
+    return decide_bf16(config.bf16, device).enabled
 
 
 def _step_generator(seed: int, step: int, stream: int) -> torch.Generator:
@@ -199,10 +201,6 @@ class Trainer:
         self.meta = self.task.meta
         torch.manual_seed(config.seed)  # the initial weights (and y0, z0) depend on the seed
         self.model = build_reasoner(config, self.meta).to(self.device)
-        if config.compile:
-            nets = [self.model.trm.net] + ([self.model.net_h] if self.model.net_h else [])
-            for net in nets:
-                net.compile()  # in place: state_dict keys stay those of the plain module
         emb = self.model.puzzle_embedding_parameters()
         self.ema = (
             EMA(self.model, config.ema_rate, skip=emb, warmup=config.ema_warmup)
@@ -227,13 +225,33 @@ class Trainer:
         self.carry = self.act.initial_carry(y0, z0, self.meta.seq_len)
         self.step = 0
         self.samples = 0  # rows started so far (all ranks)
+        rows = self.local_batch * self.meta.seq_len
+        width = swiglu_width(config.dim, config.expansion)
+        self.bf16 = decide_bf16(config.bf16, self.device, shape=(rows, config.dim, width))
         self.autocast = lambda: torch.autocast(
-            self.device.type, dtype=torch.bfloat16, enabled=use_bf16(config, self.device)
+            self.device.type, dtype=torch.bfloat16, enabled=self.bf16.enabled
         )
         self.last_eval: dict | None = None
         self.metrics: MetricsWriter | None = None
         if resume is not None:
             self.load(resume)
+        # After the load: whether compiling pays depends on the steps still to run.
+        self.compile = decide_compile(
+            config.compile, steps=config.train_steps - self.step, device=self.device
+        )
+        self.compiled = [compile_reasoner(m) for m in self._models() if self.compile.enabled]
+
+    def _models(self) -> list[Reasoner]:
+        return [self.model] + ([self.ema.module] if self.ema is not None else [])
+
+    def header(self) -> str:
+        """What this run chose and why: compile and precision (printed as the run starts)."""
+        return (f"rimppl train: {self.config.program} on {self.config.task}, device "
+                f"{self.device}, compile {self.compile}, bf16 {self.bf16}")  # fmt: skip
+
+    def compiled_graphs(self) -> int:
+        """Graphs compiled so far for the model and its EMA copy (0 when not compiling)."""
+        return sum(c.graphs for c in self.compiled)
 
     # ---- one supervision step ------------------------------------------------------------
 
@@ -431,7 +449,8 @@ class Trainer:
                 runs = json.loads(runs_path.read_text()).get("sessions", [])
             except (ValueError, AttributeError):
                 runs = []
-        runs.append(run_info(self.resume_path))
+        runs.append({**run_info(self.resume_path), "compile": str(self.compile),
+                     "bf16": str(self.bf16)})  # fmt: skip
         atomic_write(runs_path, (json.dumps({"sessions": runs}, indent=2) + "\n").encode())
 
     def fit(self) -> dict:
@@ -454,11 +473,19 @@ class Trainer:
                    disable=not (cfg.progress and self.ctx.is_main))  # fmt: skip
         t0, s0, train_time = time.perf_counter(), self.samples, 0.0
         headline = getattr(self.task, "headline", "exact")
+        first, compile_s = self.step + 1, None
+        if cfg.progress and self.ctx.is_main:
+            print(self.header(), file=sys.stderr, flush=True)
         try:
             while self.step < cfg.train_steps:
                 ts = time.perf_counter()
                 record = self.train_step()
                 train_time += time.perf_counter() - ts
+                if self.compiled and self.step == first:  # the first step compiles
+                    compile_s = time.perf_counter() - ts
+                    if cfg.progress and self.ctx.is_main:
+                        print(f"rimppl train: compiled {self.compiled_graphs()} graphs, first "
+                              f"step {compile_s:.1f} s", file=sys.stderr, flush=True)  # fmt: skip
                 bar.update(1)
                 last = self.step == cfg.train_steps
                 if cfg.log_every and (self.step % cfg.log_every == 0 or last):
@@ -482,7 +509,8 @@ class Trainer:
             self.metrics.close()
         summary = {"step": self.step, "samples": self.samples, "task": cfg.task,
                    "weights": self.eval_weights, "eval": self.last_eval,
-                   "wall_s": time.perf_counter() - t0}  # fmt: skip
+                   "wall_s": time.perf_counter() - t0, "compile": str(self.compile),
+                   "first_step_s": compile_s, "bf16": str(self.bf16)}  # fmt: skip
         if main:
             from rimppl.files import atomic_write
 
