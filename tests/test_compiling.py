@@ -39,6 +39,11 @@ def _step(model, tokens, ids, y, z, reset):
     return out, grads
 
 
+def replace_steps(model, cycles=1, steps=1):
+    model.cycles, model.steps = cycles, steps  # one grad-mode call of each target
+    return model
+
+
 def _pair(program, reweighter, net=NET):
     models = []
     for _ in range(2):
@@ -78,7 +83,8 @@ def test_every_program_compiles_without_graph_breaks_and_agrees_with_eager(progr
 
 
 def test_inductor_step_agrees_with_eager_to_float_tolerance():
-    eager, compiled = _pair("rima", "gated")
+    # the smallest program that reaches every kind of target (f, a Reweighter, both heads)
+    eager, compiled = [replace_steps(m) for m in _pair("rima", "gated_z")]
     count = compile_reasoner(compiled)  # inductor: generated C++ kernels
     tokens = torch.randint(1, 5, (2, 4), generator=torch.Generator().manual_seed(2))
     ids = torch.zeros(2, dtype=torch.long)
@@ -168,3 +174,33 @@ def test_an_unknown_compile_choice_fails_naming_the_key():
     cfg = apply_overrides(TrainConfig(), ["compile=sometimes"])
     with pytest.raises(ConfigError, match=r"compile='sometimes': must be auto, on or off"):
         cfg.validate()
+
+
+def test_rimppl_eval_compiled_gives_the_eager_results_under_unroll_and_smc(
+    tmp_path, monkeypatch, capsys
+):
+    from rimppl.cli import main
+    from rimppl.training import compiling
+
+    calls = []
+
+    def fast(model, **kw):
+        calls.append(compile_reasoner(model, backend="aot_eager"))
+        return calls[-1]
+
+    monkeypatch.setattr(compiling, "compile_reasoner", fast)
+    run = tmp_path / "run"
+    assert main(["train", "--preset", "tiny", "--out", str(run), "--set", "train_steps=2",
+                 "eval_every=0", "checkpoint_every=0"]) == 0  # fmt: skip
+    ckpt = str(run / "checkpoint.safetensors")
+    results = {}
+    for interp in ("unroll", "smc"):
+        for choice in ("off", "on"):
+            out = tmp_path / f"{interp}-{choice}"
+            extra = ["--particles", "2", "--weight", "qhalt"] if interp == "smc" else []
+            assert main(["eval", "--checkpoint", ckpt, "--compile", choice, "--out", str(out),
+                         "--no-progress", "--interpreter", interp, *extra]) == 0  # fmt: skip
+            assert f"compile {choice} (compile={choice})" in capsys.readouterr().out
+            results[interp, choice] = json.loads((out / "results.json").read_text())["results"]
+        assert results[interp, "off"] == results[interp, "on"]  # scores: counts of cells
+    assert len(calls) == 2 and all(c.graphs > 0 for c in calls)  # compiled code ran

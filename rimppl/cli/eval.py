@@ -74,6 +74,12 @@ def add_parser(sub):
     )
     p.add_argument("--device", default=None, help="cpu, cuda, ... (default: cuda if any)")
     p.add_argument("--threads", type=int, default=None)
+    p.add_argument(
+        "--compile",
+        choices=["auto", "on", "off"],
+        default=None,
+        help="torch.compile the networks (default: the run's compile setting)",
+    )
     p.add_argument("--out", default=None, help="results folder (default: beside the checkpoint)")
     p.add_argument("--overwrite", action="store_true", help="replace results in --out")
     p.add_argument("--no-progress", action="store_true", help="no progress bar")
@@ -164,6 +170,7 @@ def run(args) -> None:
     from rimppl.cli.app import UsageError
     from rimppl.cli.devices import check_device
     from rimppl.files import check_writable
+    from rimppl.training.compiling import compile_for_eval
     from rimppl.training.config import resolve_device
     from rimppl.training.evaluate import predict, score_steps
     from rimppl.training.trainer import build_reasoner
@@ -205,8 +212,13 @@ def run(args) -> None:
         return _run_particles(args, config, task, split, state, kinds, sup_steps, device, out,
                               particles)  # fmt: skip
     results = {}
+    batch = args.batch_size or config.eval_batch_size
+    passes = -(-len(split) // batch) * sup_steps
     for kind in kinds:
         model = build_reasoner(config, task.meta).to(device)
+        decision = compile_for_eval(model, args.compile or config.compile, passes=passes,
+                                    device=device)  # fmt: skip
+        print(f"  {kind}: compile {decision}")
         try:
             model.load_state_dict(state["ema"] if kind == "ema" else state["model"])
         except (KeyError, RuntimeError, TypeError) as err:
@@ -290,6 +302,7 @@ def particle_config(args, task):
 
 def _run_particles(args, config, task, split, state, kinds, sup_steps, device, out, cfg) -> None:
     from rimppl.files import atomic_write
+    from rimppl.training.compiling import compile_for_eval
     from rimppl.training.particles import compare, run_particles, score_particles
     from rimppl.training.trainer import build_reasoner
 
@@ -299,9 +312,13 @@ def _run_particles(args, config, task, split, state, kinds, sup_steps, device, o
     payload = {"checkpoint": str(args.checkpoint), "step": int(state["step"]),
                "task": config.task, "particles": cfg.__dict__,
                "sup_steps": sup_steps, "results": {}}  # fmt: skip
+    passes = -(-len(split) // args.problems_per_batch) * sup_steps
     for kind in kinds:
         model = build_reasoner(config, task.meta).to(device)
         model.load_state_dict(state["ema"] if kind == "ema" else state["model"])
+        decision = compile_for_eval(model, args.compile or config.compile, passes=passes,
+                                    device=device)  # fmt: skip
+        print(f"  {kind}: compile {decision}")
         common = dict(sup_steps=sup_steps, cycles=args.cycles, steps=args.latent_steps,
                       batch_size=args.problems_per_batch)  # fmt: skip
         progress = not args.no_progress

@@ -174,7 +174,18 @@ def compile_reasoner(
     return count
 
 
+def compile_for_eval(model: nn.Module, choice: Any, *, passes: int, device) -> Decision:
+    """Decide (``passes``: batched forward passes the evaluation runs, each counted like a
+    training step) and compile ``model`` in place if the decision says so; for ``rimppl eval``
+    and SMC over a reasoner, whose compiled networks serve every interpreter."""
+    decision = decide_compile(choice, steps=passes, device=torch.device(device))
+    if decision.enabled:
+        compile_reasoner(model)
+    return decision
+
+
 __all__ = [
+    "compile_for_eval",
     "AUTO_MIN_STEPS",
     "CHOICES",
     "Decision",
