@@ -43,13 +43,15 @@ from torch import nn
 CHOICES = ("auto", "on", "off")
 _ALIASES = {"true": "on", "1": "on", "yes": "on", "false": "off", "0": "off", "no": "off"}
 
-# The shortest run ``auto`` compiles on a CPU, in optimizer steps still to run. From
-# benchmarks/compile_speed.py on the CPU presets (one thread): compiling costs C = 20-60 s and
-# saves s = 0.05-0.15 s per step, so it pays after C / s = 300-900 steps; 1000 covers every
-# preset with margin (the CPU presets run 500-1500 steps), and a cached compile (a resume on
-# the same machine) costs a fraction of C. On CUDA the per-kernel launch overhead that
-# compiling removes is a larger share of a small network's step, so ``auto`` always compiles.
-AUTO_MIN_STEPS = 1000
+# The shortest run ``auto`` compiles on a CPU, in optimizer steps still to run. Measured with
+# benchmarks/compile_speed.py (one thread, a cold compile cache, per-step medians): compiling
+# pays for itself after 1200 (sudoku4-cpu, whose compile is the process's first and carries
+# inductor's start-up), 221 (sudoku6-cpu), 160 (maze-cpu) and 66 (arc-cpu) steps; with a warm
+# cache (a resume on the same machine) after 52 and 12. At 600, each CPU preset whose run
+# outlasts its break-even compiles (sudoku6 1200 steps, maze 1500, arc 600) and sudoku4-cpu
+# (500 steps) stays eager. On CUDA the kernel launches that compiling fuses away are a larger
+# share of a small network's step, so ``auto`` always compiles there.
+AUTO_MIN_STEPS = 600
 
 
 def parse_choice(value: Any, key: str = "compile") -> str:
@@ -85,7 +87,7 @@ def decide_compile(choice: Any, *, steps: int, device: torch.device) -> Decision
     """The ``compile`` policy for a run with ``steps`` optimizer steps still to run.
 
     >>> decide_compile("auto", steps=500, device=torch.device("cpu"))
-    Decision(enabled=False, reason='auto: 500 steps < 1000, too short to repay compiling on CPU')
+    Decision(enabled=False, reason='auto: 500 steps < 600, too short to repay compiling on CPU')
     """
     choice = parse_choice(choice)
     if choice != "auto":
@@ -111,9 +113,9 @@ class GraphCount:
 class _Counting:
     """A torch.compile backend that counts and times the graphs another backend compiles."""
 
-    def __init__(self, backend: str, mode: str | None, count: GraphCount):
+    def __init__(self, backend: str, mode: str | None, dynamic: bool | None, count: GraphCount):
         if backend == "inductor":
-            self.inner = torch._TorchCompileInductorWrapper(mode, None, False)
+            self.inner = torch._TorchCompileInductorWrapper(mode, None, dynamic)
         else:
             if mode is not None:
                 raise ValueError(f"mode={mode!r} applies to the inductor backend only")
@@ -153,6 +155,7 @@ def compile_reasoner(
     backend: str = "inductor",
     mode: str | None = None,
     fullgraph: bool = True,
+    dynamic: bool | None = False,
 ) -> GraphCount:
     """Compile ``model``'s networks in place (state_dict keys unchanged); returns their count.
 
@@ -161,9 +164,9 @@ def compile_reasoner(
     compile an EMA copy on its own.
     """
     count = GraphCount()
-    counting = _Counting(backend, mode, count)
+    counting = _Counting(backend, mode, dynamic, count)
     for name, module in compile_targets(model).items():
-        module.compile(backend=counting, fullgraph=fullgraph, dynamic=False)
+        module.compile(backend=counting, fullgraph=fullgraph, dynamic=dynamic)
         count.modules.append(name)
     # A model's modules share code objects (train and EMA copies, f_L and f_H, every shape of
     # evaluation batch): each (module, grad mode, shape) is a cache entry of that code, so
