@@ -82,7 +82,9 @@ def test_the_header_names_what_the_run_trains(tmp_path, capsys):
     assert rows["config"].startswith("preset tiny") and "train_steps=2" in rows["config"]
     assert rows["parameters"].startswith(f"{params:,} ")
     assert rows["device"] == "cpu, 1 thread" and rows["precision"].startswith("float32")
-    assert rows["compile"] == "off" and rows["steps"].startswith("2 of batch 8, from scratch")
+    assert rows["compile"].startswith("off (auto: 2 steps < ") and rows["steps"].startswith(
+        "2 of batch 8, from scratch"
+    )
     assert rows["out"] == str(out)
     ckpt = str(out / "checkpoint.safetensors")
     assert main(["train", "--resume", ckpt, "--set", "train_steps=3"]) == 0

@@ -89,11 +89,13 @@ def _compute_flags(p) -> None:
     from rimppl.settings import add_arguments
     from rimppl.training.config import TrainConfig
 
-    add_arguments(p, TrainConfig, only=("max_sup_steps", "cycles", "latent_steps", "threads"),
+    add_arguments(p, TrainConfig,
+                  only=("max_sup_steps", "cycles", "latent_steps", "threads", "compile"),
                   defaults=False, flags={"max_sup_steps": "--sup-steps"},
                   extra_help={"max_sup_steps": " (default: the run's eval_sup_steps or N_sup)",
                               "cycles": " (default: the run's)",
-                              "latent_steps": " (default: the run's)"})  # fmt: skip
+                              "latent_steps": " (default: the run's)",
+                              "compile": " (default: the run's)"})  # fmt: skip
     p.add_argument("--steps", action=_Renamed, help=argparse.SUPPRESS)
 
 
@@ -180,6 +182,7 @@ def _run(args, held) -> None:
     from rimppl.evaluation.unroll import predict, score_steps
     from rimppl.files import FolderLock, check_writable
     from rimppl.folderkind import claim
+    from rimppl.training.compiling import compile_for_eval
     from rimppl.training.config import resolve_device
 
     if args.raw:
@@ -226,8 +229,13 @@ def _run(args, held) -> None:
         return _run_particles(args, trained, split, kinds, sup_steps, device, out,
                               particles)  # fmt: skip
     results = {}
+    batch = args.batch_size or config.eval_batch_size
+    passes = -(-len(split) // batch) * sup_steps
     for kind in kinds:
         model = trained.reasoner(kind, device)
+        decision = compile_for_eval(model, args.compile or config.compile, passes=passes,
+                                    device=device)  # fmt: skip
+        print(f"  {kind}: compile {decision}")
         preds, q_halt = predict(
             model,
             split,
@@ -304,6 +312,7 @@ def _run_particles(args, trained, split, kinds, sup_steps, device, out, cfg) -> 
     from rimppl.cli.particle_table import legend_lines, table_lines
     from rimppl.evaluation.compare import compare
     from rimppl.files import atomic_write
+    from rimppl.training.compiling import compile_for_eval
 
     config, task = trained.config, trained.task
 
@@ -317,6 +326,10 @@ def _run_particles(args, trained, split, kinds, sup_steps, device, out, cfg) -> 
     for kind in kinds:
         model = trained.reasoner(kind, device)
         batch = _problems_per_batch(args, model, device, cfg.particles, len(split))
+        passes = -(-len(split) // batch) * sup_steps
+        decision = compile_for_eval(model, args.compile or config.compile, passes=passes,
+                                    device=device)  # fmt: skip
+        print(f"  {kind}: compile {decision}")
         runs: dict = {}
         rows = compare(model, task, split, cfg, sup_steps=sup_steps, cycles=args.cycles,
                        steps=args.latent_steps, batch_size=batch,

@@ -36,6 +36,7 @@ from rimppl.tasks.base import TaskError, coerce
 
 HALTING = ("auto", "threshold", "q_learning")
 OPTIMIZERS = ("adam_atan2", "adamw")
+COMPILE = ("auto", "on", "off")
 
 
 class ConfigError(RimError, ValueError):
@@ -113,9 +114,10 @@ class TrainConfig:
     checkpoint_every: int = _int(2000, 0, "optimizer steps between checkpoints")
     log_every: int = _int(50, 0, "optimizer steps between log lines")
     device: str = setting("", help="cpu, cuda, cuda:1, ... ('': cuda if available, else cpu)")
-    bf16: str = setting("auto", help="autocast: auto (on for CUDA with bf16, off on CPU) | on | "
-                                     "off")  # fmt: skip
-    compile: bool = setting(False, help="torch.compile the ReasoningNet(s)")
+    bf16: str = setting("auto", help="autocast: auto (bf16 only where the hardware computes it "
+                                     "fast: rimppl.training.precision) | on | off")  # fmt: skip
+    compile: str = setting("auto", choices=COMPILE, help="torch.compile the networks: auto "
+                           "(when the run is long enough to repay it) | on | off")  # fmt: skip
     threads: int = _int(0, 0, "torch threads (0: torch's default)")
     progress: bool = setting(True, help="a progress bar")
     tensorboard: bool = setting(
@@ -210,6 +212,8 @@ class TrainConfig:
                 if not isinstance(value, dict):
                     raise ConfigError(f"{where}: task_options must be an object")
                 values[key] = dict(value)
+            elif key == "compile" and isinstance(value, bool):
+                values[key] = "on" if value else "off"  # configs before compile=auto|on|off
             else:
                 values[key] = _typed(key, value, hints[key], where)
         return cls(**values)
@@ -327,12 +331,3 @@ def resolve_device(config: TrainConfig) -> torch.device:
     if config.device:
         return torch.device(config.device)
     return torch.device("cuda" if torch.cuda.is_available() else "cpu")
-
-
-def use_bf16(config: TrainConfig, device: torch.device) -> bool:
-    """Whether autocast runs in bf16: ``bf16="auto"`` on CUDA devices that support it (off
-    on CPU, where ``on`` asks for it)."""
-    choice = str(config.bf16).lower()
-    if choice == "auto":
-        return device.type == "cuda" and torch.cuda.is_bf16_supported()
-    return choice in ("1", "true", "yes", "on")

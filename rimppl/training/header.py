@@ -22,8 +22,6 @@ def format_header(rows: list[tuple[str, str]], title: str = "rimppl train") -> s
 
 def header_rows(trainer, origin: str | None = None) -> list[tuple[str, str]]:
     """The header of a built :class:`~rimppl.training.trainer.Trainer` (before it trains)."""
-    from rimppl.training.config import use_bf16
-
     cfg, meta = trainer.config, trainer.meta
     options = ", ".join(f"{k}={v}" for k, v in sorted(cfg.task_options.items()))
     params = sum(p.numel() for p in trainer.model.parameters())
@@ -31,7 +29,7 @@ def header_rows(trainer, origin: str | None = None) -> list[tuple[str, str]]:
     device = str(trainer.device)
     if trainer.ctx.world_size > 1:
         device += f" x {trainer.ctx.world_size} ranks"
-    bf16 = use_bf16(cfg, trainer.device)
+    bf16 = trainer.bf16.enabled
     start = f"from step {trainer.step}" if trainer.step else "from scratch"
     rows = [
         ("task", f"{cfg.task}" + (f" ({options})" if options else "")),
@@ -42,9 +40,9 @@ def header_rows(trainer, origin: str | None = None) -> list[tuple[str, str]]:
                   f"T={cfg.cycles} n={cfg.latent_steps}, N_sup={cfg.max_sup_steps}"),
         ("parameters", f"{params:,} ({emb:,} in the puzzle embedding)"),
         ("device", f"{device}, {_n(torch.get_num_threads(), 'thread')}"),
-        ("precision", f"bf16 autocast (bf16={cfg.bf16})" if bf16 else
-                      f"float32 (bf16={cfg.bf16})"),
-        ("compile", "on" if cfg.compile else "off"),
+        ("precision", f"bf16 autocast, {trainer.bf16} (bf16={cfg.bf16})" if bf16 else
+                      f"float32, bf16 {trainer.bf16} (bf16={cfg.bf16})"),
+        ("compile", f"{trainer.compile} (compile={cfg.compile})"),
         ("steps", f"{cfg.train_steps:,} of batch {cfg.batch_size}, {start}; eval every "
                   f"{cfg.eval_every}, checkpoint every {cfg.checkpoint_every}"),
         ("out", str(trainer.out_dir) if trainer.out_dir is not None else "(no files)"),

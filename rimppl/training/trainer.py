@@ -25,9 +25,11 @@ Faults: a non-finite loss stops the run with :class:`TrainingDiverged` before th
 the last checkpoint written stays the last good one; a checkpoint is never written from
 non-finite weights. Checkpoints are atomic (rimppl.checkpoint).
 
-Precision: ``bf16="auto"`` turns autocast on for CUDA devices that support bf16 and leaves it
-off on CPU, where it is an option (``--set bf16=on``); see benchmarks/preset_throughput.py
-for its speed and learning curves on the CPU presets.
+Precision and compilation are chosen at start-up and said in the run's header:
+``bf16="auto"`` autocasts to bf16 only on hardware that computes it fast
+(:mod:`rimppl.training.precision`), ``compile="auto"`` compiles the networks when the run is
+long enough to repay it (:mod:`rimppl.training.compiling`; the first step's time, which
+includes the compile, is in the summary).
 
 Reporting: ``echo`` (the CLI passes stdout) gets a start-of-run header
 (:mod:`rimppl.training.header`) and, off a terminal or with progress off, one plain line per
@@ -60,14 +62,17 @@ import torch
 
 from rimppl.errors import RimError
 from rimppl.evaluation.unroll import evaluate
+from rimppl.models.layers import swiglu_width
 from rimppl.training import distributed as dist
 from rimppl.training.act import ACT, ACTCarry
-from rimppl.training.config import ConfigError, TrainConfig, resume_changes, use_bf16
+from rimppl.training.compiling import compile_reasoner, decide_compile
+from rimppl.training.config import ConfigError, TrainConfig, resume_changes
 from rimppl.training.ema import EMA
 from rimppl.training.header import format_header, header_rows
 from rimppl.training.logline import Progress
 from rimppl.training.loss import IGNORE_INDEX, deep_supervision_loss
 from rimppl.training.metrics import MetricsWriter, summary_writer
+from rimppl.training.precision import decide_bf16
 from rimppl.training.provenance import run_info
 from rimppl.training.reasoner import Reasoner
 from rimppl.training.rundir import RunDir
@@ -135,10 +140,6 @@ class Trainer:
         self.meta = self.task.meta
         torch.manual_seed(config.seed)  # the initial weights (and y0, z0) depend on the seed
         self.model = build_reasoner(config, self.meta).to(self.device)
-        if config.compile:
-            nets = [self.model.trm.net] + ([self.model.net_h] if self.model.net_h else [])
-            for net in nets:
-                net.compile()  # in place: state_dict keys stay those of the plain module
         emb = self.model.puzzle_embedding_parameters()
         self.ema = (
             EMA(self.model, config.ema_rate, skip=emb, warmup=config.ema_warmup)
@@ -165,14 +166,34 @@ class Trainer:
         self.samples = 0  # rows started so far (all ranks)
         self.elapsed_s = 0.0  # wall-clock seconds of the sessions before this one (resume)
         self._t0 = time.perf_counter()
+        rows = self.local_batch * self.meta.seq_len
+        width = swiglu_width(config.dim, config.expansion)
+        self.bf16 = decide_bf16(config.bf16, self.device, shape=(rows, config.dim, width))
         self.autocast = lambda: torch.autocast(
-            self.device.type, dtype=torch.bfloat16, enabled=use_bf16(config, self.device)
+            self.device.type, dtype=torch.bfloat16, enabled=self.bf16.enabled
         )
         self.last_eval: dict | None = None
         self.metrics: MetricsWriter | None = None
         self.progress: Progress | None = None  # the bar or plain lines, while fit() runs
         if checkpoint is not None:
             self.load(checkpoint)
+        # After the load: whether compiling pays depends on the steps still to run.
+        self.compile = decide_compile(
+            config.compile, steps=config.train_steps - self.step, device=self.device
+        )
+        self.compiled = [compile_reasoner(m) for m in self._models() if self.compile.enabled]
+
+    def _models(self) -> list[Reasoner]:
+        return [self.model] + ([self.ema.module] if self.ema is not None else [])
+
+    def header(self) -> str:
+        """The lines a run prints before its first step (:mod:`rimppl.training.header`): what
+        it trains, on what, and what it chose for compile and precision, and why."""
+        return format_header(header_rows(self, self.origin))
+
+    def compiled_graphs(self) -> int:
+        """Graphs compiled so far for the model and its EMA copy (0 when not compiling)."""
+        return sum(c.graphs for c in self.compiled)
 
     # ---- one supervision step ------------------------------------------------------------
 
@@ -377,7 +398,8 @@ class Trainer:
                 runs = json.loads(runs_path.read_text()).get("sessions", [])
             except (ValueError, AttributeError):
                 runs = []
-        runs.append(run_info(self.resume_path))
+        runs.append({**run_info(self.resume_path), "compile": str(self.compile),
+                     "bf16": str(self.bf16)})  # fmt: skip
         atomic_write(runs_path, (json.dumps({"sessions": runs}, indent=2) + "\n").encode())
 
     def fit(self) -> dict:
@@ -400,14 +422,20 @@ class Trainer:
         self.progress = Progress(cfg.train_steps, self.step, progress=cfg.progress, echo=self.echo,
                                  enabled=self.ctx.is_main, headline=headline)  # fmt: skip
         if self.echo is not None and self.ctx.is_main:
-            print(format_header(header_rows(self, self.origin)), file=self.echo, flush=True)
+            print(self.header(), file=self.echo, flush=True)
         t0, s0, train_time = time.perf_counter(), self.samples, 0.0
         self._t0 = t0
+        first, compile_s = self.step + 1, None
         try:
             while self.step < cfg.train_steps:
                 ts = time.perf_counter()
                 record = self.train_step()
                 train_time += time.perf_counter() - ts
+                if self.compiled and self.step == first:  # the first step compiles
+                    compile_s = time.perf_counter() - ts
+                    if self.echo is not None and self.ctx.is_main:
+                        print(f"rimppl train: compiled {self.compiled_graphs()} graphs, first "
+                              f"step {compile_s:.1f} s", file=self.echo, flush=True)  # fmt: skip
                 self.progress.update(1)
                 last = self.step == cfg.train_steps
                 if cfg.log_every and (self.step % cfg.log_every == 0 or last):
@@ -430,7 +458,8 @@ class Trainer:
             self.metrics.close()
         summary = {"step": self.step, "samples": self.samples, "task": cfg.task,
                    "weights": self.eval_weights, "eval": self.last_eval,
-                   "wall_s": time.perf_counter() - t0}  # fmt: skip
+                   "wall_s": time.perf_counter() - t0, "compile": str(self.compile),
+                   "first_step_s": compile_s, "bf16": str(self.bf16)}  # fmt: skip
         if main:
             from rimppl.files import atomic_write
 
