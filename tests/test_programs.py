@@ -112,6 +112,16 @@ def test_rimformer_passes_the_k_newest_values_newest_first():
     assert out[0].shape == y.shape
 
 
+def test_rimformer_starts_as_trm():
+    # issue 16: its Reweighter starts as the identity, so an untrained RIMformer is TRM
+    f = Net()
+    x, y, z = inputs()
+    rw = {s: LookbackTransformerReweighter(k=4, dim=8, heads=2) for s in "zy"}
+    out = rim.Machine(rimformer, solve=f, generate=f, reweight=rw)(x, y, z, cycles=2, steps=3)
+    ref = trm_loop(f, x, y, z, 2, 3)
+    torch.testing.assert_close(out, ref, rtol=0, atol=0)
+
+
 @pytest.mark.parametrize("name", sorted(PROGRAMS))
 def test_every_program_runs_under_smc_with_stochastic_proposals(name):
     f = Net()

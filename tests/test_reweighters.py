@@ -3,13 +3,14 @@ manual computation, and their use as batched handlers under Unroll and SMC."""
 
 from __future__ import annotations
 
+import copy
 import math
 
 import pytest
 import torch
 
 import rimppl as rim
-from rimppl.models.layers import rms_norm
+from rimppl.models.layers import lecun_normal_, rms_norm
 from rimppl.models.reweighters import (
     EMAReweighter,
     GatedEMA,
@@ -73,11 +74,12 @@ def test_gated_ema_gate_and_formula():
 
 
 def manual_lookback(r: LookbackTransformerReweighter, c, history):
-    """T(h) = MLP(Norm(A')) + A' spelled out: per position, softmax over time tokens."""
+    """T(h) = A' + MLP(Norm(A')), A' = c + Attn(Norm(h)) spelled out: per position, softmax
+    over time tokens."""
     H, hd = r.heads, r.head_dim
-    tokens = torch.stack([c, *history], dim=2)  # (B, L, T, D)
+    tokens = rms_norm(torch.stack([c, *history], dim=2))  # (B, L, T, D)
     T = tokens.shape[2]
-    q = (c @ r.q_proj.weight.T).view(B, L, H, hd)
+    q = (tokens[:, :, 0] @ r.q_proj.weight.T).view(B, L, H, hd)
     k, v = (tokens @ r.kv_proj.weight.T).split(D, dim=-1)
     k, v = k.view(B, L, T, H, hd), v.view(B, L, T, H, hd)
     # RoPE on the keys by time index, via complex numbers (the query sits at time 0)
@@ -88,23 +90,78 @@ def manual_lookback(r: LookbackTransformerReweighter, c, history):
     k = torch.cat((kz.real, kz.imag), dim=-1).float()
     scores = torch.einsum("blhd,blthd->blht", q, k) / math.sqrt(hd)
     a = torch.einsum("blht,blthd->blhd", scores.softmax(-1), v).reshape(B, L, D)
-    a = a @ r.o_proj.weight.T  # A'
-    return r.mlp(rms_norm(a)) + a
+    a = c + a @ r.o_proj.weight.T  # A'
+    return a + r.mlp(rms_norm(a))
+
+
+def trained_lookback(k: int, heads: int) -> LookbackTransformerReweighter:
+    """A lookback block whose residual branches are not zero (as after training)."""
+    r = LookbackTransformerReweighter(k=k, dim=D, heads=heads)
+    with torch.no_grad():
+        lecun_normal_(r.o_proj.weight)
+        lecun_normal_(r.mlp.down_proj.weight)
+    return r
 
 
 @pytest.mark.parametrize("n_context", [0, 1, 2])
 def test_lookback_matches_the_manual_transformer(n_context):
     torch.manual_seed(0)
-    r = LookbackTransformerReweighter(k=3, dim=D, heads=4)
+    r = trained_lookback(k=3, heads=4)
     c, p, *older = states(2 + n_context)
     out = r(c, p, *older)
     assert out.shape == c.shape
     torch.testing.assert_close(out, manual_lookback(r, c, [p, *older]), rtol=1e-4, atol=1e-4)
 
 
+def literal_lookback(r: LookbackTransformerReweighter, c, history):
+    """The literal reading T = MLP(Norm(A')) + A', A' = Attn(h) alone (before issue 16), with
+    ``r``'s weights and the LeCun init it then had on the branches' last layers."""
+    r = copy.deepcopy(r)
+    with torch.no_grad():
+        lecun_normal_(r.o_proj.weight)
+        lecun_normal_(r.mlp.down_proj.weight)
+    h = torch.stack([c, *history], dim=-2)
+    a = r.attend(h.reshape(-1, h.shape[-2], D)).view(c.shape)
+    return r.mlp(rms_norm(a)) + a
+
+
+@pytest.mark.parametrize("k, n_past", [(1, 1), (4, 4), (16, 6)], ids=["k1", "k4", "whole"])
+def test_lookback_starts_as_the_identity_on_the_candidate(k, n_past):
+    # issue 16: the literal A' (attention output alone) scrambled every update at init;
+    # read as a residual block with zero-initialised branches, T starts as TRM's identity.
+    # "whole": a window longer than the history, as RIMformer's lookback max(N, T).
+    torch.manual_seed(0)
+    r = LookbackTransformerReweighter(k=k, dim=D, heads=4)
+    c, *past = [rms_norm(s) for s in states(1 + n_past)]  # unit-RMS, as the TRM net emits
+    out = r(c, *past)
+    assert out.shape == c.shape
+    assert torch.equal(out, c)  # relative error 0 ...
+    control = literal_lookback(r, c, past)  # ... where the literal reading loses c entirely:
+    relative = ((control - c).norm() / c.norm()).item()  # uncorrelated with c: about sqrt(2)
+    assert relative > 1.0, relative
+
+
+def test_lookback_gradients_reach_the_candidate_and_every_weight():
+    torch.manual_seed(0)
+    r = LookbackTransformerReweighter(k=3, dim=D, heads=4)
+    c, p, o1, target = states(4)
+    c.requires_grad_(True)
+    loss = (r(c, p, o1) - target).square().sum()
+    loss.backward()
+    torch.testing.assert_close(c.grad, 2 * (c - target).detach())  # d T / d candidate = I
+    grads = {n: w.grad.abs().sum().item() for n, w in r.named_parameters()}
+    # the branches' last layers learn first; through them, then, everything upstream
+    assert grads["o_proj.weight"] > 0 and grads["mlp.down_proj.weight"] > 0, grads
+    torch.optim.SGD(r.parameters(), lr=0.1).step()
+    r.zero_grad()
+    (r(c, p, o1) - target).square().sum().backward()
+    grads = {n: w.grad.abs().sum().item() for n, w in r.named_parameters()}
+    assert all(g > 0 for g in grads.values()), grads
+
+
 def test_lookback_keeps_only_the_newest_k_values():
     torch.manual_seed(0)
-    r = LookbackTransformerReweighter(k=2, dim=D, heads=2)
+    r = trained_lookback(k=2, heads=2)
     c, p, o1, o2, o3 = states(5)
     assert torch.equal(r(c, p, o1), r(c, p, o1, o2, o3))  # o2, o3 are beyond the window
     assert not torch.allclose(r(c, p), r(c, p, o1))
@@ -112,14 +169,14 @@ def test_lookback_keeps_only_the_newest_k_values():
 
 def test_lookback_is_sensitive_to_the_order_in_time():
     torch.manual_seed(0)
-    r = LookbackTransformerReweighter(k=3, dim=D, heads=4)
+    r = trained_lookback(k=3, heads=4)
     c, p, o1, o2 = states(4)
     assert not torch.allclose(r(c, p, o1, o2), r(c, o1, p, o2), atol=1e-4)
 
 
 def test_lookback_rows_are_independent_and_any_leading_shape_works():
     torch.manual_seed(0)
-    r = LookbackTransformerReweighter(k=2, dim=D, heads=2)
+    r = trained_lookback(k=2, heads=2)
     c, p, o1 = states(3)
     torch.testing.assert_close(r(c, p, o1)[1:2], r(c[1:2], p[1:2], o1[1:2]))
     flat = r(c[:, 0], p[:, 0], o1[:, 0])  # (B, D) states

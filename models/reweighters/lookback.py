@@ -10,14 +10,28 @@ from ..layers import CastedLinear, RotaryEmbedding, SwiGLU, rms_norm
 
 
 class LookbackTransformerReweighter(nn.Module):
-    """RIMformer's k-lookback Reweighter ``T(h) = MLP(Norm(A')) + A'``.
+    """RIMformer's k-lookback Reweighter ``T(h) = MLP(Norm(A')) + A'``, a pre-norm block.
 
     At every position of the sequence on its own, the tokens are time steps: the candidate
-    (time 0), ``previous`` (time 1) and the older values in ``context``, newest first. A' is the
-    candidate token's multi-head attention output over those tokens; Norm is RMSNorm and MLP a
-    SwiGLU. RoPE over the time index tells the tokens' ages apart (attention alone would be
+    (time 0), ``previous`` (time 1) and the older values in ``context``, newest first:
+    ``h = (z~, z^(n), ..., z^(n-k+1))``. The paper's A' is "the attention output
+    representation of the candidate token after self-attention over the history and
+    candidate"; read as in every transformer block, that representation is the candidate's
+    residual stream after the attention sublayer:
+
+        A' = z~ + Attn(Norm(h))[candidate]            T(h) = A' + MLP(Norm(A'))
+
+    so the paper's equation is the MLP half of a pre-norm block whose attention half adds to
+    the candidate (nanoGPT: ``x = x + attn(ln(x)); x = x + mlp(ln(x))``). Norm is RMSNorm, MLP
+    a SwiGLU; RoPE over the time index tells the tokens' ages apart (attention alone would be
     blind to their order). The window holds the newest ``k`` past values: fewer (at the start
     of a recursion) give a shorter window, more are ignored.
+
+    The last layer of each residual branch (the attention's output projection, the SwiGLU's
+    down projection) starts at zero, so ``T`` starts as the identity on the candidate (TRM's
+    Reweighter) and learns how far to depart from it; the literal reading (A' = the attention
+    output alone) let nothing of the candidate through but attention over the history and
+    scrambled every update at initialisation (issue 16).
 
     Only the candidate's query is computed: A' is all T needs, and it equals the candidate row
     of full self-attention over the window.
@@ -26,6 +40,8 @@ class LookbackTransformerReweighter(nn.Module):
     >>> c, p, older = torch.randn(3, 2, 5, 16).unbind(0)              # (B, L, D) each
     >>> r(c, p).shape, r(c, p, older).shape
     (torch.Size([2, 5, 16]), torch.Size([2, 5, 16]))
+    >>> torch.equal(r(c, p, older), c)                                # the identity at init
+    True
     """
 
     def __init__(
@@ -42,12 +58,16 @@ class LookbackTransformerReweighter(nn.Module):
         self.o_proj = CastedLinear(dim, dim)
         self.rope = RotaryEmbedding(self.head_dim, k + 1, rope_theta)
         self.mlp = SwiGLU(dim, expansion)
+        with torch.no_grad():  # zero residual branches: the block starts as the identity
+            self.o_proj.weight.zero_()
+            self.mlp.down_proj.weight.zero_()
 
     def forward(self, candidate: torch.Tensor, previous: torch.Tensor, *context) -> torch.Tensor:
         history = (previous, *context)[: self.k]  # newest first
         h = torch.stack((candidate, *history), dim=-2)  # (..., T, D), T = 1 + len(history)
-        a = self.attend(h.reshape(-1, h.shape[-2], self.dim)).view(candidate.shape)  # A'
-        return self.mlp(rms_norm(a)) + a
+        attended = self.attend(rms_norm(h).reshape(-1, h.shape[-2], self.dim))
+        a = candidate + attended.view(candidate.shape)  # A'
+        return a + self.mlp(rms_norm(a))
 
     def attend(self, h: torch.Tensor) -> torch.Tensor:  # (N, T, D) -> (N, D)
         N, T, D = h.shape
