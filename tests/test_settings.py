@@ -11,10 +11,12 @@ import pytest
 
 from rimppl import settings
 from rimppl.checkpoint import load_checkpoint, save_checkpoint
+from rimppl.cli import tabular
 from rimppl.cli.app import build_parser, main
 from rimppl.cli.eval import particle_config
 from rimppl.errors import RimError
 from rimppl.evaluation.particles import ParticleConfig, ParticleError
+from rimppl.tabrim.protocol import Config as TabularConfig
 from rimppl.tasks import TASKS
 from rimppl.training.config import ConfigError, TrainConfig
 from rimppl.training.trained import load_trained
@@ -30,6 +32,9 @@ PARSERS = [
       "threads": "--threads"}),
     ("train", TrainConfig, TrainConfig.validate,
      {"seed": "--seed", "device": "--device", "threads": "--threads"}),
+    ("tabular", TabularConfig, lambda c: c,  # its __post_init__ checks
+     {n: settings.flag_of(n, settings.specs(TabularConfig)[n][0])
+      for n in tabular.MODEL + tabular.PROTOCOL}),
 ]  # fmt: skip
 
 
@@ -139,3 +144,10 @@ def test_the_old_name_of_n_is_migrated_in_files_and_refused_on_the_command_line(
     ev = ["eval", "--checkpoint", str(ckpt), "--no-progress", "--out", str(tmp_path / "ev")]
     assert main(ev) == 0
     assert json.loads((tmp_path / "ev" / "results.json").read_text())["latent_steps"] == 2
+
+
+def test_every_described_tabular_setting_has_its_flag():
+    actions = _actions("tabular")
+    names = settings.specs(TabularConfig)
+    assert set(names) == set(tabular.MODEL + tabular.PROTOCOL)
+    assert all(settings.flag_of(n, s) in actions for n, (s, _) in names.items())

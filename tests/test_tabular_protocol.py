@@ -186,10 +186,10 @@ def _fail_if_loaded(monkeypatch):
 @pytest.mark.parametrize(
     "flags, message",
     [
-        (["--noise", "1.5"], "--noise: 1.5 is outside [0, 1]"),
+        (["--noise", "1.5"], "--noise: must be a finite number in [0, 1], got 1.5"),
         (["--noise", "lots"], "--noise: 'lots' is not a number"),
         (["--levels", "0,0.1,abc"], "--levels: 'abc' is not a number"),
-        (["--levels", "0,-0.1"], "--levels: -0.1 is outside [0, 1]"),
+        (["--levels", "0,-0.1"], "--levels: must be a finite number in [0, 1], got -0.1"),
         (["--rate", "1"], "--rate: 1 is outside (0, 1)"),
         (["--rate", "sometimes"], "--rate: 'sometimes' is not a number"),
         (["--seeds", "0"], "--seeds: must be an integer >= 1, got 0"),

@@ -31,6 +31,18 @@ import sys
 import time
 from pathlib import Path
 
+from rimppl import settings
+from rimppl.cli.app import UsageError
+from rimppl.errors import RimError
+from rimppl.tabrim.data.csvtable import ColumnSpec
+from rimppl.tabrim.data.sources import FieldError, Source
+from rimppl.tabrim.protocol import Config
+from rimppl.tabrim.protocol import run as run_protocol
+
+# the Config fields whose flags add_arguments builds (the rest are parsed here)
+MODEL = ("backend", "form", "variant", "chains", "resample", "min_ess", "burn_in", "samples")
+PROTOCOL = ("seeds", "noise", "augment_copies", "overwrite", "plot")
+
 
 def add_parser(sub) -> argparse.ArgumentParser:
     p = sub.add_parser(
@@ -70,40 +82,28 @@ def _table_flags(data) -> None:
 
 
 def _model_flags(model) -> None:
-    model.add_argument("--backend", default="sklearn", help="sklearn | pfn | tabpfn (a registry)")
+    settings.add_arguments(model, Config, only=("backend",))
     model.add_argument(
         "--backend-options",
         default="{}",
         help='JSON keyword arguments of the backend, e.g. \'{"model": "boosting"}\'',
     )
-    model.add_argument("--form", default="folded", help="folded | weighted")
-    model.add_argument("--variant", default="replace", help="replace | symmetric | paper")
+    settings.add_arguments(model, Config, only=("form", "variant"))
     model.add_argument("--rate", default="protocol", help="protocol | em | a number in (0, 1)")
-    model.add_argument("--chains", default="4", help="chains per test row")
-    model.add_argument(
-        "--resample", default="never", help="weighted form: never | adaptive | always"
-    )
-    model.add_argument(
-        "--min-ess", default="5", help="weighted form: refuse a lower median ESS (0: accept)"
-    )
-    model.add_argument("--burn-in", default="5", help="sweeps discarded per chain")
-    model.add_argument("--samples", default="10", help="kept sweeps per chain")
+    settings.add_arguments(model, Config, only=MODEL[3:])
 
 
 def _protocol_flags(proto) -> None:
-    proto.add_argument("--seeds", default="10", help="replicates of split, noise and chains")
-    proto.add_argument("--noise", default="0.25", help="the noise level of the main table")
+    settings.add_arguments(proto, Config, only=("seeds", "noise"))
     proto.add_argument("--levels", default="0,0.1,0.2,0.3,0.4,0.5", help="levels of the plot")
     proto.add_argument(
         "--baselines",
         default="logreg,logreg-aug,impute-mask",
         help="baselines in the table (comma-separated, or 'none')",
     )
+    settings.add_arguments(proto, Config, only=("augment_copies",))
     proto.add_argument("--out", default=None, help="run folder (default results/tabular/...)")
-    proto.add_argument(
-        "--overwrite", action="store_true", help="replace a folder of another configuration"
-    )
-    proto.add_argument("--no-plot", action="store_true", help="skip the AUC-vs-noise plot")
+    settings.add_arguments(proto, Config, only=("overwrite", "plot"))
     proto.add_argument("--no-progress", action="store_true", help="hide the progress bar")
 
 
@@ -114,26 +114,11 @@ def flag(field: str) -> str:
 
 def config(args: argparse.Namespace):
     """The protocol's Config from the flags; a value it refuses is named by its flag."""
-    from rimppl.cli.app import UsageError
-    from rimppl.errors import RimError
-    from rimppl.tabrim.data.sources import FieldError, Source
-    from rimppl.tabrim.protocol import Config
-
     rate = args.rate if args.rate in ("protocol", "em") else _number("--rate", args.rate)
     options = dict(
-        backend=args.backend,
         backend_options=_json_object("--backend-options", args.backend_options),
-        seeds=_integer("--seeds", args.seeds),
-        noise=_number("--noise", args.noise),
         levels=tuple(_number("--levels", v) for v in args.levels.split(",") if v.strip()),
-        form=args.form,
-        variant=args.variant,
         rate=rate,
-        chains=_integer("--chains", args.chains),
-        resample=args.resample,
-        min_ess=_number("--min-ess", args.min_ess),
-        burn_in=_integer("--burn-in", args.burn_in),
-        samples=_integer("--samples", args.samples),
         baselines=() if args.baselines.strip() == "none" else tuple(_names(args.baselines)),
     )
     source = dict(
@@ -141,8 +126,9 @@ def config(args: argparse.Namespace):
         spec=_spec(args), missing=_missing(args.missing), verify=not args.no_verify,
     )  # fmt: skip
     try:
-        return Config(source=Source(**source), out=args.out, overwrite=args.overwrite,
-                      plot=not args.no_plot, **options)  # fmt: skip
+        return settings.from_args(
+            Config, args, only=MODEL + PROTOCOL, source=Source(**source), out=args.out, **options
+        )
     except FieldError as e:
         raise UsageError(f"{flag(e.field)}: {e.problem}") from None
     except RimError as e:
@@ -150,8 +136,6 @@ def config(args: argparse.Namespace):
 
 
 def _usage(message: str):
-    from rimppl.cli.app import UsageError
-
     return UsageError(message)
 
 
@@ -226,10 +210,6 @@ def _value(text: str):
 
 
 def _spec_json(source: str) -> dict:
-    from rimppl.cli.app import UsageError
-    from rimppl.errors import RimError
-    from rimppl.tabrim.data.csvtable import ColumnSpec
-
     try:
         return ColumnSpec.from_json(source).to_dict()
     except RimError as e:
@@ -277,11 +257,9 @@ class Display:
 
 
 def run(args: argparse.Namespace) -> None:
-    from rimppl.tabrim.protocol import run
-
     cfg = config(args)
     display = Display(enabled=not args.no_progress)
     try:
-        run(cfg, progress=display)
+        run_protocol(cfg, progress=display)
     finally:
         display.close()

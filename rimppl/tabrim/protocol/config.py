@@ -1,8 +1,9 @@
 """What one protocol run is: its :class:`Config`, checked field by field before any work.
 
-A value a field cannot take raises :class:`~rimppl.tabrim.data.sources.FieldError` naming the
-*field* (``chains: must be an integer >= 1, got 0``); ``rimppl tabular`` maps the field to its
-flag. This is the protocol's one check of its options: the command line only parses text.
+Each simple field is a :func:`rimppl.settings.setting` (its bounds, choices and help), so the
+check here and ``rimppl tabular``'s flags come from one description. A value a field cannot
+take raises :class:`~rimppl.tabrim.data.sources.FieldError` naming the *field* (``chains: must
+be an integer >= 1, got 0``); ``rimppl tabular`` maps the field to its flag.
 
 >>> Config(seeds=2, levels=(0.1,)).all_levels
 [0.1, 0.25]
@@ -18,15 +19,25 @@ import numbers
 from dataclasses import asdict, dataclass, field
 from pathlib import Path
 
+from rimppl import __version__, settings
+from rimppl.interpreters.resampling import RESAMPLE_MODES
 from rimppl.models.tabular.conditionals import BACKENDS
 from rimppl.models.tabular.emission import VARIANTS
+from rimppl.settings import setting
 from rimppl.tabrim import baselines
 from rimppl.tabrim.data.sources import FieldError, Source
 from rimppl.tabrim.machine import FORMS
 
 METHODS = ("clean", "direct", "tabrim") + baselines.BASELINES
 TEST_SIZE = 0.25
-RESAMPLE = ("never", "adaptive", "always")
+
+
+def _backends() -> list[str]:
+    return sorted(BACKENDS.names())
+
+
+def _level(default: float, help: str) -> float:
+    return setting(default, low=0.0, high=1.0, help=help)
 
 
 @dataclass
@@ -34,24 +45,27 @@ class Config:
     """One protocol run (see :mod:`rimppl.tabrim.protocol`); ``source`` says which table."""
 
     source: Source = field(default_factory=lambda: Source(dataset="cleveland"))
-    backend: str = "sklearn"
+    backend: str = setting("sklearn", choices=_backends, help="the conditionals (a registry)")
     backend_options: dict = field(default_factory=dict)
-    seeds: int = 10
-    noise: float = 0.25
+    seeds: int = setting(10, low=1, help="replicates of split, noise and chains")
+    noise: float = _level(0.25, "the noise level of the main table")
     levels: tuple[float, ...] = (0.0, 0.1, 0.2, 0.3, 0.4, 0.5)
-    form: str = "folded"
-    variant: str = "replace"
+    form: str = setting("folded", choices=FORMS, help="the machine's form")
+    variant: str = setting("replace", choices=VARIANTS, help="the emission's variant")
     rate: str | float = "protocol"  # "protocol", "em" or a number in (0, 1)
-    chains: int = 4  # per test row; benchmarks/tabrim_chains.py measures the choice
-    burn_in: int = 5
-    samples: int = 10
-    resample: str = "never"  # the weighted form's chains: never | adaptive | always
-    min_ess: float = 5.0  # the weighted form: refuse a median ESS per row below this
+    # per test row; benchmarks/tabrim_chains.py measures the choice
+    chains: int = setting(4, low=1, help="chains per test row")
+    burn_in: int = setting(5, low=0, help="sweeps discarded per chain")
+    samples: int = setting(10, low=1, help="kept sweeps per chain")
+    resample: str = setting("never", choices=RESAMPLE_MODES, help="weighted form: when to resample")
+    min_ess: float = setting(
+        5.0, low=0.0, help="weighted form: refuse a lower median ESS per row (0: accept)"
+    )
     baselines: tuple[str, ...] = baselines.BASELINES
-    augment_copies: int = 10
+    augment_copies: int = setting(10, low=1, help="noisy copies per row of logreg-aug")
     out: str | None = None  # default: results/tabular/<name>_<backend>_<form>
-    overwrite: bool = False
-    plot: bool = True
+    overwrite: bool = setting(False, help="replace a folder of another configuration")
+    plot: bool = setting(True, help="draw the AUC-vs-noise plot")
 
     def __post_init__(self) -> None:
         check_config(self)
@@ -72,8 +86,6 @@ class Config:
 
     def record(self) -> dict:
         """What the results depend on: everything but where and how they are shown."""
-        from rimppl import __version__
-
         rec = asdict(self)
         for key in ("out", "overwrite", "plot"):
             rec.pop(key)
@@ -86,22 +98,14 @@ class Config:
 
 def check_config(cfg: Config) -> None:
     """Refuse a configuration that cannot run, naming the field (before any work)."""
-    _integer(cfg, "seeds", 1)
-    _integer(cfg, "chains", 1)
-    _integer(cfg, "samples", 1)
-    _integer(cfg, "burn_in", 0)
-    _integer(cfg, "augment_copies", 1)
-    for name, level in [("noise", cfg.noise)] + [("levels", v) for v in cfg.levels]:
-        if not _real(level) or not 0.0 <= level <= 1.0:
-            raise FieldError(name, f"{_show(level)} is outside [0, 1]")
+    settings.validate(cfg, error=FieldError)
+    noise, _ = settings.specs(Config)["noise"]
+    for level in cfg.levels:
+        why = settings.problem(level, noise, float)
+        if why is not None:
+            raise FieldError("levels", why)
     if cfg.rate not in ("protocol", "em") and (not _real(cfg.rate) or not 0.0 < cfg.rate < 1.0):
         raise FieldError("rate", f"{_show(cfg.rate)} is outside (0, 1) (or 'protocol', 'em')")
-    if not _real(cfg.min_ess) or cfg.min_ess < 0:
-        raise FieldError("min_ess", f"must be a number >= 0, got {_show(cfg.min_ess)}")
-    for name, choices in [("backend", sorted(BACKENDS.names())), ("form", FORMS),
-                          ("variant", VARIANTS), ("resample", RESAMPLE)]:  # fmt: skip
-        if getattr(cfg, name) not in choices:
-            raise FieldError(name, f"{getattr(cfg, name)!r} is not one of {', '.join(choices)}")
     unknown = sorted(set(cfg.baselines) - set(baselines.BASELINES))
     if unknown:
         raise FieldError(
@@ -113,12 +117,6 @@ def check_config(cfg: Config) -> None:
             f"must be a dict (JSON object) of the backend's keyword arguments, e.g. "
             f'{{"model": "boosting"}}, got {cfg.backend_options!r}',
         )
-
-
-def _integer(cfg: Config, name: str, low: int) -> None:
-    value = getattr(cfg, name)
-    if not isinstance(value, numbers.Integral) or isinstance(value, bool) or value < low:
-        raise FieldError(name, f"must be an integer >= {low}, got {value!r}")
 
 
 def _real(value) -> bool:
