@@ -292,4 +292,6 @@ def test_pretrain_pfn_subcommand(tmp_path, capsys):
     assert main(args) == 2  # finished: refused, one line
     assert "--overwrite" in capsys.readouterr().err
     assert main(args[:3] + ["--tables", "0"]) == 2
-    assert "--tables must be >= 1" in capsys.readouterr().err
+    assert "argument --tables: must be an integer >= 1, got 0" in capsys.readouterr().err
+    assert main([*args, "--min-rows", "41"]) == 2  # above --max-rows 40: the config refuses it
+    assert "error: --min-rows: must be <= max_rows (40), got 41" in capsys.readouterr().err

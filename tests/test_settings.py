@@ -16,6 +16,7 @@ from rimppl.cli.app import build_parser, main
 from rimppl.cli.eval import particle_config
 from rimppl.errors import RimError
 from rimppl.evaluation.particles import ParticleConfig, ParticleError
+from rimppl.tabrim.pretrain import PretrainConfig
 from rimppl.tabrim.protocol import Config as TabularConfig
 from rimppl.tasks import TASKS
 from rimppl.training.config import ConfigError, TrainConfig
@@ -35,6 +36,8 @@ PARSERS = [
     ("tabular", TabularConfig, lambda c: c,  # its __post_init__ checks
      {n: settings.flag_of(n, settings.specs(TabularConfig)[n][0])
       for n in tabular.MODEL + tabular.PROTOCOL}),
+    ("pretrain-pfn", PretrainConfig, lambda c: c,  # its __post_init__ checks
+     {n: settings.flag_of(n, s) for n, (s, _) in settings.specs(PretrainConfig).items()}),
 ]  # fmt: skip
 
 
@@ -150,4 +153,11 @@ def test_every_described_tabular_setting_has_its_flag():
     actions = _actions("tabular")
     names = settings.specs(TabularConfig)
     assert set(names) == set(tabular.MODEL + tabular.PROTOCOL)
+    assert all(settings.flag_of(n, s) in actions for n, (s, _) in names.items())
+
+
+def test_every_pretraining_field_is_a_described_setting_with_its_flag():
+    actions = _actions("pretrain-pfn")
+    names = settings.specs(PretrainConfig)
+    assert {f.name for f in dataclasses.fields(PretrainConfig)} == set(names)
     assert all(settings.flag_of(n, s) in actions for n, (s, _) in names.items())

@@ -1,6 +1,7 @@
 """Pretrain the in-project PFN (models/tabular/pfn.py) on the prior (models/tabular/pfn_prior.py).
 
-``rimppl pretrain-pfn --out runs/pfn --tables 200000`` (or ``python -m rimppl.tabrim.pretrain``)
+``rimppl pretrain-pfn --out runs/pfn --tables 200000`` (its flags are the fields of
+:class:`PretrainConfig`, described once with :func:`rimppl.settings.setting`)
 
 A run lives in one folder (:class:`~rimppl.files.RunFolder`: locked, its
 configuration recorded): ``state.safetensors`` is the whole training state (model, optimizer,
@@ -29,7 +30,6 @@ tables too). One thread by default: the machine is shared.
 
 from __future__ import annotations
 
-import argparse
 import json
 import math
 import signal
@@ -42,57 +42,87 @@ import torch
 import torch.nn.functional as F
 from tqdm import tqdm
 
+from rimppl import settings
 from rimppl.checkpoint import load_checkpoint, save_checkpoint
 from rimppl.files import RunFolder, RunFolderError
 from rimppl.models.tabular.pfn import PFN, PFNConfig, load_pfn, save_pfn
 from rimppl.models.tabular.pfn_prior import TableBatch, sample_tables
+from rimppl.settings import setting
 
 STATE, MODEL, METRICS = "state.safetensors", "pfn.safetensors", "metrics.jsonl"
 # Options that may change between sessions of one run without changing what it computes.
 SESSION = ("out", "minutes", "threads", "save_every", "progress", "overwrite")
 
 
+def _count(default: int, help: str, low: int = 1) -> int:
+    return setting(default, low=low, help=help)
+
+
 @dataclass
 class PretrainConfig:
-    """What a pretraining run computes (and, in ``SESSION``, how one session runs)."""
+    """What a pretraining run computes (and, in ``SESSION``, how one session runs).
 
-    out: str = "runs/pfn"
-    tables: int = 200_000  # synthetic tables to train on: the schedule's length
-    batch: int = 32  # tables per step
-    max_features: int = 18
-    min_rows: int = 50
-    max_rows: int = 250
-    max_classes: int = 10
-    d_model: int = 96
-    n_heads: int = 4
-    n_layers: int = 3
-    d_ff: int = 192
-    lr: float = 1e-3
-    warmup: float = 0.03  # share of the tables
-    init: str | None = None  # warm start from this PFN checkpoint
-    seed: int = 0
-    eval_every: int = 4096  # tables between held-out evaluations
-    eval_tables: int = 128
-    minutes: float | None = None  # wall-clock cap of this session
-    threads: int = 1
-    save_every: float = 300.0  # seconds
-    progress: bool = True
-    overwrite: bool = False
+    A value a field cannot take is a :class:`PretrainFieldError` naming the field:
+
+    >>> PretrainConfig(min_rows=100, max_rows=60)
+    Traceback (most recent call last):
+    ...
+    rimppl.tabrim.pretrain.PretrainFieldError: min_rows: must be <= max_rows (60), got 100
+    """
+
+    out: str = setting("runs/pfn", help="run folder (state, model, metrics)")
+    tables: int = _count(200_000, "synthetic tables to train on (the schedule's length)")
+    batch: int = _count(32, "tables per step")
+    max_features: int = _count(18, "features per prior table, at most")
+    min_rows: int = _count(50, "rows per prior table, at least", low=20)
+    max_rows: int = _count(250, "rows per prior table, at most", low=20)
+    max_classes: int = _count(10, "classes per prior table, at most", low=2)
+    d_model: int = _count(96, "the PFN's width")
+    n_heads: int = _count(4, "attention heads")
+    n_layers: int = _count(3, "transformer layers")
+    d_ff: int = _count(192, "feed-forward width")
+    lr: float = setting(1e-3, low=0.0, low_open=True, help="peak learning rate")
+    warmup: float = setting(
+        0.03, low=0.0, high=1.0, high_open=True, help="share of the tables spent warming up"
+    )
+    init: str | None = setting(
+        None, help="warm-start from this PFN checkpoint (its architecture is used)"
+    )
+    seed: int = setting(0, help="seed of the prior's stream and the initial weights")
+    eval_every: int = _count(4096, "tables between held-out evaluations")
+    eval_tables: int = _count(128, "held-out prior tables")
+    minutes: float | None = setting(
+        None,
+        low=0.0,
+        low_open=True,
+        help="stop this session after so many minutes (rerun to resume)",
+    )
+    threads: int = _count(1, "torch threads (the machine is shared)")
+    save_every: float = setting(300.0, low=0.0, help="seconds between state saves")
+    progress: bool = setting(True, help="show the tqdm progress bar")
+    overwrite: bool = setting(
+        False, help="replace a finished run or another configuration's folder"
+    )
 
     def __post_init__(self) -> None:
-        for name in ("tables", "batch", "max_features", "min_rows", "eval_every", "eval_tables"):
-            if int(getattr(self, name)) < 1:
-                raise PretrainError(f"--{name.replace('_', '-')} must be >= 1")
-        if self.max_rows < self.min_rows or self.min_rows < 20:
-            raise PretrainError("--min-rows must be >= 20 and <= --max-rows")
-        if not self.lr > 0 or not 0 <= self.warmup < 1:
-            raise PretrainError("--lr must be > 0 and --warmup in [0, 1)")
-        if self.minutes is not None and self.minutes <= 0:
-            raise PretrainError("--minutes must be > 0")
+        settings.validate(self, error=PretrainFieldError)
+        if self.min_rows > self.max_rows:
+            raise PretrainFieldError(
+                "min_rows", f"must be <= max_rows ({self.max_rows}), got {self.min_rows}"
+            )
 
 
 class PretrainError(RunFolderError):
     """A pretraining option or run folder that cannot be used."""
+
+
+class PretrainFieldError(PretrainError):
+    """A :class:`PretrainConfig` field with a value it cannot take: ``field`` names it,
+    ``problem`` says why (a command line maps the field to its flag)."""
+
+    def __init__(self, field: str, problem: str):
+        super().__init__(f"{field}: {problem}")
+        self.field, self.problem = field, problem
 
 
 def learning_rate(cfg: PretrainConfig, tables: int) -> float:
@@ -302,42 +332,3 @@ def _truncate_metrics(path: Path, tables: int) -> None:
         if line.strip() and json.loads(line)["tables"] <= tables
     ]
     path.write_text("".join(line + "\n" for line in keep))
-
-
-def add_arguments(p: argparse.ArgumentParser) -> argparse.ArgumentParser:
-    """The options of :class:`PretrainConfig` as flags (``--max-rows``, ...)."""
-    defaults = PretrainConfig()
-    helps = {
-        "out": "run folder (state, model, metrics)",
-        "tables": "synthetic tables to train on (the schedule's length)",
-        "init": "warm-start from this PFN checkpoint (its architecture is used)",
-        "minutes": "stop this session after so many minutes (rerun to resume)",
-        "eval_every": "tables between held-out evaluations",
-        "save_every": "seconds between state saves",
-        "overwrite": "replace a finished run or another configuration's folder",
-        "progress": "show the tqdm progress bar (--no-progress hides it)",
-    }
-    for f in fields(PretrainConfig):
-        flag = "--" + f.name.replace("_", "-")
-        default = getattr(defaults, f.name)
-        if isinstance(default, bool):
-            p.add_argument(
-                flag, action=argparse.BooleanOptionalAction, default=default, help=helps.get(f.name)
-            )
-        else:
-            kind = {"init": str, "minutes": float}.get(f.name, type(default))
-            p.add_argument(flag, type=kind, default=default, help=helps.get(f.name))
-    return p
-
-
-def config_from(args: argparse.Namespace) -> PretrainConfig:
-    return PretrainConfig(**{f.name: getattr(args, f.name) for f in fields(PretrainConfig)})
-
-
-def main(argv: list[str] | None = None) -> None:
-    p = add_arguments(argparse.ArgumentParser(description=__doc__.split("\n")[0]))
-    print(json.dumps(pretrain(config_from(p.parse_args(argv)))))
-
-
-if __name__ == "__main__":
-    main()
