@@ -24,7 +24,26 @@ from __future__ import annotations
 
 import argparse
 import json
+from contextlib import ExitStack
+from dataclasses import replace
 from pathlib import Path
+
+import torch
+
+from rimppl.cli.app import UsageError
+from rimppl.cli.devices import check_device
+from rimppl.cli.eval_checks import eval_parser, refuse_ignored_flags
+from rimppl.cli.particle_table import legend_lines, table_lines
+from rimppl.cli.plot import plot_accuracy, plot_particles
+from rimppl.evaluation import memory
+from rimppl.evaluation.compare import compare
+from rimppl.evaluation.particles import ParticleConfig
+from rimppl.evaluation.unroll import predict, score_steps
+from rimppl.files import FolderLock, atomic_write, check_writable
+from rimppl.folderkind import claim
+from rimppl.settings import from_args
+from rimppl.training.config import resolve_device
+from rimppl.training.trained import load_trained, resolve_checkpoint
 
 
 def _int_at_least(low: int):
@@ -130,11 +149,6 @@ def load_for_eval(args):
 
     ``--checkpoint`` may name a run folder: its checkpoint.safetensors is used, and
     ``args.checkpoint`` becomes that file (the results sit beside it and name it)."""
-    from dataclasses import replace
-
-    from rimppl.cli.app import UsageError
-    from rimppl.training.trained import load_trained, resolve_checkpoint
-
     sets = list(args.set or [])
     bad = [s for s in sets if not s.strip().startswith("task.")]
     if bad:
@@ -165,31 +179,37 @@ def load_for_eval(args):
 
 
 def run(args) -> None:
-    from contextlib import ExitStack
-
     with ExitStack() as held:  # the results folder's lock, released however the eval ends
         return _run(args, held)
 
 
 def _run(args, held) -> None:
-    import torch
-
-    from rimppl.cli.app import UsageError
-    from rimppl.cli.devices import check_device
-    from rimppl.cli.eval_checks import eval_parser, refuse_ignored_flags
-    from rimppl.evaluation.unroll import predict, score_steps
-    from rimppl.files import FolderLock, check_writable
-    from rimppl.folderkind import claim
-    from rimppl.training.config import resolve_device
-
     if args.raw:
         args.weights = "raw"
     refuse_ignored_flags(args, eval_parser())  # before any work: nothing ignored silently
     check_device(args.device)
     trained, split = load_for_eval(args)
-    config, task = trained.config, trained.task
-    particles = particle_config(args, task) if args.interpreter == "smc" else None
-    step = trained.step
+    config = trained.config
+    particles = particle_config(args, trained.task) if args.interpreter == "smc" else None
+    out = _results_folder(args, trained.step, particles, held)
+    threads = args.threads if args.threads is not None else config.threads
+    if threads:
+        torch.set_num_threads(threads)
+    device = resolve_device(config)
+    kinds = _weight_kinds(args, trained)
+    sup_steps, cycles, latent_steps = config.test_time(args.sup_steps, args.cycles,
+                                                        args.latent_steps)  # fmt: skip
+    print(_header(args, trained, split, kinds, device, (sup_steps, cycles, latent_steps)))
+    if args.interpreter == "smc":
+        return _run_particles(args, trained, split, kinds, sup_steps, device, out,
+                              particles)  # fmt: skip
+    _run_unroll(args, trained, split, kinds, device, out, (sup_steps, cycles, latent_steps))
+
+
+def _results_folder(args, step: int, particles, held) -> Path:
+    """--out (or a folder named after the step beside the checkpoint), checked writable,
+    locked for the eval, claimed as an eval folder, its results.json kept without
+    --overwrite."""
     name = f"eval-step{step}"
     if particles is not None:  # its own folder: an unroll eval of the same step stays
         name += f"-smc-K{particles.particles}-{particles.weight}"
@@ -200,21 +220,26 @@ def _run(args, held) -> None:
     claim(out, "eval")  # never into a run folder or a data set
     if results_path.exists() and not args.overwrite:
         raise UsageError(f"{results_path} exists: pass --overwrite or another --out")
-    threads = args.threads if args.threads is not None else config.threads
-    if threads:
-        torch.set_num_threads(threads)
-    device = resolve_device(config)
-    has_ema = trained.has_ema
+    return out
+
+
+def _weight_kinds(args, trained) -> list[str]:
+    """The weights --weights asks for; EMA without an EMA copy falls back to raw (said)."""
     kinds = ["ema", "raw"] if args.weights == "both" else [args.weights]
-    if "ema" in kinds and not has_ema:
+    if "ema" in kinds and not trained.has_ema:
         if args.weights == "ema":
             print("note: this run kept no EMA copy (ema_rate=0): evaluating the raw weights")
         kinds = ["raw"]
-    sup_steps, cycles, latent_steps = config.test_time(args.sup_steps, args.cycles,
-                                                        args.latent_steps)  # fmt: skip
-    print(
+    return kinds
+
+
+def _header(args, trained, split, kinds, device, compute) -> str:
+    """What is evaluated: program, task, checkpoint, weights, split, compute, device."""
+    config, task = trained.config, trained.task
+    sup_steps, cycles, latent_steps = compute
+    return (
         f"rimppl eval: {config.program} on {config.task} {task.options_dict()}\n"
-        f"  checkpoint {args.checkpoint} (step {step}"
+        f"  checkpoint {args.checkpoint} (step {trained.step}"
         + (f", the one in run folder {args.checkpoint_folder}" if args.checkpoint_folder else "")
         + "); weights: "
         + " and ".join(_describe(k, config) for k in kinds)
@@ -222,9 +247,13 @@ def _run(args, held) -> None:
         f"{cycles} recursions x {latent_steps} "
         f"latent updates; device {device}\n  held-out split: {split.info['provenance']}"
     )
-    if args.interpreter == "smc":
-        return _run_particles(args, trained, split, kinds, sup_steps, device, out,
-                              particles)  # fmt: skip
+
+
+def _run_unroll(args, trained, split, kinds, device, out, compute) -> None:
+    """The unroll's accuracy per supervision step for every weights kind: the table, the
+    task's reports, results.json and --plot."""
+    config, task = trained.config, trained.task
+    sup_steps, cycles, latent_steps = compute
     results = {}
     for kind in kinds:
         model = trained.reasoner(kind, device)
@@ -244,7 +273,7 @@ def _run(args, held) -> None:
     _print_table(results)
     payload = {
         "checkpoint": str(args.checkpoint),
-        "step": step,
+        "step": trained.step,
         "task": config.task,
         "task_options": task.options_dict(),
         "program": config.program,
@@ -253,23 +282,15 @@ def _run(args, held) -> None:
         "latent_steps": latent_steps,
         "results": results,
     }
-    from rimppl.files import atomic_write
-
+    results_path = out / "results.json"
     atomic_write(results_path, (json.dumps(payload, indent=2) + "\n").encode())
     print(f"wrote {results_path}")
     for kind in kinds:
         for report in results[kind]["reports"]:
             print(f"wrote {report}")
     if args.plot:
-        from rimppl.cli.plot import plot_accuracy
-
-        print(
-            plot_accuracy(
-                results,
-                out / "accuracy_per_step.png",
-                title=f"{config.program} on {config.task}, step {step}",
-            )
-        )
+        title = f"{config.program} on {config.task}, step {trained.step}"
+        print(plot_accuracy(results, out / "accuracy_per_step.png", title=title))
 
 
 def _describe(kind: str, config) -> str:
@@ -292,19 +313,12 @@ def _print_table(results: dict) -> None:
 def particle_config(args, task):
     """The particle settings of the flags (each already in its bounds: the flags are typed
     from the fields), checked against the task before any work: the one check."""
-    from rimppl.evaluation.particles import ParticleConfig
-    from rimppl.settings import from_args
-
     return from_args(ParticleConfig, args).validate(task)
 
 
 def _run_particles(args, trained, split, kinds, sup_steps, device, out, cfg) -> None:
     """The particle rows of every weights kind: one table each, one legend, results.json,
     the task's reports of the SMC answers (see :data:`SUBMITTED_DECODER`), and --plot."""
-    from rimppl.cli.particle_table import legend_lines, table_lines
-    from rimppl.evaluation.compare import compare
-    from rimppl.files import atomic_write
-
     config, task = trained.config, trained.task
 
     print(f"  particles: K={cfg.particles}, weight {cfg.weight} ({cfg.form}), noise "
@@ -340,8 +354,6 @@ def _run_particles(args, trained, split, kinds, sup_steps, device, out, cfg) -> 
         for report in payload["reports"][kind]:
             print(f"wrote {report}")
     if args.plot:
-        from rimppl.cli.plot import plot_particles
-
         title = f"{config.program} on {config.task}, step {trained.step}"
         print(plot_particles(payload["results"], out / "particles.png", title))
 
@@ -357,9 +369,6 @@ SUBMITTED_DECODER = "vote"
 def _problems_per_batch(args, model, device, particles: int, problems: int) -> int:
     """--problems-per-batch, shrunk to what the device's free memory holds (one line says
     so); refused in one line when one problem's particles alone do not fit."""
-    from rimppl.cli.app import UsageError
-    from rimppl.evaluation import memory
-
     wanted = min(args.problems_per_batch, max(problems, 1))
     per_particle = memory.particle_bytes(model)
     per_problem = particles * per_particle

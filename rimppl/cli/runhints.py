@@ -13,6 +13,8 @@ from __future__ import annotations
 import shlex
 from pathlib import Path
 
+from rimppl.checkpoint import CheckpointError, read_meta
+
 CHECKPOINT_NAME = "checkpoint.safetensors"  # the name rimppl.training.trainer writes
 
 
@@ -23,8 +25,6 @@ class Interrupted(KeyboardInterrupt):
 def last_checkpoint(out: Path, resume: str | None) -> tuple[Path, object] | None:
     """The newest checkpoint of the run writing into ``out`` (``resume``'s checkpoint when
     this session has saved none of its own yet) and its step; None if there is none."""
-    from rimppl.checkpoint import CheckpointError, read_meta
-
     ckpt = Path(out) / CHECKPOINT_NAME
     if not ckpt.exists() and resume:
         ckpt = Path(resume)
@@ -47,7 +47,17 @@ def resume_hint(out: Path, resume: str | None) -> str:
             )
         return "no checkpoint was saved yet: run the same command again"
     ckpt, step = found
-    command = f"rimppl train --resume {shlex.quote(str(ckpt))}"
-    if ckpt.resolve().parent != Path(out).resolve():
-        command += f" --out {shlex.quote(str(out))}"
+    command = resume_command(ckpt, out)
     return f"the last checkpoint, step {step}, is saved in {ckpt}; continue with: {command}"
+
+
+def resume_command(ckpt: Path, out: Path) -> str:
+    """``rimppl train --resume CKPT`` (with ``--out`` when the run writes elsewhere).
+
+    >>> resume_command(Path("runs/a/checkpoint.safetensors"), Path("runs/b"))
+    'rimppl train --resume runs/a/checkpoint.safetensors --out runs/b'
+    """
+    command = f"rimppl train --resume {shlex.quote(str(ckpt))}"
+    if Path(ckpt).resolve().parent != Path(out).resolve():
+        command += f" --out {shlex.quote(str(out))}"
+    return command

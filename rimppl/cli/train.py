@@ -16,19 +16,26 @@ from __future__ import annotations
 
 import argparse
 import json
+import os
 import sys
 from dataclasses import replace
 from pathlib import Path
 
+from rimppl.cli.app import UsageError
+from rimppl.cli.devices import check_device
+from rimppl.cli.plot import plot_run
+from rimppl.cli.runhints import Interrupted, last_checkpoint, resume_command, resume_hint
+from rimppl.files import DiskFullError, is_disk_full
+from rimppl.models.reweighters import REWEIGHTERS
+from rimppl.programs import PROGRAMS
+from rimppl.settings import add_arguments
+from rimppl.tasks import TASKS
+from rimppl.training.config import TrainConfig, apply_overrides, help_text
+from rimppl.training.presets import PRESETS, default_preset, preset_task
+from rimppl.training.trained import read_checkpoint
+
 
 def add_parser(sub):
-    from rimppl.models.reweighters import REWEIGHTERS
-    from rimppl.programs import PROGRAMS
-    from rimppl.settings import add_arguments
-    from rimppl.tasks import TASKS
-    from rimppl.training.config import TrainConfig, help_text
-    from rimppl.training.presets import PRESETS
-
     p = sub.add_parser(
         "train",
         help="train a recursive reasoner with deep supervision",
@@ -39,6 +46,15 @@ def add_parser(sub):
         epilog=help_text(),
         formatter_class=argparse.RawDescriptionHelpFormatter,
     )
+    _what_flags(p)
+    # typed by their TrainConfig fields; None: the preset's (or --config's) value
+    add_arguments(p, TrainConfig, only=("seed", "device", "threads"), defaults=False)
+    _run_flags(p)
+    return p
+
+
+def _what_flags(p) -> None:
+    """What is trained: the program, task, preset or config file, reweighter."""
     p.add_argument(
         "--program",
         choices=PROGRAMS.names(),
@@ -69,8 +85,10 @@ def add_parser(sub):
         default=None,
         help="training runs under unroll; other interpreters are for rimppl eval",
     )
-    # typed by their TrainConfig fields; None: the preset's (or --config's) value
-    add_arguments(p, TrainConfig, only=("seed", "device", "threads"), defaults=False)
+
+
+def _run_flags(p) -> None:
+    """Where the run goes and how it is shown: --out, --resume, --set, --plot, ..."""
     p.add_argument(
         "--out",
         default=None,
@@ -96,16 +114,11 @@ def add_parser(sub):
     p.add_argument(
         "--show-config", action="store_true", help="print the resolved config (JSON) and exit"
     )
-    return p
 
 
 def build_config(args, checkpoint=None):
     """The TrainConfig of these arguments (see the module docstring for the order);
     ``checkpoint``: the one ``--resume`` names, read already."""
-    from rimppl.cli.app import UsageError
-    from rimppl.training.config import TrainConfig, apply_overrides
-    from rimppl.training.presets import PRESETS, default_preset, preset_task
-
     if args.interpreter not in (None, "unroll"):
         raise UsageError(
             f"--interpreter {args.interpreter}: training differentiates through the unrolled "
@@ -154,8 +167,6 @@ def build_config(args, checkpoint=None):
 def config_origin(args) -> str:
     """Where the config came from, for the run's header: the preset, file or checkpoint, and
     the flags and --set values applied on top."""
-    from rimppl.training.presets import PRESETS, default_preset
-
     if args.resume:
         origin = f"the checkpoint {args.resume}"
     elif args.config:
@@ -182,7 +193,6 @@ def default_out(args, config) -> Path:
 
 
 def run(args) -> None:
-    from rimppl.cli.devices import check_device
     from rimppl.training.trainer import train
 
     # --resume's checkpoint is read once: its config is the base, the Trainer takes its state.
@@ -197,12 +207,8 @@ def run(args) -> None:
         summary = train(config, out, resume=checkpoint, overwrite=args.overwrite,
                         echo=sys.stdout, origin=config_origin(args))  # fmt: skip
     except KeyboardInterrupt:
-        from rimppl.cli.runhints import Interrupted, resume_hint
-
         raise Interrupted(resume_hint(out, args.resume)) from None
     except OSError as err:
-        from rimppl.files import DiskFullError, is_disk_full
-
         if not is_disk_full(err):
             raise
         raise DiskFullError(disk_full_message(out, args.resume, err)) from None
@@ -213,8 +219,6 @@ def run(args) -> None:
         line.update(out=str(out), wall_s=round(summary["wall_s"], 1))
         print(json.dumps(line))
         if args.plot:
-            from rimppl.cli.plot import plot_run
-
             for message in plot_run(out):
                 print(message)
 
@@ -222,37 +226,21 @@ def run(args) -> None:
 def disk_full_message(out: Path, resume: str | None, err: OSError) -> str:
     """What a full disk left (the last checkpoint on disk, intact: writes are atomic) and the
     exact command that continues from it."""
-    import shlex
-
-    from rimppl.checkpoint import CheckpointError, read_meta
-    from rimppl.training.trainer import CHECKPOINT_NAME
-
     head = f"{out}: the disk is full (writing {err.filename or 'the run files'})"
-    ckpt = out / CHECKPOINT_NAME
-    if not ckpt.exists() and resume:
-        ckpt = Path(resume)
-    try:
-        step = read_meta(ckpt).get("step", "?") if ckpt.exists() else None
-    except (OSError, CheckpointError):
-        step = None
-    if step is None:
+    found = last_checkpoint(out, resume)
+    if found is None:
         return (
             f"{head}; no checkpoint was saved (the folder holds this run's metrics only): free "
             "space, then run the same command again with --overwrite"
         )
-    command = f"rimppl train --resume {shlex.quote(str(ckpt))}"
-    if ckpt.resolve().parent != out.resolve():
-        command += f" --out {shlex.quote(str(out))}"
+    ckpt, step = found
+    command = resume_command(ckpt, out)
     return f"{head}; the last checkpoint, step {step}, is intact: free space, then {command}"
 
 
 def _is_main() -> bool:
-    import os
-
     return int(os.environ.get("RANK", "0")) == 0
 
 
 def _read(path):
-    from rimppl.training.trained import read_checkpoint
-
     return read_checkpoint(path)
