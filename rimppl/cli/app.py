@@ -12,6 +12,8 @@ import argparse
 import importlib
 import sys
 
+from rimppl import __version__
+from rimppl.cli.suggest import unknown_flags_message
 from rimppl.errors import RimError
 from rimppl.registry import Registry
 
@@ -33,8 +35,6 @@ class _Parser(argparse.ArgumentParser):
 
 
 def build_parser() -> argparse.ArgumentParser:
-    from rimppl import __version__
-
     parser = _Parser(prog="rimppl", description="Recursive Inference Machines")
     parser.add_argument("--version", action="version", version=f"rimppl {__version__}")
     parser.add_argument(
@@ -59,8 +59,6 @@ def main(argv: list[str] | None = None) -> int:
         parser = build_parser()
         args, extra = parser.parse_known_args(argv)
         if extra and args.command == "train":  # most settings are --set keys, not flags
-            from rimppl.cli.suggest import unknown_flags_message
-
             raise UsageError(unknown_flags_message(extra))
         if extra:
             parser.error(f"unrecognized arguments: {' '.join(extra)}")

@@ -27,8 +27,13 @@ from __future__ import annotations
 import argparse
 from pathlib import Path
 
+from rimppl.cli.app import UsageError
 from rimppl.files import DiskFullError, FolderLock, check_writable, is_disk_full
 from rimppl.folderkind import refuse_foreign
+from rimppl.tasks.base import TaskError
+from rimppl.tasks.maze.folder import KIND, write_folder
+from rimppl.tasks.maze.generate import check_parameters, generate_dataset
+from rimppl.tasks.maze.pace import TooSlow
 
 
 def add_parser(sub) -> argparse.ArgumentParser:
@@ -78,11 +83,6 @@ def run(args: argparse.Namespace) -> None:
 
 
 def write_maze(args: argparse.Namespace) -> None:
-    from rimppl.cli.app import UsageError
-    from rimppl.tasks.maze.folder import KIND, write_folder
-    from rimppl.tasks.maze.generate import generate_dataset
-    from rimppl.tasks.maze.pace import TooSlow
-
     _check_maze_flags(args)
     folder = Path(args.out)
     check_writable(folder, "--out")
@@ -129,10 +129,6 @@ def write_maze(args: argparse.Namespace) -> None:
 
 def _check_maze_flags(args: argparse.Namespace) -> None:
     """One line naming the flag for every value no maze data set can be made with."""
-    from rimppl.cli.app import UsageError
-    from rimppl.tasks.base import TaskError
-    from rimppl.tasks.maze.generate import check_parameters
-
     flags = {
         "--size": args.size,
         "--min-path": args.min_path,

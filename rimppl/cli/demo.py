@@ -18,13 +18,19 @@ from __future__ import annotations
 
 import itertools
 import math
+import tempfile
 import time
+from dataclasses import replace
 
 import torch
 from torch.distributions import Bernoulli, Categorical, Normal
 
 import rimppl as rim
+from rimppl.cli.eval import _positive as positive
+from rimppl.evaluation.compare import compare
 from rimppl.evaluation.lgssm import A, Q, R, kalman, lgssm
+from rimppl.evaluation.particles import ParticleConfig
+from rimppl.training.presets import PRESETS
 
 
 def smc_demo(particles: int = 2000, steps: int = 50) -> None:
@@ -123,12 +129,6 @@ def gibbs_demo(chains: int = 2000) -> None:
 
 def reasoner_demo(out=None, train_steps: int = 200, particles: int = 16, test_size: int = 128):
     """Part 1: train a 4x4 Sudoku TRM, then compare it with particles at equal calls."""
-    import tempfile
-    from dataclasses import replace
-
-    from rimppl.evaluation.compare import compare
-    from rimppl.evaluation.particles import ParticleConfig
-    from rimppl.training.presets import PRESETS
     from rimppl.training.trainer import Trainer
 
     base = PRESETS.build("sudoku4-cpu")
@@ -181,8 +181,6 @@ def add_parser(sub):
 
 
 def _positive(text: str) -> int:
-    from rimppl.cli.eval import _positive as positive
-
     return positive(text)
 
 

@@ -9,12 +9,12 @@ rimppl.cli.app.UsageError: --device gpu is not a device torch knows: use cpu, cu
 
 from __future__ import annotations
 
+import torch
+
+from rimppl.cli.app import UsageError
+
 
 def check_device(device: str | None) -> None:
-    import torch
-
-    from rimppl.cli.app import UsageError
-
     if not device:
         return
     try:

@@ -18,15 +18,17 @@ add --interpreter smc (or drop them)
 
 from __future__ import annotations
 
+import argparse
 from dataclasses import fields
+
+from rimppl.cli.app import UsageError
+from rimppl.evaluation.particles import ParticleConfig
 
 # What only --interpreter smc reads: the ParticleConfig's fields, and two run options.
 SMC_ONLY_EXTRA = ("baselines", "problems_per_batch")
 
 
 def smc_only_dests() -> tuple[str, ...]:
-    from rimppl.evaluation.particles import ParticleConfig
-
     return tuple(f.name for f in fields(ParticleConfig)) + SMC_ONLY_EXTRA
 
 
@@ -39,8 +41,6 @@ def given(args, parser, dests) -> list[str]:
 
 def refuse_ignored_flags(args, parser) -> None:
     """One line naming the flags this interpreter would ignore, and the fix."""
-    from rimppl.cli.app import UsageError
-
     if args.interpreter != "smc":
         stray = given(args, parser, smc_only_dests())
         if stray:
@@ -62,8 +62,6 @@ def refuse_ignored_flags(args, parser) -> None:
 
 def eval_parser():
     """A fresh ``rimppl eval`` parser (its defaults are what "not given" means)."""
-    import argparse
-
     from rimppl.cli.eval import add_parser
 
     return add_parser(argparse.ArgumentParser().add_subparsers())

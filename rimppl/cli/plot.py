@@ -16,6 +16,10 @@ from __future__ import annotations
 import json
 from pathlib import Path
 
+from rimppl.cli.app import UsageError
+from rimppl.evaluation.compare import ROW_FIELDS
+from rimppl.training.metrics import read_records
+
 
 def add_parser(sub):
     p = sub.add_parser("plot", help="loss and accuracy plots (PNG) of a run folder or eval results")
@@ -25,8 +29,6 @@ def add_parser(sub):
 
 
 def _pyplot():
-    from rimppl.cli.app import UsageError
-
     try:
         import matplotlib
 
@@ -119,8 +121,6 @@ def plot_particles(results: dict, path, title: str = "") -> str:
     plt, _ = _pyplot()
     kinds = list(results)
     rows = results[kinds[0]]
-    from rimppl.evaluation.compare import ROW_FIELDS
-
     metric = next(k for k in rows[0] if k not in ROW_FIELDS)
     colours = {"unroll": "tab:gray", "independent": "tab:blue", "smc": "tab:red"}
     fig, axes = plt.subplots(1, len(kinds), figsize=(6.5 * len(kinds), 0.35 * len(rows) + 1.4),
@@ -151,9 +151,6 @@ def _weights_label(kind: str) -> str:
 
 def plot_run(run, out=None) -> list[str]:
     """The plots of a run folder or an eval results.json; returns what was written."""
-    from rimppl.cli.app import UsageError
-    from rimppl.training.metrics import read_records
-
     run = Path(run)
     if run.is_file() and run.suffix == ".json":
         try:

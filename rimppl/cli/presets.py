@@ -11,6 +11,10 @@ from __future__ import annotations
 
 import dataclasses
 
+from rimppl.tasks import TASKS
+from rimppl.training.config import ConfigError, TrainConfig
+from rimppl.training.presets import PRESETS, default_preset
+
 
 def add_parser(sub):
     p = sub.add_parser(
@@ -25,9 +29,6 @@ def add_parser(sub):
 
 def preset_lines() -> list[str]:
     """One line per preset: name, task, description, and whether a task defaults to it."""
-    from rimppl.training.config import ConfigError
-    from rimppl.training.presets import PRESETS, default_preset
-
     rows = []
     for name in PRESETS.names():
         task = PRESETS.build(name).task
@@ -47,10 +48,6 @@ def preset_lines() -> list[str]:
 def preset_values(name: str) -> list[str]:
     """Every value of preset ``name``: config keys, then task options (``*``: not the base
     config's value / not the task's default)."""
-    from rimppl.tasks import TASKS
-    from rimppl.training.config import TrainConfig
-    from rimppl.training.presets import PRESETS
-
     config, base = PRESETS.build(name), TrainConfig()
     lines = [f"{name}: {PRESETS.help(name)}", "config (--set key=value; '*': not the default):"]
     fields = [f.name for f in dataclasses.fields(TrainConfig) if f.name != "task_options"]
@@ -76,8 +73,6 @@ def preset_values(name: str) -> list[str]:
 
 
 def run(args) -> None:
-    from rimppl.training.presets import PRESETS
-
     if args.name is not None:
         PRESETS.get(args.name)  # an unknown name is one line listing the presets
     for line in preset_lines() if args.name is None else preset_values(args.name):

@@ -19,13 +19,13 @@ from __future__ import annotations
 import dataclasses
 import difflib
 
+from rimppl.tasks import TASKS
+from rimppl.training.config import TrainConfig
+
 
 def _keys() -> dict[str, str]:
     """{name: the --set key} for every config key and every task's options (config keys
     win where both have a name)."""
-    from rimppl.tasks import TASKS
-    from rimppl.training.config import TrainConfig
-
     keys: dict[str, str] = {}
     for name in TASKS.names():
         try:
@@ -40,8 +40,6 @@ def _keys() -> dict[str, str]:
 
 
 def _is_bool(key: str) -> bool:
-    from rimppl.training.config import TrainConfig
-
     field = {f.name: f for f in dataclasses.fields(TrainConfig)}.get(key)
     return field is not None and isinstance(field.default, bool)
 

@@ -31,6 +31,8 @@ import sys
 import time
 from pathlib import Path
 
+from tqdm import tqdm
+
 from rimppl import settings
 from rimppl.cli.app import UsageError
 from rimppl.errors import RimError
@@ -239,8 +241,6 @@ class Display:
                   f"{step}", file=self.stream, flush=True)  # fmt: skip
 
     def _bar(self, event) -> None:
-        from tqdm import tqdm
-
         if self.bar is None:
             fmt = "{desc}: {percentage:3.0f}%|{bar}| {n:.2f}/{total_fmt} seeds [{elapsed}<{remaining}{postfix}]"  # noqa: E501
             self.bar = tqdm(total=event.seeds, desc=event.name, bar_format=fmt, file=self.stream)
