@@ -210,3 +210,9 @@ def test_an_unknown_flag_suggests_the_set_key(capsys):
     err = _error(capsys, ["train", "--preset", "tiny", "--train-steps=50", "--num-blanks", "3"])
     assert err.endswith("did you mean --set train_steps=50 task.num_blanks=3?")
     assert "unrecognized arguments: --qqq" in _error(capsys, ["train", "--qqq"])
+    # --steps could mean two settings: both are named, with the value typed
+    assert _error(capsys, ["train", "--preset", "tiny", "--steps", "50"]) == (
+        "rimppl train: error: --steps is not a train flag: --set train_steps=50 (optimizer "
+        "steps) or --set latent_steps=50 (n)"
+    )
+    assert _error(capsys, ["train", "--steps"]).endswith("or --set latent_steps=N (n)")

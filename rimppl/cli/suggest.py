@@ -2,7 +2,8 @@
 
 Most settings are config keys (``--set lr=1e-3``), not flags, so ``--lr 1e-3`` is a common
 slip; the closest config key (difflib) or task option (``task.<key>``) is suggested with the
-value the user typed.
+value the user typed. A name that means two settings (``--steps``: the optimizer's steps or
+the latent updates n) names both.
 
 >>> unknown_flags_message(["--lr", "1e-3"])
 'unknown flag --lr: did you mean --set lr=1e-3?'
@@ -10,6 +11,8 @@ value the user typed.
 'unknown flags --train-step, --grid: did you mean --set train_steps=50 task.grid=4x4?'
 >>> unknown_flags_message(["--compile"])
 'unknown flag --compile: did you mean --set compile=true?'
+>>> unknown_flags_message(["--steps", "9"])
+'--steps is not a train flag: --set train_steps=9 (optimizer steps) or --set latent_steps=9 (n)'
 >>> unknown_flags_message(["--zzz"])
 'unrecognized arguments: --zzz (rimppl train --help lists the flags and the --set keys)'
 """
@@ -21,6 +24,14 @@ import difflib
 
 from rimppl.tasks import TASKS
 from rimppl.training.config import TrainConfig
+
+# flag names that could mean either of several config keys: {name: ((key, what it is), ...)}
+AMBIGUOUS = {
+    "steps": (
+        ("train_steps", "optimizer steps"),
+        ("latent_steps", "n"),
+    ),
+}
 
 
 def _keys() -> dict[str, str]:
@@ -46,6 +57,9 @@ def _is_bool(key: str) -> bool:
 
 def unknown_flags_message(extra: list[str]) -> str:
     """The one-line error for the arguments argparse did not recognise (``extra``)."""
+    ambiguous = _ambiguous(extra)
+    if ambiguous is not None:
+        return ambiguous
     keys = _keys()
     flags, sets = [], []
     i = 0
@@ -76,3 +90,18 @@ def unknown_flags_message(extra: list[str]) -> str:
         )
     noun = "flag" if len(flags) == 1 else "flags"
     return f"unknown {noun} {', '.join(flags)}: did you mean --set {' '.join(sets)}?"
+
+
+def _ambiguous(extra: list[str]) -> str | None:
+    """The line for the first flag of ``extra`` that names several keys (None: none does)."""
+    for i, token in enumerate(extra):
+        name, eq, value = token.removeprefix("--").partition("=")
+        if token.startswith("--") and name.replace("-", "_") in AMBIGUOUS:
+            if not eq:
+                nxt = extra[i + 1] if i + 1 < len(extra) else "--"
+                value = "N" if nxt.startswith("--") else nxt
+            options = " or ".join(
+                f"--set {key}={value} ({what})" for key, what in AMBIGUOUS[name.replace("-", "_")]
+            )
+            return f"--{name} is not a train flag: {options}"
+    return None
