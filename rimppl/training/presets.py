@@ -2,15 +2,15 @@
 
 ``PRESETS.build(name)`` gives a ``TrainConfig``; ``preset_task(name)`` the task it trains;
 ``default_preset(task)`` the preset ``rimppl train --task T`` uses when no ``--preset`` is
-given. Measured figures for the presets live in ``benchmarks/`` (preset_throughput.py,
-sudoku_quality.py, ...), not here.
+given. What the presets cost and reach is measured elsewhere: the README's preset notes and
+``benchmarks/`` (preset_throughput.py, variant_quality.py, maze_generation.py, ...).
 
 - ``paper``: the TRM paper's shared settings (D=512, 2 layers, 16 puzzle positions, N_sup=16,
   global batch 768, AdamATan2 lr 1e-4, warmup 2000, wd 1.0, EMA 0.999 without warm-up).
 - ``sudoku-paper``: Sudoku-Extreme as the paper trains it (MLP-T, T=3, n=6). GPU work. Set
   ``task.data_path`` to Sudoku-Extreme's train.csv and ``task.test_path`` to its test.csv;
   without them it generates 9x9 puzzles with 55 blanks.
-- ``sudoku4-cpu``: learns in minutes on 2 cores: 4x4 Sudoku, 10 of 16 cells blank, unique
+- ``sudoku4-cpu``: a CPU preset that learns: 4x4 Sudoku, 10 of 16 cells blank, unique
   solutions, generated on the fly and augmented; MLP-T D=64, T=2, n=2, N_sup=4, batch 64,
   lr 1e-3, EMA 0.99 with warm-up, 500 steps.
 - ``sudoku6-cpu``: 6x6 Sudoku (2x3 boxes), 18 of 36 blank; MLP-T D=96, T=2, n=3, N_sup=6,
@@ -19,10 +19,9 @@ sudoku_quality.py, ...), not here.
 - ``maze-paper``: Maze-Hard as TRM trains it: 30x30 mazes whose shortest path exceeds 110
   moves, 1000 train / 1000 test, attention with RoPE, T=3, n=4. GPU work (set
   ``task.data_dir`` to a folder from ``rimppl data maze`` or the published CSVs; otherwise the
-  data is generated once, about 20 CPU minutes, and cached).
-- ``maze-cpu``: an 8x8 proxy whose shortest paths exceed 18 moves (between the 99th and the
-  99.9th percentile of random 8x8 mazes), 2000 train / 500 test; attention D=64, T=2, n=2,
-  N_sup=4, 1500 steps. (A 10x10 proxy with paths > 24 learns about 3x slower per step.)
+  data is generated once and cached).
+- ``maze-cpu``: an 8x8 proxy whose shortest paths exceed 18 moves (rare among random 8x8
+  mazes), 2000 train / 500 test; attention D=64, T=2, n=2, N_sup=4, 1500 steps.
 - ``arc1-paper`` / ``arc2-paper``: ARC-AGI-1 / ARC-AGI-2 as TRM trains them (attention with
   RoPE, T=3, n=4, 1000 augmentations per puzzle, one puzzle identifier per augmented puzzle
   trained by sparse SignSGD at lr 1e-2, wd 0.1). GPU work.
@@ -110,7 +109,7 @@ _CPU = dict(
 preset(
     "sudoku4-cpu",
     "sudoku-paper",
-    "4x4 Sudoku, minutes on 2 cores",
+    "4x4 Sudoku, 10 of 16 blank, for a CPU",
     **_CPU,
     dim=64,
     cycles=2,
@@ -127,7 +126,7 @@ preset(
 preset(
     "sudoku6-cpu",
     "sudoku-paper",
-    "6x6 Sudoku, about 20 minutes on 2 cores",
+    "6x6 Sudoku, 18 of 36 blank, for a CPU",
     default_for="sudoku",
     **_CPU,
     dim=96,
@@ -189,7 +188,7 @@ preset(
 preset(
     "arc-cpu",
     "arc1-paper",
-    "ARC-AGI-1, tasks that fit 10x10, 16 augmentations: minutes on 2 cores",
+    "ARC-AGI-1, tasks that fit 10x10, 16 augmentations, for a CPU",
     default_for="arc",
     **{**_CPU, "emb_lr": 1e-2, "puzzle_emb_len": 4},
     dim=64,
@@ -218,7 +217,7 @@ preset(
 preset(
     "maze-cpu",
     "maze-paper",
-    "8x8 Maze proxy (paths > 18 moves): about 20 minutes on 2 cores",
+    "8x8 Maze proxy (paths > 18 moves), for a CPU",
     default_for="maze",
     **_CPU,
     dim=64,

@@ -1,5 +1,7 @@
 """Sudoku as a task: n x n grids, parsing, files, an exact solver, generators, tokens,
-augmentations, metrics and token tensors. The pieces live in ``sudoku_*.py``; import them here.
+augmentations, metrics and token tensors. The pieces live in this package (``grid``, ``io``,
+``solver``, ``generate``, ``augment``, ``tokens``, ``metrics``, ``stream``, ``task``, ...);
+import them from here.
 
 A grid is a flat array of n*n digits (0 blank); a batch is (B, n*n). Sizes 4x4 (2x2 boxes),
 6x6 (2x3) and 9x9 (3x3) are ``SUDOKU_4``, ``SUDOKU_6`` and ``SUDOKU_9`` (the default).
