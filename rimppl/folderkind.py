@@ -148,5 +148,13 @@ def _first_line(path: Path) -> str:
         return ""
 
 
-__all__ = ["KINDS", "MARKER", "claim", "kind_of", "mark", "marker_text", "read_marker",
-           "refuse_foreign"]  # fmt: skip
+__all__ = [
+    "KINDS",
+    "MARKER",
+    "claim",
+    "kind_of",
+    "mark",
+    "marker_text",
+    "read_marker",
+    "refuse_foreign",
+]

@@ -89,8 +89,9 @@ class Spec:
         return hi is None or (value < hi if self.high_open else value <= hi)
 
 
-def setting(default: Any = dataclasses.MISSING, *, help: str, default_factory: Any = None,
-            **spec: Any) -> Any:  # fmt: skip
+def setting(
+    default: Any = dataclasses.MISSING, *, help: str, default_factory: Any = None, **spec: Any
+) -> Any:
     """A dataclass field described by :class:`Spec` (``help``, ``low``, ``high``, ...)."""
     meta = {KEY: Spec(help=help, **spec)}
     if default_factory is not None:
@@ -101,8 +102,11 @@ def setting(default: Any = dataclasses.MISSING, *, help: str, default_factory: A
 def specs(cls) -> dict[str, tuple[Spec, Any]]:
     """{field name: (its Spec, its type)} of the described fields of a config class."""
     hints = typing.get_type_hints(cls)
-    return {f.name: (f.metadata[KEY], hints[f.name]) for f in dataclasses.fields(cls)
-            if KEY in f.metadata}  # fmt: skip
+    return {
+        f.name: (f.metadata[KEY], hints[f.name])
+        for f in dataclasses.fields(cls)
+        if KEY in f.metadata
+    }
 
 
 def problem(value: Any, spec: Spec, kind: Any) -> str | None:
@@ -154,9 +158,15 @@ def dest_of(flag: str) -> str:
     return flag.lstrip("-").replace("-", "_")
 
 
-def add_arguments(parser, cls, *, only: Sequence[str] | None = None, defaults: bool = True,
-                  flags: dict[str, str] | None = None,
-                  extra_help: dict[str, str] | None = None) -> None:  # fmt: skip
+def add_arguments(
+    parser,
+    cls,
+    *,
+    only: Sequence[str] | None = None,
+    defaults: bool = True,
+    flags: dict[str, str] | None = None,
+    extra_help: dict[str, str] | None = None,
+) -> None:
     """One flag per described field of ``cls`` (``only``: these fields, in this order), typed to
     refuse what :func:`validate` refuses. ``defaults=False``: flags default to None (the
     caller tells "not given" from a value). ``flags``: a field's flag when it is not
@@ -181,8 +191,14 @@ def add_arguments(parser, cls, *, only: Sequence[str] | None = None, defaults: b
         parser.add_argument(flag, **kwargs)
 
 
-def from_args(cls, args, *, only: Sequence[str] | None = None,
-              flags: dict[str, str] | None = None, **extra: Any) -> Any:  # fmt: skip
+def from_args(
+    cls,
+    args,
+    *,
+    only: Sequence[str] | None = None,
+    flags: dict[str, str] | None = None,
+    **extra: Any,
+) -> Any:
     """``cls`` of the values :func:`add_arguments` parsed into ``args`` (and ``extra``)."""
     table = specs(cls)
     names = only if only is not None else list(table)

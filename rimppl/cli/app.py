@@ -67,14 +67,21 @@ def main(argv: list[str] | None = None) -> int:
         print(f"rimppl{' ' + command if command else ''}: error: {one_line(err)}", file=sys.stderr)
         return 2
     if args._module is None:
-        print(f"rimppl {args.command}: error: cannot load this command ({args._import_error})",
-              file=sys.stderr)  # fmt: skip
+        print(
+            f"rimppl {args.command}: error: cannot load this command ({args._import_error})",
+            file=sys.stderr,
+        )
         return 2
     module = importlib.import_module(args._module)
     try:
         module.run(args)
-    except (RimError, FileNotFoundError, IsADirectoryError, NotADirectoryError,
-            PermissionError) as err:  # fmt: skip
+    except (
+        RimError,
+        FileNotFoundError,
+        IsADirectoryError,
+        NotADirectoryError,
+        PermissionError,
+    ) as err:
         if args.debug:
             raise
         print(f"rimppl {args.command}: error: {one_line(err)}", file=sys.stderr)

@@ -109,8 +109,9 @@ def write_maze(args: argparse.Namespace) -> None:
                 "--min-path or a larger --size, or pass --max-minutes 0 to wait anyway"
             ) from None
         try:
-            write_folder(folder, train, test, size=args.size, min_path=args.min_path,
-                         seed=args.seed)  # fmt: skip
+            write_folder(
+                folder, train, test, size=args.size, min_path=args.min_path, seed=args.seed
+            )
         except OSError as err:
             if not is_disk_full(err):
                 raise

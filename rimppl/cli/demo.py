@@ -132,21 +132,36 @@ def reasoner_demo(out=None, train_steps: int = 200, particles: int = 16, test_si
     from rimppl.training.trainer import Trainer
 
     base = PRESETS.build("sudoku4-cpu")
-    cfg = replace(base, train_steps=train_steps, eval_every=0, checkpoint_every=0,
-                  task_options={**base.task_options, "test_size": test_size})  # fmt: skip
-    print(f"Training TRM on 4x4 Sudoku ({cfg.task_options['num_blanks']} blanks) for "
-          f"{train_steps} steps under Unroll...")  # fmt: skip
+    cfg = replace(
+        base,
+        train_steps=train_steps,
+        eval_every=0,
+        checkpoint_every=0,
+        task_options={**base.task_options, "test_size": test_size},
+    )
+    print(
+        f"Training TRM on 4x4 Sudoku ({cfg.task_options['num_blanks']} blanks) for "
+        f"{train_steps} steps under Unroll..."
+    )
     t0 = time.perf_counter()
     with tempfile.TemporaryDirectory() as tmp:
         trainer = Trainer(cfg, out or tmp)
         summary = trainer.fit()
-    print(f"  trained in {time.perf_counter() - t0:.0f} s; held-out exact match "
-          f"{summary['eval']['exact'][-1]:.3f} after {cfg.max_sup_steps} supervision "
-          "steps")  # fmt: skip
+    print(
+        f"  trained in {time.perf_counter() - t0:.0f} s; held-out exact match "
+        f"{summary['eval']['exact'][-1]:.3f} after {cfg.max_sup_steps} supervision "
+        "steps"
+    )
     pcfg = ParticleConfig(particles=particles, weight="verifier", noise=0.3)
     t0 = time.perf_counter()
-    rows = compare(trainer.eval_model, trainer.task, trainer.test, pcfg,
-                   sup_steps=cfg.max_sup_steps, progress=True)  # fmt: skip
+    rows = compare(
+        trainer.eval_model,
+        trainer.task,
+        trainer.test,
+        pcfg,
+        sup_steps=cfg.max_sup_steps,
+        progress=True,
+    )
     dt = time.perf_counter() - t0
     print(f"\nThe same weights on {test_size} held-out puzzles ({dt:.0f} s)")
     print(f"  {'how':<44} {'network calls':>13} {'exact match':>12}")
@@ -163,8 +178,10 @@ def reasoner_demo(out=None, train_steps: int = 200, particles: int = 16, test_si
         if label:
             print(f"  {label:<44} {r['calls']:>13} {r['exact']:>12.3f}")
     if out:
-        print(f"  the run is in {out}: rimppl eval --checkpoint {out}/checkpoint.safetensors "
-              "--interpreter smc --baselines")  # fmt: skip
+        print(
+            f"  the run is in {out}: rimppl eval --checkpoint {out}/checkpoint.safetensors "
+            "--interpreter smc --baselines"
+        )
     print()
 
 

@@ -197,12 +197,12 @@ def _run(args, held) -> None:
         torch.set_num_threads(threads)
     device = resolve_device(config)
     kinds = _weight_kinds(args, trained)
-    sup_steps, cycles, latent_steps = config.test_time(args.sup_steps, args.cycles,
-                                                        args.latent_steps)  # fmt: skip
+    sup_steps, cycles, latent_steps = config.test_time(
+        args.sup_steps, args.cycles, args.latent_steps
+    )
     print(_header(args, trained, split, kinds, device, (sup_steps, cycles, latent_steps)))
     if args.interpreter == "smc":
-        return _run_particles(args, trained, split, kinds, sup_steps, device, out,
-                              particles)  # fmt: skip
+        return _run_particles(args, trained, split, kinds, sup_steps, device, out, particles)
     _run_unroll(args, trained, split, kinds, device, out, (sup_steps, cycles, latent_steps))
 
 
@@ -321,30 +321,49 @@ def _run_particles(args, trained, split, kinds, sup_steps, device, out, cfg) -> 
     the task's reports of the SMC answers (see :data:`SUBMITTED_DECODER`), and --plot."""
     config, task = trained.config, trained.task
 
-    print(f"  particles: K={cfg.particles}, weight {cfg.weight} ({cfg.form}), noise "
-          f"{cfg.noise} (z0 {cfg.sigma0}), resample {cfg.resample} at ESS < "
-          f"{cfg.ess_threshold} K")  # fmt: skip
-    payload = {"checkpoint": str(args.checkpoint), "step": trained.step,
-               "task": config.task, "program": config.program, "particles": cfg.__dict__,
-               "sup_steps": sup_steps, "submitted_decoder": SUBMITTED_DECODER,
-               "results": {}, "reports": {}}  # fmt: skip
+    print(
+        f"  particles: K={cfg.particles}, weight {cfg.weight} ({cfg.form}), noise "
+        f"{cfg.noise} (z0 {cfg.sigma0}), resample {cfg.resample} at ESS < "
+        f"{cfg.ess_threshold} K"
+    )
+    payload = {
+        "checkpoint": str(args.checkpoint),
+        "step": trained.step,
+        "task": config.task,
+        "program": config.program,
+        "particles": cfg.__dict__,
+        "sup_steps": sup_steps,
+        "submitted_decoder": SUBMITTED_DECODER,
+        "results": {},
+        "reports": {},
+    }
     for kind in kinds:
         model = trained.reasoner(kind, device)
         batch = _problems_per_batch(args, model, device, cfg.particles, len(split))
         runs: dict = {}
-        rows = compare(model, task, split, cfg, sup_steps=sup_steps, cycles=args.cycles,
-                       steps=args.latent_steps, batch_size=batch,
-                       eval_batch_size=args.batch_size or config.eval_batch_size,
-                       progress=not args.no_progress, baselines=args.baselines,
-                       results=runs)  # fmt: skip
+        rows = compare(
+            model,
+            task,
+            split,
+            cfg,
+            sup_steps=sup_steps,
+            cycles=args.cycles,
+            steps=args.latent_steps,
+            batch_size=batch,
+            eval_batch_size=args.batch_size or config.eval_batch_size,
+            progress=not args.no_progress,
+            baselines=args.baselines,
+            results=runs,
+        )
         payload["results"][kind] = rows
         if len(kinds) > 1:  # the header named the weights once; two tables need a title
             print(f"{_describe(kind, config)}:")
         print("\n".join(table_lines(rows, task.headline)))
         smc = runs["smc"]
         report_dir = out if len(kinds) == 1 else out / kind
-        reports = task.report(split, smc.answers[SUBMITTED_DECODER],
-                              smc.q_halt[SUBMITTED_DECODER], report_dir)  # fmt: skip
+        reports = task.report(
+            split, smc.answers[SUBMITTED_DECODER], smc.q_halt[SUBMITTED_DECODER], report_dir
+        )
         payload["reports"][kind] = [str(p) for p in reports]
     print("\n".join(legend_lines(rows)))
     path = out / "results.json"
@@ -382,7 +401,9 @@ def _problems_per_batch(args, model, device, particles: int, problems: int) -> i
             f"--particles (about {most} fit) or run on a device with more memory"
         )
     if fit < wanted:
-        print(f"note: --problems-per-batch {wanted} x {particles} particles would need about "
-              f"{memory.gib(wanted * per_problem)} of the {memory.gib(free)} free on {device}: "
-              f"running {fit} problems at a time")  # fmt: skip
+        print(
+            f"note: --problems-per-batch {wanted} x {particles} particles would need about "
+            f"{memory.gib(wanted * per_problem)} of the {memory.gib(free)} free on {device}: "
+            f"running {fit} problems at a time"
+        )
     return fit

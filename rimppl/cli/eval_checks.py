@@ -35,8 +35,11 @@ def smc_only_dests() -> tuple[str, ...]:
 def given(args, parser, dests) -> list[str]:
     """The flags (as typed: --noise-decay) among ``dests`` whose value is not the default."""
     flags = {a.dest: a.option_strings[0] for a in parser._actions if a.option_strings}
-    return [flags.get(d, "--" + d.replace("_", "-")) for d in dests
-            if hasattr(args, d) and getattr(args, d) != parser.get_default(d)]  # fmt: skip
+    return [
+        flags.get(d, "--" + d.replace("_", "-"))
+        for d in dests
+        if hasattr(args, d) and getattr(args, d) != parser.get_default(d)
+    ]
 
 
 def refuse_ignored_flags(args, parser) -> None:

@@ -50,8 +50,9 @@ def table_lines(rows: list[dict], headline: str) -> list[str]:
             f"{r[c]:{w}.4f}" if isinstance(r.get(c), float) else " " * w
             for c, w in zip(cols, widths, strict=True)
         )
-        lines.append(f"{r['method']:>11} {r['decoder']:>10} {r['particles']:>4} "
-                     f"{r['calls']:>7}  " + cells)  # fmt: skip
+        lines.append(
+            f"{r['method']:>11} {r['decoder']:>10} {r['particles']:>4} {r['calls']:>7}  " + cells
+        )
     return lines
 
 

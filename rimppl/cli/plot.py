@@ -99,8 +99,9 @@ def plot_loss(trains: list[dict], path, title: str = "") -> str:
     labels = {"loss": "loss", "lm_loss": "answer cross-entropy", "q_loss": "halting loss"}
     shown = [k for k in labels if all(k in r for r in trains)]
     for key in shown:
-        ax.plot(steps, [r[key] for r in trains], label=labels[key],
-                linewidth=2 if key == "loss" else 1)  # fmt: skip
+        ax.plot(
+            steps, [r[key] for r in trains], label=labels[key], linewidth=2 if key == "loss" else 1
+        )
     if all(r[k] > 0 for r in trains for k in shown):
         ax.set_yscale("log")
     ax.xaxis.set_major_locator(MaxNLocator(integer=True))
@@ -123,15 +124,18 @@ def plot_particles(results: dict, path, title: str = "") -> str:
     rows = results[kinds[0]]
     metric = next(k for k in rows[0] if k not in ROW_FIELDS)
     colours = {"unroll": "tab:gray", "independent": "tab:blue", "smc": "tab:red"}
-    fig, axes = plt.subplots(1, len(kinds), figsize=(6.5 * len(kinds), 0.35 * len(rows) + 1.4),
-                             squeeze=False)  # fmt: skip
+    fig, axes = plt.subplots(
+        1, len(kinds), figsize=(6.5 * len(kinds), 0.35 * len(rows) + 1.4), squeeze=False
+    )
     for ax, kind in zip(axes[0], kinds, strict=True):
         rows = results[kind]
-        labels = [f"{r['method']} {r['decoder']} (K={r['particles']}, {r['calls']} calls)"
-                  for r in rows]  # fmt: skip
+        labels = [
+            f"{r['method']} {r['decoder']} (K={r['particles']}, {r['calls']} calls)" for r in rows
+        ]
         values = [r[metric] for r in rows]
-        ax.barh(range(len(rows)), values, color=[colours.get(r["method"], "tab:green")
-                                                  for r in rows])  # fmt: skip
+        ax.barh(
+            range(len(rows)), values, color=[colours.get(r["method"], "tab:green") for r in rows]
+        )
         ax.set_yticks(range(len(rows)), labels, fontsize=8)
         ax.invert_yaxis()
         ax.set_xlim(0, 1.02)

@@ -124,9 +124,14 @@ def config(args: argparse.Namespace):
         baselines=() if args.baselines.strip() == "none" else tuple(_names(args.baselines)),
     )
     source = dict(
-        dataset=_dataset(args), data=args.data, names=args.names, format=args.format,
-        spec=_spec(args), missing=_missing(args.missing), verify=not args.no_verify,
-    )  # fmt: skip
+        dataset=_dataset(args),
+        data=args.data,
+        names=args.names,
+        format=args.format,
+        spec=_spec(args),
+        missing=_missing(args.missing),
+        verify=not args.no_verify,
+    )
     try:
         return settings.from_args(
             Config, args, only=MODEL + PROTOCOL, source=Source(**source), out=args.out, **options
@@ -193,8 +198,11 @@ def _spec(args: argparse.Namespace) -> dict | None:
     elif any((args.target, args.categorical, args.numeric)):
         if args.target is None:
             raise _usage("--categorical / --numeric need --target (e.g. --target 'num>0')")
-        spec = {"target": args.target, "categorical": _names(args.categorical),
-                "numeric": _names(args.numeric)}  # fmt: skip
+        spec = {
+            "target": args.target,
+            "categorical": _names(args.categorical),
+            "numeric": _names(args.numeric),
+        }
     if args.drop:
         if spec is None:
             raise _usage("--drop applies to CSV files (give --target or --spec too)")
@@ -235,10 +243,16 @@ class Display:
             self._bar(event)
         elif event.total == 0 or time.monotonic() - self.last >= self.every:
             self.last = time.monotonic()
-            step = f"{event.stage}" if event.total == 0 else (
-                f"{event.stage}, step {event.done}/{event.total}")  # fmt: skip
-            print(f"{event.name}: seed {event.seed} ({event.finished}/{event.seeds} done): "
-                  f"{step}", file=self.stream, flush=True)  # fmt: skip
+            step = (
+                f"{event.stage}"
+                if event.total == 0
+                else (f"{event.stage}, step {event.done}/{event.total}")
+            )
+            print(
+                f"{event.name}: seed {event.seed} ({event.finished}/{event.seeds} done): {step}",
+                file=self.stream,
+                flush=True,
+            )
 
     def _bar(self, event) -> None:
         if self.bar is None:

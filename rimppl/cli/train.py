@@ -174,9 +174,11 @@ def config_origin(args) -> str:
     else:
         name = args.preset or default_preset(args.task or "sudoku")
         origin = f"preset {name} ({PRESETS.help(name)})"
-    flags = [f"--{k.replace('_', '-')} {getattr(args, k)}"
-             for k in ("program", "reweighter", "interpreter", "seed", "device", "threads")
-             if getattr(args, k) is not None]  # fmt: skip
+    flags = [
+        f"--{k.replace('_', '-')} {getattr(args, k)}"
+        for k in ("program", "reweighter", "interpreter", "seed", "device", "threads")
+        if getattr(args, k) is not None
+    ]
     if getattr(args, "no_progress", False):
         flags.append("--no-progress")
     if args.set:
@@ -204,8 +206,14 @@ def run(args) -> None:
     check_device(config.device)
     out = default_out(args, config)
     try:
-        summary = train(config, out, resume=checkpoint, overwrite=args.overwrite,
-                        echo=sys.stdout, origin=config_origin(args))  # fmt: skip
+        summary = train(
+            config,
+            out,
+            resume=checkpoint,
+            overwrite=args.overwrite,
+            echo=sys.stdout,
+            origin=config_origin(args),
+        )
     except KeyboardInterrupt:
         raise Interrupted(resume_hint(out, args.resume)) from None
     except OSError as err:

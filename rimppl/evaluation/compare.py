@@ -70,22 +70,50 @@ def compare(
     K = cfg.particles
     rows: list[dict[str, Any]] = []
     for mult in sorted({1, K}) if baselines else ():
-        preds, q = predict(reasoner, split, sup_steps=mult * sup_steps,
-                           batch_size=eval_batch_size, cycles=cycles, steps=steps)  # fmt: skip
-        rows.append(dict(method="unroll", decoder=f"{mult * sup_steps} steps", particles=1,
-                         weight="-", calls=network_calls(mult * sup_steps, cycles, steps, 1),
-                         **task.score(split, preds[-1], q[-1])))  # fmt: skip
+        preds, q = predict(
+            reasoner,
+            split,
+            sup_steps=mult * sup_steps,
+            batch_size=eval_batch_size,
+            cycles=cycles,
+            steps=steps,
+        )
+        rows.append(
+            dict(
+                method="unroll",
+                decoder=f"{mult * sup_steps} steps",
+                particles=1,
+                weight="-",
+                calls=network_calls(mult * sup_steps, cycles, steps, 1),
+                **task.score(split, preds[-1], q[-1]),
+            )
+        )
     runs = [("independent", replace(cfg, weight="none", resample="never"))]
     runs = (runs if baselines else []) + [("smc", cfg)]
     for method, c in runs:
-        res = run_particles(reasoner, task, split, c, sup_steps=sup_steps, cycles=cycles,
-                            steps=steps, batch_size=batch_size, progress=progress,
-                            checked=True)  # fmt: skip
+        res = run_particles(
+            reasoner,
+            task,
+            split,
+            c,
+            sup_steps=sup_steps,
+            cycles=cycles,
+            steps=steps,
+            batch_size=batch_size,
+            progress=progress,
+            checked=True,
+        )
         if results is not None:
             results[method] = res
         for decoder, metrics in score_particles(task, split, res).items():
-            row = dict(method=method, decoder=decoder, particles=K, weight=c.weight,
-                       calls=res.calls_per_problem, **metrics)  # fmt: skip
+            row = dict(
+                method=method,
+                decoder=decoder,
+                particles=K,
+                weight=c.weight,
+                calls=res.calls_per_problem,
+                **metrics,
+            )
             if res.any_verified is not None:
                 row["some_particle_verified"] = res.any_verified.double().mean().item()
             row["distinct_answers"] = res.distinct.double().mean().item()

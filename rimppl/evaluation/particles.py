@@ -144,8 +144,12 @@ class ParticleConfig:
         return self
 
     def interpreter(self) -> rim.SMC:
-        return rim.SMC(particles=self.particles, resample=self.resample,
-                       ess_threshold=self.ess_threshold, resampler=self.resampler)  # fmt: skip
+        return rim.SMC(
+            particles=self.particles,
+            resample=self.resample,
+            ess_threshold=self.ess_threshold,
+            resampler=self.resampler,
+        )
 
     @property
     def sigma0(self) -> float:
@@ -263,8 +267,9 @@ def run_particles(
     was_training = reasoner.training
     reasoner.eval()
     n = len(split)
-    bar = tqdm(total=n, unit="puzzle", desc=f"smc K={cfg.particles}", disable=not progress,
-               leave=False)  # fmt: skip
+    bar = tqdm(
+        total=n, unit="puzzle", desc=f"smc K={cfg.particles}", disable=not progress, leave=False
+    )
     with _seeded(cfg.seed, device):
         try:
             for start in range(0, n, batch_size):
@@ -276,8 +281,9 @@ def run_particles(
                 machine = episode_machine(reasoner, task, cfg, record=record)
                 x = reasoner.trm.embed(tokens, ids)  # (b, P + L, D)
                 y0, z0 = reasoner.initial_carry(b)
-                res = machine.run(interp, x, y0, z0, tokens, inner=inner, sup_steps=sup_steps,
-                                  **kwargs)  # fmt: skip
+                res = machine.run(
+                    interp, x, y0, z0, tokens, inner=inner, sup_steps=sup_steps, **kwargs
+                )
                 y = res.values[0]  # (b, K, P + L, D)
                 K = cfg.particles
                 flat = y.reshape(b * K, *y.shape[2:])
@@ -286,8 +292,9 @@ def run_particles(
                 lw = res.log_weights  # (b, K)
                 defects = None
                 if task.has_verifier:
-                    defects = task.verify(tokens.repeat_interleave(K, 0),
-                                          answers.reshape(b * K, -1)).view(b, K)  # fmt: skip
+                    defects = task.verify(
+                        tokens.repeat_interleave(K, 0), answers.reshape(b * K, -1)
+                    ).view(b, K)
                     verified.append((defects == 0).any(1).cpu())
                 distinct.append(count_distinct(answers).cpu())
                 ess.append(res.ess.cpu())
@@ -318,8 +325,9 @@ def run_particles(
 def _seeded(seed: int | None, device: torch.device):
     """Torch's generator seeded for the block and restored after it (None: left as it is),
     so a run is reproducible without disturbing the caller's random state."""
-    with torch.random.fork_rng(devices=[device] if device.type == "cuda" else [],
-                               enabled=seed is not None):  # fmt: skip
+    with torch.random.fork_rng(
+        devices=[device] if device.type == "cuda" else [], enabled=seed is not None
+    ):
         if seed is not None:
             torch.manual_seed(seed)
         yield

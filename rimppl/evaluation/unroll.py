@@ -56,8 +56,9 @@ def predict(
     was_training = model.training
     model.eval()
     small = model.config.vocab_size <= 256
-    preds = torch.zeros(sup_steps, len(mine), split.inputs.shape[1],
-                        dtype=torch.uint8 if small else torch.long)  # fmt: skip
+    preds = torch.zeros(
+        sup_steps, len(mine), split.inputs.shape[1], dtype=torch.uint8 if small else torch.long
+    )
     q_halt = torch.zeros(sup_steps, len(mine))
     bar = tqdm(total=len(mine), unit="puzzle", desc="eval", disable=not progress, leave=False)
     try:

@@ -124,8 +124,14 @@ class ACT:
         steps = torch.where(reset, 0, carry.steps)
         min_steps = carry.min_steps.clone()
         min_steps[reset] = self.sample_min_steps(n, generator)[pick].to(device)
-        carry = replace(carry, inputs=inputs, labels=labels, puzzle_ids=puzzle_ids, steps=steps,
-                        min_steps=min_steps)  # fmt: skip
+        carry = replace(
+            carry,
+            inputs=inputs,
+            labels=labels,
+            puzzle_ids=puzzle_ids,
+            steps=steps,
+            min_steps=min_steps,
+        )
         return carry, reset
 
     def advance(

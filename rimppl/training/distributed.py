@@ -96,8 +96,9 @@ def _read_env() -> tuple[int, int, int]:
     rank = _env_int("RANK")
     local_rank = _env_int("LOCAL_RANK")
     if world_size > 1:
-        missing = [n for n in ("RANK", "LOCAL_RANK", "MASTER_ADDR", "MASTER_PORT")
-                   if not os.environ.get(n)]  # fmt: skip
+        missing = [
+            n for n in ("RANK", "LOCAL_RANK", "MASTER_ADDR", "MASTER_PORT") if not os.environ.get(n)
+        ]
         if missing:
             raise ValueError(
                 f"WORLD_SIZE={world_size} but {', '.join(missing)} not set: launch with "

@@ -67,12 +67,25 @@ class Progress:
         headline: the metric the bar shows after an evaluation.
     """
 
-    def __init__(self, total: int, initial: int, *, progress: bool, echo: TextIO | None = None,
-                 enabled: bool = True, headline: str = "exact"):  # fmt: skip
+    def __init__(
+        self,
+        total: int,
+        initial: int,
+        *,
+        progress: bool,
+        echo: TextIO | None = None,
+        enabled: bool = True,
+        headline: str = "exact",
+    ):
         self.total, self.echo, self.headline = total, echo, headline
         self.plain = enabled and echo is not None and not (progress and is_terminal(echo))
-        self.bar = tqdm(total=total, initial=initial, unit="step", dynamic_ncols=True,
-                        disable=not (progress and enabled) or self.plain)  # fmt: skip
+        self.bar = tqdm(
+            total=total,
+            initial=initial,
+            unit="step",
+            dynamic_ncols=True,
+            disable=not (progress and enabled) or self.plain,
+        )
         self._step, self._t, self._eval_s = initial, time.perf_counter(), 0.0
 
     def update(self, n: int = 1) -> None:

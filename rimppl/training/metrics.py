@@ -75,8 +75,9 @@ def read_records(path: str | os.PathLike) -> list[dict]:
             record = json.loads(line)
         except json.JSONDecodeError:
             if i == len(lines):
-                warnings.warn(f"{path}: skipping a torn last line {i} (a run killed mid-write)",
-                              stacklevel=2)  # fmt: skip
+                warnings.warn(
+                    f"{path}: skipping a torn last line {i} (a run killed mid-write)", stacklevel=2
+                )
                 continue
             raise MetricsError(f"{path} line {i} is not JSON: the file is damaged") from None
         if not isinstance(record, dict) or "kind" not in record or "step" not in record:
@@ -152,8 +153,9 @@ class MetricsWriter:
             self._eval_columns = columns
         columns = self._eval_columns
         for s in range(len(record[columns[0]])):
-            writer.writerow([record["step"], s + 1, *(record.get(c, [""] * (s + 1))[s]
-                                                      for c in columns)])  # fmt: skip
+            writer.writerow(
+                [record["step"], s + 1, *(record.get(c, [""] * (s + 1))[s] for c in columns)]
+            )
         return first
 
     # -- logging ---------------------------------------------------------------------------

@@ -43,8 +43,17 @@ _OLD_FORMATS = ("rimppl-train-1", "rimppl-train-2")
 # rimppl-train-1 configs held the Sudoku options at the top level; rimppl-train-2 and older
 # predate the held-out rules of generated tasks (their task options gain the task's
 # options_before_holdout, so they keep the stream and split they had).
-_V1_TASK_KEYS = ("grid", "num_blanks", "pool", "augment", "data_path", "data_limit",
-                 "test_path", "test_size", "test_seed")  # fmt: skip
+_V1_TASK_KEYS = (
+    "grid",
+    "num_blanks",
+    "pool",
+    "augment",
+    "data_path",
+    "data_limit",
+    "test_path",
+    "test_size",
+    "test_seed",
+)
 _FIX = "pass a checkpoint that rimppl train wrote"
 
 
@@ -140,15 +149,17 @@ def read_checkpoint(path, map_location="cpu") -> TrainingCheckpoint:
             "wrote (or the run folder that holds it)"
         )
     if not p.exists():
-        raise CheckpointError(f"checkpoint {p} does not exist: pass the {CHECKPOINT_NAME} "
-                              "a training run wrote")  # fmt: skip
+        raise CheckpointError(
+            f"checkpoint {p} does not exist: pass the {CHECKPOINT_NAME} a training run wrote"
+        )
     try:
         state, meta = load_checkpoint(p, map_location=map_location)
     except CheckpointError as err:
         raise CheckpointError(f"{err}: {_FIX}") from None
     if not isinstance(state, dict) or "format" not in state or "config" not in state:
-        raise CheckpointError(f"{p} is a safetensors file without rimppl's training metadata: "
-                              f"{_FIX}")  # fmt: skip
+        raise CheckpointError(
+            f"{p} is a safetensors file without rimppl's training metadata: {_FIX}"
+        )
     config = config_from_checkpoint(state, str(p))
     check_meta(meta if isinstance(meta, dict) else {}, state, config, str(p))
     return TrainingCheckpoint(p, config, state, meta)
@@ -179,8 +190,10 @@ class TrainedReasoner:
             return self
         bad = [s for s in overrides if not s.strip().startswith("task.")]
         if bad:
-            raise ConfigError(f"{bad[0]}: a trained reasoner takes only task.<key>=value "
-                              "overrides (the model is the checkpoint's)")  # fmt: skip
+            raise ConfigError(
+                f"{bad[0]}: a trained reasoner takes only task.<key>=value "
+                "overrides (the model is the checkpoint's)"
+            )
         config = apply_overrides(self.config, overrides)
         task = config.build_task()
         if task.meta != self.task.meta:
@@ -195,8 +208,10 @@ class TrainedReasoner:
         if weights not in ("ema", "raw"):
             raise ValueError(f"weights must be 'ema' or 'raw', got {weights!r}")
         if weights == "ema" and not self.has_ema:
-            raise CheckpointError(f"{self.checkpoint.path}: this run kept no EMA copy "
-                                  "(ema_rate=0): use the raw weights")  # fmt: skip
+            raise CheckpointError(
+                f"{self.checkpoint.path}: this run kept no EMA copy "
+                "(ema_rate=0): use the raw weights"
+            )
         model = build_reasoner(self.config, self.task.meta)
         state = self.checkpoint.state
         try:

@@ -156,8 +156,9 @@ def parse_csv(text: str, spec: ColumnSpec, *, origin: str = "<csv>") -> Table:
         kinds.append(kind)
         categories.append(cats)
         columns.append(col)
-    table = Table(tuple(features), tuple(kinds), tuple(categories), np.stack(columns, 1), y,
-                  target, classes)  # fmt: skip
+    table = Table(
+        tuple(features), tuple(kinds), tuple(categories), np.stack(columns, 1), y, target, classes
+    )
     return declare_missing(table, spec.missing) if spec.missing else table
 
 
@@ -197,8 +198,9 @@ def _target(values, op, value, name, na, origin, lines) -> tuple[np.ndarray, tup
                 f"e.g. '{name}>0' or '{name}={distinct[-1]}'"
             )
         return np.array([distinct.index(v) for v in values]), tuple(distinct)
-    positive = np.array([_compare(v, op, value, name, origin, line)
-                         for v, line in zip(values, lines, strict=True)])  # fmt: skip
+    positive = np.array(
+        [_compare(v, op, value, name, origin, line) for v, line in zip(values, lines, strict=True)]
+    )
     if positive.all() or not positive.any():
         raise TaskError(
             f"target {name}{op}{value} holds for {'every' if positive.all() else 'no'} row: "
@@ -214,9 +216,11 @@ def _compare(v: str, op: str, value: str, name: str, origin: str, line: int) -> 
         return same if op == "=" else not same
     if a is None or b is None:
         raise DataFormatError(
-            origin, f"{v!r} cannot be compared with {op} {value!r}: not a number", line=line,
+            origin,
+            f"{v!r} cannot be compared with {op} {value!r}: not a number",
+            line=line,
             column=name,
-        )  # fmt: skip
+        )
     return {">": a > b, ">=": a >= b, "<": a < b, "<=": a <= b}[op]
 
 

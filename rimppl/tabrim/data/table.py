@@ -142,9 +142,14 @@ class Table:
         keep = [j for j, f in enumerate(self.features) if f not in set(names)]
         pick = lambda seq: tuple(seq[j] for j in keep)  # noqa: E731
         return Table(
-            pick(self.features), pick(self.kinds), pick(self.categories), self.x[:, keep],
-            self.y, self.target, self.classes,
-        )  # fmt: skip
+            pick(self.features),
+            pick(self.kinds),
+            pick(self.categories),
+            self.x[:, keep],
+            self.y,
+            self.target,
+            self.classes,
+        )
 
     def unobserved_features(self) -> list[str]:
         """Features with no observed (non-NaN) value in this table."""
@@ -245,8 +250,9 @@ def declare_missing(table: Table, sentinels: dict[str, Sequence]) -> Table:
                         f"column {name!r}: sentinel {v!r} is not one of its categories {cats}"
                     )
                 x[np.isin(x[:, j], codes), j] = np.nan
-    return Table(table.features, table.kinds, table.categories, x, table.y, table.target,
-                 table.classes)  # fmt: skip
+    return Table(
+        table.features, table.kinds, table.categories, x, table.y, table.target, table.classes
+    )
 
 
 def _same_label(label: str, value) -> bool:
@@ -296,8 +302,10 @@ def column_warnings(table: Table, physiological: Sequence[str] = PHYSIOLOGICAL) 
         if np.unique(col).size == 1:
             value = col[0] if table.categories[j] is None else table.categories[j][int(col[0])]
             shown = f"{value:g}" if isinstance(value, float) else repr(value)
-            out.append(f"column {name!r}: constant (every observed value is {shown}): it carries "
-                       "no information")  # fmt: skip
+            out.append(
+                f"column {name!r}: constant (every observed value is {shown}): it carries "
+                "no information"
+            )
     return out
 
 

@@ -107,8 +107,13 @@ def markdown(summary: dict) -> str:
     levels = summary.get("levels", {})
     if levels:
         lvs = list(next(iter(levels.values())))
-        lines += ["", "AUC-ROC by noise level:", "",
-                  "| method | " + " | ".join(lvs) + " |", "|---|" + "---|" * len(lvs)]  # fmt: skip
+        lines += [
+            "",
+            "AUC-ROC by noise level:",
+            "",
+            "| method | " + " | ".join(lvs) + " |",
+            "|---|" + "---|" * len(lvs),
+        ]
         for method, vals in levels.items():
             lines.append(f"| {method} | " + " | ".join(f"{vals[lv]:.3f}" for lv in lvs) + " |")
     if summary["notes"]:

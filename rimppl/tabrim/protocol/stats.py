@@ -22,10 +22,14 @@ def summarise(
     level = cfg.noise
     per = per_method(rows, level)
     out = {
-        "dataset": name, "noise": level, "seeds_done": len({r["seed"] for r in rows}),
-        "seeds_lost": {str(k): v for k, v in lost.items()}, "methods": per, "notes": notes,
+        "dataset": name,
+        "noise": level,
+        "seeds_done": len({r["seed"] for r in rows}),
+        "seeds_lost": {str(k): v for k, v in lost.items()},
+        "methods": per,
+        "notes": notes,
         "config": record,
-    }  # fmt: skip
+    }
     if "tabrim" in per and "direct" in per:
         out["paired"] = {m: _paired_vs_direct(rows, per, level, m) for m in ("auc_roc", "auc_pr")}
     if "tabrim" in per:  # TabRIM against every other method, paired over the same seeds
@@ -39,11 +43,21 @@ def summarise(
     out["tabrim_seconds"] = _stats(seconds) if seconds else None
     out["tabrim_median_ess"] = _stats(ess) if ess and not np.isnan(ess).all() else None
     out["levels"] = {
-        method: {f"{lv:g}": float(np.mean([r["auc_roc"] for r in rows if r["method"] == method
-                                           and np.isclose(r["noise"], lv)]))
-                 for lv in cfg.all_levels}
-        for method in METHODS if method != "clean" and any(r["method"] == method for r in rows)
-    }  # fmt: skip
+        method: {
+            f"{lv:g}": float(
+                np.mean(
+                    [
+                        r["auc_roc"]
+                        for r in rows
+                        if r["method"] == method and np.isclose(r["noise"], lv)
+                    ]
+                )
+            )
+            for lv in cfg.all_levels
+        }
+        for method in METHODS
+        if method != "clean" and any(r["method"] == method for r in rows)
+    }
     return out
 
 
@@ -52,8 +66,10 @@ def per_method(rows: list[dict], level: float) -> dict:
     per = {}
     for method in METHODS:
         lv = 0.0 if method == "clean" else level
-        sel = sorted((r for r in rows if r["method"] == method and np.isclose(r["noise"], lv)),
-                     key=lambda r: r["seed"])  # fmt: skip
+        sel = sorted(
+            (r for r in rows if r["method"] == method and np.isclose(r["noise"], lv)),
+            key=lambda r: r["seed"],
+        )
         if sel:
             per[method] = {
                 "seeds": [r["seed"] for r in sel],

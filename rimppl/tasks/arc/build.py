@@ -213,8 +213,10 @@ def compose(
         )
     excluded = check_no_leak(build, leaks)
     if leaks == "drop" and excluded:
-        build = ARCBuild(*(getattr(build, f) for f in ARCBuild.__dataclass_fields__
-                           if f != "excluded"), excluded=frozenset(excluded))  # fmt: skip
+        build = ARCBuild(
+            *(getattr(build, f) for f in ARCBuild.__dataclass_fields__ if f != "excluded"),
+            excluded=frozenset(excluded),
+        )
     return build
 
 

@@ -51,8 +51,18 @@ def summary(task: ARCTask, split: bool = True, score: bool = False) -> dict:
     out["training_examples"] = len(ds.examples)
     out["training_rows"] = len(ds)
     ex = ds.examples
-    arrays = (ex.inputs, ex.outputs, ex.input_shapes, ex.output_shapes, ds.example_puzzle,
-              ds.example_index, groups.puzzle, groups.k, groups.perm, groups.start)  # fmt: skip
+    arrays = (
+        ex.inputs,
+        ex.outputs,
+        ex.input_shapes,
+        ex.output_shapes,
+        ds.example_puzzle,
+        ds.example_index,
+        groups.puzzle,
+        groups.k,
+        groups.perm,
+        groups.start,
+    )
     out["training_set_bytes"] = sum(a.nbytes for a in arrays)
     out["time_load_compose"], out["time_augment"] = t1 - t0, t2 - t1
     out["time_training_set"] = t3 - t2

@@ -63,8 +63,10 @@ def score_submission(submission: dict | str | Path, solutions: dict | str | Path
         )
     fractions = []
     for task_id, outputs in sol.items():
-        truth = [parse_grid(o, f"solutions: task {task_id}: output {i}").tolist()
-                 for i, o in enumerate(outputs)]  # fmt: skip
+        truth = [
+            parse_grid(o, f"solutions: task {task_id}: output {i}").tolist()
+            for i, o in enumerate(outputs)
+        ]
         entries = sub.get(task_id)
         if entries is None:
             fractions.append(0.0)

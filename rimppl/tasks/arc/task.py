@@ -143,8 +143,10 @@ class ARCTask(Task):
     def describe_split(self, split: Split) -> str:
         """Rows, and the tasks and test inputs they are augmentations of."""
         tasks, inputs = len(split.info["task_ids"]), len(split.info["answers"])
-        return (f"{len(split)} held-out rows ({tasks} task{'s' * (tasks != 1)}, {inputs} test "
-                f"input{'s' * (inputs != 1)} x their augmentations)")  # fmt: skip
+        return (
+            f"{len(split)} held-out rows ({tasks} task{'s' * (tasks != 1)}, {inputs} test "
+            f"input{'s' * (inputs != 1)} x their augmentations)"
+        )
 
     def votes(self, split: Split, predictions: torch.Tensor, q_halt=None) -> Votes:
         """The ranked answers of every (task, test input) of ``split``."""
@@ -155,16 +157,21 @@ class ARCTask(Task):
             )
         info = split.info
         return vote(
-            predictions, info["group"], info["dihedral"], info["perm"], q_halt,
+            predictions,
+            info["group"],
+            info["dihedral"],
+            info["perm"],
+            q_halt,
             num_groups=len(info["answers"]),
-        )  # fmt: skip
+        )
 
     def score(self, split: Split, predictions: torch.Tensor, q_halt=None) -> dict[str, float]:
         """pass@1/2/5/10 and all_pass@1/2 (see :mod:`rimppl.tasks.arc.vote`), and ``cell``:
         the mean over rows of the fraction of non-PAD label tokens predicted right."""
         info = split.info
-        scores = pass_at_k(self.votes(split, predictions, q_halt), info["answers"],
-                           info["group_task"])  # fmt: skip
+        scores = pass_at_k(
+            self.votes(split, predictions, q_halt), info["answers"], info["group_task"]
+        )
         labels = split.labels
         supervised = labels != PAD  # (N, L)
         right = (predictions.to(labels.device) == labels) & supervised
@@ -187,5 +194,7 @@ class ARCTask(Task):
         b = self.build
         if not all(t.output is not None for i in b.test_indices for t in b.puzzles[i].test):
             raise TaskError(f"arc test subset {b.test_subset!r} has no solutions")
-        return {b.puzzles[i].id: [np.asarray(t.output).tolist() for t in b.puzzles[i].test]
-                for i in b.test_indices}  # fmt: skip
+        return {
+            b.puzzles[i].id: [np.asarray(t.output).tolist() for t in b.puzzles[i].test]
+            for i in b.test_indices
+        }

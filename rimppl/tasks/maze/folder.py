@@ -49,8 +49,10 @@ class MazeFolderError(TaskError):
 def write_folder(folder, train: Mazes, test: Mazes, *, size: int, min_path: int, seed: int):
     """Write ``train.csv``, ``test.csv`` and the manifest into ``folder`` (see module doc)."""
     folder = Path(folder)
-    data = {"test.csv": format_maze_csv(test).encode("ascii"),
-            "train.csv": format_maze_csv(train).encode("ascii")}  # fmt: skip
+    data = {
+        "test.csv": format_maze_csv(test).encode("ascii"),
+        "train.csv": format_maze_csv(train).encode("ascii"),
+    }
     rows = {"test.csv": len(test), "train.csv": len(train)}
     files = {
         name: {"size": size, "min_path": min_path, "seed": seed, "generator": GENERATOR_VERSION,

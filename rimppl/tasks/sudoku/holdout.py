@@ -35,8 +35,16 @@ TEST_SHARE = 4  # one symmetry class in TEST_SHARE is reserved for test splits
 ROUNDS = 2  # refinement rounds of the colours (module docstring)
 
 _U = np.uint64
-_K = [_U(k) for k in (0x9E3779B97F4A7C15, 0xC2B2AE3D27D4EB4F, 0x165667B19E3779F9,
-                      0xD6E8FEB86659FD93, 0x27D4EB2F165667C5)]  # fmt: skip
+_K = [
+    _U(k)
+    for k in (
+        0x9E3779B97F4A7C15,
+        0xC2B2AE3D27D4EB4F,
+        0x165667B19E3779F9,
+        0xD6E8FEB86659FD93,
+        0x27D4EB2F165667C5,
+    )
+]
 
 
 def _mix(x: np.ndarray) -> np.ndarray:
