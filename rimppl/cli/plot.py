@@ -16,6 +16,10 @@ from __future__ import annotations
 import json
 from pathlib import Path
 
+from rimppl.cli.app import UsageError
+from rimppl.evaluation.compare import ROW_FIELDS
+from rimppl.training.metrics import read_records
+
 
 def add_parser(sub):
     p = sub.add_parser("plot", help="loss and accuracy plots (PNG) of a run folder or eval results")
@@ -25,8 +29,6 @@ def add_parser(sub):
 
 
 def _pyplot():
-    from rimppl.cli.app import UsageError
-
     try:
         import matplotlib
 
@@ -97,8 +99,9 @@ def plot_loss(trains: list[dict], path, title: str = "") -> str:
     labels = {"loss": "loss", "lm_loss": "answer cross-entropy", "q_loss": "halting loss"}
     shown = [k for k in labels if all(k in r for r in trains)]
     for key in shown:
-        ax.plot(steps, [r[key] for r in trains], label=labels[key],
-                linewidth=2 if key == "loss" else 1)  # fmt: skip
+        ax.plot(
+            steps, [r[key] for r in trains], label=labels[key], linewidth=2 if key == "loss" else 1
+        )
     if all(r[k] > 0 for r in trains for k in shown):
         ax.set_yscale("log")
     ax.xaxis.set_major_locator(MaxNLocator(integer=True))
@@ -119,19 +122,20 @@ def plot_particles(results: dict, path, title: str = "") -> str:
     plt, _ = _pyplot()
     kinds = list(results)
     rows = results[kinds[0]]
-    from rimppl.evaluation.compare import ROW_FIELDS
-
     metric = next(k for k in rows[0] if k not in ROW_FIELDS)
     colours = {"unroll": "tab:gray", "independent": "tab:blue", "smc": "tab:red"}
-    fig, axes = plt.subplots(1, len(kinds), figsize=(6.5 * len(kinds), 0.35 * len(rows) + 1.4),
-                             squeeze=False)  # fmt: skip
+    fig, axes = plt.subplots(
+        1, len(kinds), figsize=(6.5 * len(kinds), 0.35 * len(rows) + 1.4), squeeze=False
+    )
     for ax, kind in zip(axes[0], kinds, strict=True):
         rows = results[kind]
-        labels = [f"{r['method']} {r['decoder']} (K={r['particles']}, {r['calls']} calls)"
-                  for r in rows]  # fmt: skip
+        labels = [
+            f"{r['method']} {r['decoder']} (K={r['particles']}, {r['calls']} calls)" for r in rows
+        ]
         values = [r[metric] for r in rows]
-        ax.barh(range(len(rows)), values, color=[colours.get(r["method"], "tab:green")
-                                                  for r in rows])  # fmt: skip
+        ax.barh(
+            range(len(rows)), values, color=[colours.get(r["method"], "tab:green") for r in rows]
+        )
         ax.set_yticks(range(len(rows)), labels, fontsize=8)
         ax.invert_yaxis()
         ax.set_xlim(0, 1.02)
@@ -151,9 +155,6 @@ def _weights_label(kind: str) -> str:
 
 def plot_run(run, out=None) -> list[str]:
     """The plots of a run folder or an eval results.json; returns what was written."""
-    from rimppl.cli.app import UsageError
-    from rimppl.training.metrics import read_records
-
     run = Path(run)
     if run.is_file() and run.suffix == ".json":
         try:

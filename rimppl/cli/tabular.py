@@ -31,6 +31,20 @@ import sys
 import time
 from pathlib import Path
 
+from tqdm import tqdm
+
+from rimppl import settings
+from rimppl.cli.app import UsageError
+from rimppl.errors import RimError
+from rimppl.tabrim.data.csvtable import ColumnSpec
+from rimppl.tabrim.data.sources import FieldError, Source
+from rimppl.tabrim.protocol import Config
+from rimppl.tabrim.protocol import run as run_protocol
+
+# the Config fields whose flags add_arguments builds (the rest are parsed here)
+MODEL = ("backend", "form", "variant", "chains", "resample", "min_ess", "burn_in", "samples")
+PROTOCOL = ("seeds", "noise", "augment_copies", "overwrite", "plot")
+
 
 def add_parser(sub) -> argparse.ArgumentParser:
     p = sub.add_parser(
@@ -70,40 +84,28 @@ def _table_flags(data) -> None:
 
 
 def _model_flags(model) -> None:
-    model.add_argument("--backend", default="sklearn", help="sklearn | pfn | tabpfn (a registry)")
+    settings.add_arguments(model, Config, only=("backend",))
     model.add_argument(
         "--backend-options",
         default="{}",
         help='JSON keyword arguments of the backend, e.g. \'{"model": "boosting"}\'',
     )
-    model.add_argument("--form", default="folded", help="folded | weighted")
-    model.add_argument("--variant", default="replace", help="replace | symmetric | paper")
+    settings.add_arguments(model, Config, only=("form", "variant"))
     model.add_argument("--rate", default="protocol", help="protocol | em | a number in (0, 1)")
-    model.add_argument("--chains", default="4", help="chains per test row")
-    model.add_argument(
-        "--resample", default="never", help="weighted form: never | adaptive | always"
-    )
-    model.add_argument(
-        "--min-ess", default="5", help="weighted form: refuse a lower median ESS (0: accept)"
-    )
-    model.add_argument("--burn-in", default="5", help="sweeps discarded per chain")
-    model.add_argument("--samples", default="10", help="kept sweeps per chain")
+    settings.add_arguments(model, Config, only=MODEL[3:])
 
 
 def _protocol_flags(proto) -> None:
-    proto.add_argument("--seeds", default="10", help="replicates of split, noise and chains")
-    proto.add_argument("--noise", default="0.25", help="the noise level of the main table")
+    settings.add_arguments(proto, Config, only=("seeds", "noise"))
     proto.add_argument("--levels", default="0,0.1,0.2,0.3,0.4,0.5", help="levels of the plot")
     proto.add_argument(
         "--baselines",
         default="logreg,logreg-aug,impute-mask",
         help="baselines in the table (comma-separated, or 'none')",
     )
+    settings.add_arguments(proto, Config, only=("augment_copies",))
     proto.add_argument("--out", default=None, help="run folder (default results/tabular/...)")
-    proto.add_argument(
-        "--overwrite", action="store_true", help="replace a folder of another configuration"
-    )
-    proto.add_argument("--no-plot", action="store_true", help="skip the AUC-vs-noise plot")
+    settings.add_arguments(proto, Config, only=("overwrite", "plot"))
     proto.add_argument("--no-progress", action="store_true", help="hide the progress bar")
 
 
@@ -114,35 +116,26 @@ def flag(field: str) -> str:
 
 def config(args: argparse.Namespace):
     """The protocol's Config from the flags; a value it refuses is named by its flag."""
-    from rimppl.cli.app import UsageError
-    from rimppl.errors import RimError
-    from rimppl.tabrim.data.sources import FieldError, Source
-    from rimppl.tabrim.protocol import Config
-
     rate = args.rate if args.rate in ("protocol", "em") else _number("--rate", args.rate)
     options = dict(
-        backend=args.backend,
         backend_options=_json_object("--backend-options", args.backend_options),
-        seeds=_integer("--seeds", args.seeds),
-        noise=_number("--noise", args.noise),
         levels=tuple(_number("--levels", v) for v in args.levels.split(",") if v.strip()),
-        form=args.form,
-        variant=args.variant,
         rate=rate,
-        chains=_integer("--chains", args.chains),
-        resample=args.resample,
-        min_ess=_number("--min-ess", args.min_ess),
-        burn_in=_integer("--burn-in", args.burn_in),
-        samples=_integer("--samples", args.samples),
         baselines=() if args.baselines.strip() == "none" else tuple(_names(args.baselines)),
     )
     source = dict(
-        dataset=_dataset(args), data=args.data, names=args.names, format=args.format,
-        spec=_spec(args), missing=_missing(args.missing), verify=not args.no_verify,
-    )  # fmt: skip
+        dataset=_dataset(args),
+        data=args.data,
+        names=args.names,
+        format=args.format,
+        spec=_spec(args),
+        missing=_missing(args.missing),
+        verify=not args.no_verify,
+    )
     try:
-        return Config(source=Source(**source), out=args.out, overwrite=args.overwrite,
-                      plot=not args.no_plot, **options)  # fmt: skip
+        return settings.from_args(
+            Config, args, only=MODEL + PROTOCOL, source=Source(**source), out=args.out, **options
+        )
     except FieldError as e:
         raise UsageError(f"{flag(e.field)}: {e.problem}") from None
     except RimError as e:
@@ -150,8 +143,6 @@ def config(args: argparse.Namespace):
 
 
 def _usage(message: str):
-    from rimppl.cli.app import UsageError
-
     return UsageError(message)
 
 
@@ -207,8 +198,11 @@ def _spec(args: argparse.Namespace) -> dict | None:
     elif any((args.target, args.categorical, args.numeric)):
         if args.target is None:
             raise _usage("--categorical / --numeric need --target (e.g. --target 'num>0')")
-        spec = {"target": args.target, "categorical": _names(args.categorical),
-                "numeric": _names(args.numeric)}  # fmt: skip
+        spec = {
+            "target": args.target,
+            "categorical": _names(args.categorical),
+            "numeric": _names(args.numeric),
+        }
     if args.drop:
         if spec is None:
             raise _usage("--drop applies to CSV files (give --target or --spec too)")
@@ -226,10 +220,6 @@ def _value(text: str):
 
 
 def _spec_json(source: str) -> dict:
-    from rimppl.cli.app import UsageError
-    from rimppl.errors import RimError
-    from rimppl.tabrim.data.csvtable import ColumnSpec
-
     try:
         return ColumnSpec.from_json(source).to_dict()
     except RimError as e:
@@ -253,14 +243,18 @@ class Display:
             self._bar(event)
         elif event.total == 0 or time.monotonic() - self.last >= self.every:
             self.last = time.monotonic()
-            step = f"{event.stage}" if event.total == 0 else (
-                f"{event.stage}, step {event.done}/{event.total}")  # fmt: skip
-            print(f"{event.name}: seed {event.seed} ({event.finished}/{event.seeds} done): "
-                  f"{step}", file=self.stream, flush=True)  # fmt: skip
+            step = (
+                f"{event.stage}"
+                if event.total == 0
+                else (f"{event.stage}, step {event.done}/{event.total}")
+            )
+            print(
+                f"{event.name}: seed {event.seed} ({event.finished}/{event.seeds} done): {step}",
+                file=self.stream,
+                flush=True,
+            )
 
     def _bar(self, event) -> None:
-        from tqdm import tqdm
-
         if self.bar is None:
             fmt = "{desc}: {percentage:3.0f}%|{bar}| {n:.2f}/{total_fmt} seeds [{elapsed}<{remaining}{postfix}]"  # noqa: E501
             self.bar = tqdm(total=event.seeds, desc=event.name, bar_format=fmt, file=self.stream)
@@ -277,11 +271,9 @@ class Display:
 
 
 def run(args: argparse.Namespace) -> None:
-    from rimppl.tabrim.protocol import run
-
     cfg = config(args)
     display = Display(enabled=not args.no_progress)
     try:
-        run(cfg, progress=display)
+        run_protocol(cfg, progress=display)
     finally:
         display.close()
