@@ -1,7 +1,8 @@
 """Where the protocol's table comes from: a shipped UCI preset, or any file the user names.
 
-A :class:`Source` is either a preset (``dataset="cleveland"`` or ``"ljubljana"``, read from the
-UCI folders under ``data``, by default ``../shared/data`` or ``$RIMPPL_DATA``) or a file
+A :class:`Source` is a table of the development suite (``dataset="suite:birthwt"``, see
+:mod:`~rimppl.tabrim.data.suite`), a preset (``dataset="cleveland"`` or ``"ljubljana"``, read
+from the UCI folders under ``data``, by default ``../shared/data`` or ``$RIMPPL_DATA``) or a file
 (``data=FILE``) in one of three layouts (``format``): ``heart`` (the UCI heart-disease
 ``processed.*.data`` layout with ``heart-disease.names`` beside it or at ``names``),
 ``breast-cancer`` (the Ljubljana layout) or ``csv`` (a header line and a
@@ -27,6 +28,8 @@ from dataclasses import asdict, dataclass, field
 from pathlib import Path
 
 from rimppl.tabrim.data.csvtable import ColumnSpec, inferred_kinds, load_csv
+from rimppl.tabrim.data.suite import PREFIX as SUITE_PREFIX
+from rimppl.tabrim.data.suite import SUITE, load_suite
 from rimppl.tabrim.data.table import Table, declare_missing
 from rimppl.tabrim.data.uci import (
     BREAST_CANCER_FILES,
@@ -73,9 +76,11 @@ class Source:
     def __post_init__(self) -> None:
         if self.format not in FORMATS:
             raise FieldError("format", f"{self.format!r} is not one of {', '.join(FORMATS)}")
-        if self.dataset is not None and self.dataset not in PRESETS:
+        if self.dataset is not None and self.dataset not in PRESETS and not self.is_suite():
             raise FieldError(
-                "dataset", f"{self.dataset!r} is not one of {', '.join(sorted(PRESETS))}"
+                "dataset",
+                f"{self.dataset!r} is not one of {', '.join(sorted(PRESETS))} or a suite table "
+                f"({', '.join(SUITE_PREFIX + n for n in SUITE)})",
             )
         if self.dataset is None and self.data is None:
             raise FieldError(
@@ -84,6 +89,14 @@ class Source:
         if self.spec is not None:
             ColumnSpec(**self.spec)  # fail early on a malformed spec
 
+    def is_suite(self) -> bool:
+        """A table of the development suite (:mod:`~rimppl.tabrim.data.suite`)."""
+        return (
+            self.dataset is not None
+            and self.dataset.startswith(SUITE_PREFIX)
+            and (self.dataset.removeprefix(SUITE_PREFIX) in SUITE)
+        )
+
     def is_file(self) -> bool:
         """A file of any layout (no preset); with a preset, ``data`` is its folder or file."""
         return self.dataset is None
@@ -91,7 +104,7 @@ class Source:
     @property
     def name(self) -> str:
         if self.dataset is not None:
-            return self.dataset
+            return self.dataset.removeprefix(SUITE_PREFIX)
         return Path(self.data).stem
 
     def layout(self) -> str:
@@ -133,6 +146,10 @@ def load(source: Source) -> tuple[Table, str, str, list[str]]:
 
 
 def _load(source: Source) -> tuple[Table, str]:
+    if source.is_suite():
+        table = load_suite(source.dataset)
+        table = declare_missing(table, source.missing) if source.missing else table
+        return table, ""  # no file: the package's version pins the data
     if not source.is_file():
         loader, folder, filename = PRESETS[source.dataset]
         root = Path(source.data or os.environ.get("RIMPPL_DATA", DEFAULT_DATA))
