@@ -99,6 +99,11 @@ def _protocol_flags(proto) -> None:
         default="logreg,logreg-aug,impute-mask",
         help="baselines in the table (comma-separated, or 'none')",
     )
+    proto.add_argument(
+        "--select",
+        action="store_true",
+        help="per seed, TabRIM or direct prediction chosen by inner CV on the training rows",
+    )
     proto.add_argument("--out", default=None, help="run folder (default results/tabular/...)")
     proto.add_argument(
         "--overwrite", action="store_true", help="replace a folder of another configuration"
@@ -135,6 +140,7 @@ def config(args: argparse.Namespace):
         burn_in=_integer("--burn-in", args.burn_in),
         samples=_integer("--samples", args.samples),
         baselines=() if args.baselines.strip() == "none" else tuple(_names(args.baselines)),
+        select=args.select,
     )
     source = dict(
         dataset=_dataset(args), data=args.data, names=args.names, format=args.format,

@@ -49,6 +49,7 @@ class Config:
     min_ess: float = 5.0  # the weighted form: refuse a median ESS per row below this
     baselines: tuple[str, ...] = baselines.BASELINES
     augment_copies: int = 10
+    select: bool = False  # TabRIM or direct chosen per seed by inner CV (rimppl.tabrim.select)
     out: str | None = None  # default: results/tabular/<name>_<backend>_<form>
     overwrite: bool = False
     plot: bool = True
@@ -107,6 +108,8 @@ def check_config(cfg: Config) -> None:
         raise FieldError(
             "baselines", f"unknown baseline(s) {unknown}; choose from {list(baselines.BASELINES)}"
         )
+    if not isinstance(cfg.select, bool):
+        raise FieldError("select", f"must be true or false, got {cfg.select!r}")
     if not isinstance(cfg.backend_options, dict):
         raise FieldError(
             "backend_options",

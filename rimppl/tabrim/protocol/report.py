@@ -23,7 +23,7 @@ import numpy as np
 from rimppl.files import atomic_write_text
 from rimppl.models.tabular.extras import require
 from rimppl.tabrim.protocol.config import METHODS, Config
-from rimppl.tabrim.protocol.seed import FIELDS
+from rimppl.tabrim.protocol.seed import FIELDS, TEXT_FIELDS
 from rimppl.tabrim.protocol.stats import summarise
 
 # The paper's table (TabPFN backend, 25% noise): (AUC-ROC, AUC-PR)
@@ -44,7 +44,9 @@ def write_rows(rows: list[dict]) -> str:
 def read_rows(text: str) -> list[dict]:
     out = []
     for r in csv.DictReader(io.StringIO(text)):
-        out.append({k: (r[k] if k in ("method", "dropped") else float(r[k])) for k in FIELDS})
+        # A field a file of an older version lacks (choice) reads as "" / NaN.
+        out.append({k: (r.get(k) or "" if k in TEXT_FIELDS else float(r.get(k) or "nan"))
+                    for k in FIELDS})  # fmt: skip
         out[-1]["seed"] = int(out[-1]["seed"])
     return out
 

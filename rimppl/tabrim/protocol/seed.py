@@ -28,9 +28,12 @@ from rimppl.tabrim import baselines
 from rimppl.tabrim.data.table import Table, corrupt, stratified_split
 from rimppl.tabrim.machine import EM_SWEEPS, direct_predict, estimate_rate, tabrim_predict
 from rimppl.tabrim.protocol.config import TEST_SIZE, Config
+from rimppl.tabrim.select import choose
 from rimppl.tasks.base import TaskError
 
-FIELDS = ("seed", "noise", "method", "auc_roc", "auc_pr", "rate", "seconds", "ess", "dropped")
+FIELDS = ("seed", "noise", "method", "auc_roc", "auc_pr", "rate", "seconds", "ess", "dropped",
+          "choice")  # fmt: skip
+TEXT_FIELDS = ("method", "dropped", "choice")  # choice: what --select chose ("" without it)
 SeedProgress = Callable[[int, int, str], None]  # (steps done, steps in the seed, stage)
 
 
@@ -121,9 +124,10 @@ def run_seed(
 
     drop = ";".join(dropped)
 
-    def add(level, method, auc, seconds=0.0, rate=float("nan"), ess=float("nan")):
+    def add(level, method, auc, seconds=0.0, rate=float("nan"), ess=float("nan"), choice=""):
         rows.append(dict(seed=seed, noise=level, method=method, auc_roc=auc[0], auc_pr=auc[1],
-                         rate=rate, seconds=seconds, ess=ess, dropped=drop))  # fmt: skip
+                         rate=rate, seconds=seconds, ess=ess, dropped=drop,
+                         choice=choice))  # fmt: skip
 
     add(0.0, "clean", scores(test.y, direct_predict(fitted, test.x, fill=train)[:, 1]))
     domain = train.domain()
@@ -131,11 +135,21 @@ def run_seed(
         start, stage = fit_steps + k * level_steps, f"noise {level:g}"
         rng = np.random.default_rng(stream(seed, level, 0))
         noisy, mask = corrupt(test, level, rng=rng, domain=domain)
-        add(level, "direct", scores(test.y, direct_predict(fitted, noisy, fill=train)[:, 1]))
+        p_direct = direct_predict(fitted, noisy, fill=train)[:, 1]
+        add(level, "direct", scores(test.y, p_direct))
         steps.at(start + 1, stage)
         t0 = time.perf_counter()
         em = EM_SWEEPS if cfg.rate == "em" else 0
+        choice = _select(cfg, backend, train, level, seed)
+        if choice is not None:
+            notes.append(f"seed {seed}, noise {level:g}: {choice.describe()}")
+        if choice is not None and choice.method == "direct":  # the fallback: no denoising
+            secs = time.perf_counter() - t0
+            add(level, "tabrim", scores(test.y, p_direct), secs, choice=choice.label())
+            _baselines(cfg, train, test.y, noisy, mask, seed, level, add, steps, start + 1 + em)
+            continue
         rate = _rate(cfg, fitted, train, noisy, level, seed, steps.scaled(start + 1, em, stage))
+        rate = rate if choice is None else choice.rate
         emission = Emission.from_table(train, rate, variant=cfg.variant)
         p, res = tabrim_predict(
             fitted, emission, noisy, fill=train, form=cfg.form, chains=cfg.chains,
@@ -144,11 +158,26 @@ def run_seed(
             progress=steps.scaled(start + 1 + em, cfg.sweeps, f"{stage}: gibbs"),
         )  # fmt: skip
         ess = float(res.ess.median()) if cfg.form == "weighted" else float("nan")
-        add(level, "tabrim", scores(test.y, p[:, 1]), time.perf_counter() - t0, rate, ess)
-        for j, name in enumerate(cfg.baselines):
-            add(level, name, scores(test.y, _baseline(cfg, name, train, noisy, mask, seed, level)))
-            steps.at(start + 1 + em + cfg.sweeps + j + 1, f"{stage}: {name}")
+        label = "" if choice is None else choice.label()
+        add(level, "tabrim", scores(test.y, p[:, 1]), time.perf_counter() - t0, rate, ess, label)
+        _baselines(cfg, train, test.y, noisy, mask, seed, level, add, steps, start + 1 + em)
     return rows, notes
+
+
+def _baselines(cfg, train, test_y, noisy, mask, seed, level, add, steps, at) -> None:
+    for j, name in enumerate(cfg.baselines):
+        add(level, name, scores(test_y, _baseline(cfg, name, train, noisy, mask, seed, level)))
+        steps.at(at + cfg.sweeps + j + 1, f"noise {level:g}: {name}")
+
+
+def _select(cfg: Config, backend, train: Table, level: float, seed: int):
+    """With ``cfg.select``: direct or TabRIM (and its rate), from the training rows alone."""
+    if not cfg.select:
+        return None
+    seq = stream(seed, level, 4)  # purpose 4: the selection's inner folds and noise
+    return choose(backend, train, level, seed=int(seq.generate_state(1)[0]),
+                  variant=cfg.variant, form=cfg.form, chains=cfg.chains, burn_in=cfg.burn_in,
+                  samples=cfg.samples)  # fmt: skip
 
 
 def _baseline(cfg, name, train, noisy, mask, seed, level) -> np.ndarray:
