@@ -113,6 +113,7 @@ def run_seed(
 ) -> tuple[list[dict], list[str]]:
     """The rows (one per level x method) and notes of one seed (see the module docstring)."""
     train, test, dropped = split(table, seed)
+    _two_classes(table, train, test, seed)
     notes = [f"seed {seed}: dropped {dropped}: no observed training value"] if dropped else []
     if train.n_features == 0:
         raise TaskError("no feature has an observed training value")
@@ -162,6 +163,18 @@ def run_seed(
         add(level, "tabrim", scores(test.y, p[:, 1]), time.perf_counter() - t0, rate, ess, label)
         _baselines(cfg, train, test.y, noisy, mask, seed, level, add, steps, start + 1 + em)
     return rows, notes
+
+
+def _two_classes(table: Table, train: Table, test: Table, seed: int) -> None:
+    """Refuse a split whose training or test rows hold one class: nothing to fit or score."""
+    for part, rows in (("training", train), ("test", test)):
+        present = [c for c, n in rows.class_counts().items() if n]
+        if len(present) < 2:
+            raise TaskError(
+                f"seed {seed}: the {part} rows hold only class {present[0]!r} (the table has "
+                f"{table.class_counts()}): give a table with more rows of each class (the "
+                f"protocol needs both classes in its {1 - TEST_SIZE:.0%} / {TEST_SIZE:.0%} split)"
+            )
 
 
 def _baselines(cfg, train, test_y, noisy, mask, seed, level, add, steps, at) -> None:
