@@ -22,8 +22,8 @@ Nothing here sees a test row: :func:`choose` takes the training :class:`Table` a
 >>> t = Table(("a", "b", "c"), ("categorical",) * 3, (("0", "1"),) * 3, np.c_[a, a, a], y,
 ...           "y", ("n", "p"))
 >>> c = choose(get_backend("sklearn"), t, 0.25, seed=0, folds=3)
->>> c.method, sorted(c.scores) == sorted(["direct", "tabrim@0.25"])
-('tabrim', True)
+>>> c.label(), sorted(c.scores)   # three exact copies: direct's vote is as robust
+('direct', ['direct', 'tabrim@0.25'])
 """
 
 from __future__ import annotations
