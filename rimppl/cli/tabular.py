@@ -43,7 +43,7 @@ from rimppl.tabrim.protocol import run as run_protocol
 
 # the Config fields whose flags add_arguments builds (the rest are parsed here)
 MODEL = ("backend", "form", "variant", "chains", "resample", "min_ess", "burn_in", "samples")
-PROTOCOL = ("seeds", "noise", "augment_copies", "overwrite", "plot")
+PROTOCOL = ("seeds", "noise", "augment_copies", "select", "overwrite", "plot")
 
 
 def add_parser(sub) -> argparse.ArgumentParser:
@@ -103,7 +103,7 @@ def _protocol_flags(proto) -> None:
         default="logreg,logreg-aug,impute-mask",
         help="baselines in the table (comma-separated, or 'none')",
     )
-    settings.add_arguments(proto, Config, only=("augment_copies",))
+    settings.add_arguments(proto, Config, only=("augment_copies", "select"))
     proto.add_argument("--out", default=None, help="run folder (default results/tabular/...)")
     settings.add_arguments(proto, Config, only=("overwrite", "plot"))
     proto.add_argument("--no-progress", action="store_true", help="hide the progress bar")

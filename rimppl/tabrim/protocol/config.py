@@ -63,6 +63,11 @@ class Config:
     )
     baselines: tuple[str, ...] = baselines.BASELINES
     augment_copies: int = setting(10, low=1, help="noisy copies per row of logreg-aug")
+    select: bool = setting(
+        False,
+        help="per seed, TabRIM or direct prediction chosen by inner CV on the training rows "
+        "(rimppl.tabrim.select)",
+    )
     out: str | None = None  # default: results/tabular/<name>_<backend>_<form>
     overwrite: bool = setting(False, help="replace a folder of another configuration")
     plot: bool = setting(True, help="draw the AUC-vs-noise plot")
