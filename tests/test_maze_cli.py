@@ -60,16 +60,23 @@ def test_existing_files_are_kept_unless_overwrite(tmp_path, capsys):
     assert code == 0 and len(read_maze_csv(tmp_path / "test.csv")) == 2
 
 
+OK = ["--size", "5", "--min-path", "7"]  # a data set that can be made
+
+
 @pytest.mark.parametrize(
     "argv, message",
     [
-        (["--size", "1"], "--size must be >= 2, got 1"),
-        (["--size", "5", "--min-path", "-1"], "--min-path must be >= 0"),
-        (["--size", "5", "--min-path", "7", "--train", "-3"], "--train must be >= 0, got -3"),
-        (["--size", "5", "--min-path", "7", "--test", "-1"], "--test must be >= 0"),
-        (["--size", "5", "--min-path", "7", "--workers", "0"], "--workers must be >= 1"),
-        (["--size", "5", "--min-path", "7", "--max-minutes", "-1"], "--max-minutes must be >= 0"),
-        (["--size", "5", "--min-path", "7", "--max-minutes", "nan"], "--max-minutes must be >= 0"),
+        (["--size", "1"], "argument --size: must be an integer >= 2, got 1"),
+        (
+            ["--size", "5", "--min-path", "-1"],
+            "argument --min-path: must be an integer >= 0, got -1",
+        ),
+        ([*OK, "--train", "-3"], "argument --train: must be an integer >= 0, got -3"),
+        ([*OK, "--test", "-1"], "argument --test: must be an integer >= 0, got -1"),
+        ([*OK, "--workers", "0"], "argument --workers: must be an integer >= 1, got 0"),
+        ([*OK, "--max-minutes", "-1"], "argument --max-minutes: must be a finite number >= 0"),
+        ([*OK, "--max-minutes", "nan"], "argument --max-minutes: must be a finite number >= 0"),
+        ([*OK, "--seed", "-1"], "argument --seed: must be an integer >= 0, got -1"),
         (["--size", "10"], "--min-path 110: no 10x10 maze has a shortest path longer than 110"),
         (["--size", "4", "--min-path", "10"], "paths have at most 10 moves"),
     ],

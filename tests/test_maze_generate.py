@@ -162,13 +162,13 @@ def test_an_exhausted_maze_space_fails_instead_of_spinning():
 @pytest.mark.parametrize(
     "args, match",
     [
-        ((1, 0, 5), "size must be an integer >= 2"),
-        ((True, 0, 5), "size must be an integer >= 2"),
-        ((5, -1, 5), "min_path must be an integer >= 0"),
-        ((5, 2.5, 5), "min_path must be an integer >= 0"),
-        ((5, 2, -1), "counts must be integers >= 0"),
+        ((1, 0, 5), "size: must be an integer >= 2"),
+        ((True, 0, 5), "size: must be an integer >= 2"),
+        ((5, -1, 5), "min_path: must be an integer >= 0"),
+        ((5, 2.5, 5), "min_path: must be an integer >= 0"),
+        ((5, 2, -1), "counts: must be an integer >= 0"),
         ((10, 69, 1), "no 10x10 maze has a shortest path longer than 69"),
-        ((30, 110, 1, "x"), "counts must be integers"),
+        ((30, 110, 1, "x"), "counts: must be an integer"),
     ],
 )
 def test_bad_parameters_fail_at_once(args, match):
@@ -182,3 +182,9 @@ def test_generate_rejects_bad_split_and_workers():
     with pytest.raises(TaskError, match="workers"):
         gen.generate_split(5, 3, 1, workers=0)
     assert len(gen.generate_split(5, 3, 0)) == 0
+
+
+def test_a_negative_seed_is_refused_before_any_work():
+    # numpy's seed sequences take no negative entries: it failed in the chunks (a traceback)
+    with pytest.raises(TaskError, match="^maze seed: must be an integer >= 0, got -1"):
+        gen.generate_split(5, 3, 1, seed=-1)

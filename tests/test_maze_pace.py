@@ -117,5 +117,5 @@ def test_a_hopeless_split_stops_after_the_warmup(size, min_path):
 
 
 def test_generate_dataset_checks_its_bound():
-    with pytest.raises(gen.TaskError, match="max_minutes must be a number >= 0"):
+    with pytest.raises(gen.TaskError, match="max_minutes: must be a finite number >= 0"):
         gen.generate_dataset(5, 7, 1, 1, max_minutes=-1)

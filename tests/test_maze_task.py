@@ -46,8 +46,8 @@ def test_registered_with_typed_options():
 @pytest.mark.parametrize(
     "options, match",
     [
-        (dict(size=1), "size must be an integer >= 2"),
-        (dict(min_path=-1), "min_path must be an integer >= 0"),
+        (dict(size=1), "size: must be an integer >= 2"),
+        (dict(min_path=-1), "min_path: must be an integer >= 0"),
         (dict(size=10, min_path=110), "no 10x10 maze"),
         (dict(size=5, min_path=7, train_size=0), "must be >= 1 to generate"),
         (dict(workers=0), "workers must be >= 1"),

@@ -19,6 +19,7 @@ from rimppl.evaluation.particles import ParticleConfig, ParticleError
 from rimppl.tabrim.pretrain import PretrainConfig
 from rimppl.tabrim.protocol import Config as TabularConfig
 from rimppl.tasks import TASKS
+from rimppl.tasks.maze.config import MazeDataConfig
 from rimppl.training.config import ConfigError, TrainConfig
 from rimppl.training.trained import load_trained
 
@@ -38,12 +39,16 @@ PARSERS = [
       for n in tabular.MODEL + tabular.PROTOCOL}),
     ("pretrain-pfn", PretrainConfig, lambda c: c,  # its __post_init__ checks
      {n: settings.flag_of(n, s) for n, (s, _) in settings.specs(PretrainConfig).items()}),
+    ("data maze", MazeDataConfig, lambda c: c,  # its __post_init__ checks
+     {n: settings.flag_of(n, s) for n, (s, _) in settings.specs(MazeDataConfig).items()}),
 ]  # fmt: skip
 
 
 def _actions(command: str) -> dict[str, object]:
-    parser = build_parser()
-    sub = next(a for a in parser._actions if a.dest == "command").choices[command]
+    """The flags of a subcommand ("eval", or nested: "data maze")."""
+    sub = build_parser()
+    for word in command.split():
+        sub = next(a for a in sub._actions if a.choices and word in a.choices).choices[word]
     return {s: a for a in sub._actions for s in a.option_strings}
 
 
@@ -76,13 +81,13 @@ def test_every_flag_of_a_config_field_takes_exactly_the_fields_values(command, c
                 assert action.type(choice) == choice
         for value in _outside(spec, kind):
             with pytest.raises(RimError, match=f"argument {flag}: "):
-                build_parser().parse_args([command, *_required(command), flag, str(value)])
+                build_parser().parse_args([*command.split(), *_required(command), flag, str(value)])
             with pytest.raises(RimError, match=f"^{name}: "):
                 check(dataclasses.replace(cls(), **{name: value}))
 
 
 def _required(command: str) -> list[str]:
-    return ["--checkpoint", "c"] if command == "eval" else []
+    return {"eval": ["--checkpoint", "c"], "data maze": ["--out", "o"]}.get(command, [])
 
 
 def test_every_particle_setting_has_its_flag_and_the_flags_make_the_config():

@@ -25,12 +25,15 @@ acceptance rate of the first seconds) stops in one line.
 from __future__ import annotations
 
 import argparse
+from dataclasses import asdict
 from pathlib import Path
 
 from rimppl.cli.app import UsageError
 from rimppl.files import DiskFullError, FolderLock, check_writable, is_disk_full
 from rimppl.folderkind import refuse_foreign
+from rimppl.settings import add_arguments, from_args
 from rimppl.tasks.base import TaskError
+from rimppl.tasks.maze.config import MazeDataConfig
 from rimppl.tasks.maze.folder import KIND, write_folder
 from rimppl.tasks.maze.generate import check_parameters, generate_dataset
 from rimppl.tasks.maze.pace import TooSlow
@@ -47,31 +50,7 @@ def add_parser(sub) -> argparse.ArgumentParser:
         description="Random mazes (30-50% walls) whose shortest start-goal path is longer than "
         "--min-path moves, in the reference CSV format (source,q,a,rating).",
     )
-    m.add_argument("--size", type=int, default=30, help="S: S x S grids (default 30)")
-    m.add_argument(
-        "--min-path",
-        type=int,
-        default=110,
-        help="keep mazes whose shortest path is LONGER than this many moves "
-        "(default 110: the Maze-Hard filter). Rare lengths take long: the progress "
-        "bar counts the candidates drawn",
-    )
-    m.add_argument("--train", type=int, default=1000, help="training mazes (default 1000)")
-    m.add_argument("--test", type=int, default=1000, help="test mazes (default 1000)")
-    m.add_argument("--seed", type=int, default=0, help="the data seed (default 0)")
-    m.add_argument(
-        "--workers",
-        type=int,
-        default=1,
-        help="generating processes (the output does not depend on it)",
-    )
-    m.add_argument(
-        "--max-minutes",
-        type=float,
-        default=60.0,
-        help="stop at once (one line) when the acceptance rate of the first seconds shows that "
-        "the mazes cannot all come within this many minutes (default 60; 0: no bound, wait)",
-    )
+    add_arguments(m, MazeDataConfig)
     m.add_argument("--out", required=True, help="the folder for train.csv and test.csv")
     m.add_argument("--overwrite", action="store_true", help="replace existing files")
     return p
@@ -83,7 +62,7 @@ def run(args: argparse.Namespace) -> None:
 
 
 def write_maze(args: argparse.Namespace) -> None:
-    _check_maze_flags(args)
+    config = maze_config(args)
     folder = Path(args.out)
     check_writable(folder, "--out")
     with FolderLock(folder):  # a second rimppl data maze into this folder is refused
@@ -93,16 +72,7 @@ def write_maze(args: argparse.Namespace) -> None:
         if existing and not args.overwrite:
             raise UsageError(f"{', '.join(existing)} already exist(s); pass --overwrite to replace")
         try:
-            test, train = generate_dataset(
-                args.size,
-                args.min_path,
-                args.train,
-                args.test,
-                seed=args.seed,
-                workers=args.workers,
-                progress=True,
-                max_minutes=args.max_minutes,
-            )
+            test, train = generate_dataset(**asdict(config), progress=True)
         except TooSlow as err:
             raise UsageError(
                 f"{err.problem} (--max-minutes): ask for fewer (--train, --test), a lower "
@@ -110,7 +80,7 @@ def write_maze(args: argparse.Namespace) -> None:
             ) from None
         try:
             write_folder(
-                folder, train, test, size=args.size, min_path=args.min_path, seed=args.seed
+                folder, train, test, size=config.size, min_path=config.min_path, seed=config.seed
             )
         except OSError as err:
             if not is_disk_full(err):
@@ -128,26 +98,12 @@ def write_maze(args: argparse.Namespace) -> None:
     )
 
 
-def _check_maze_flags(args: argparse.Namespace) -> None:
-    """One line naming the flag for every value no maze data set can be made with."""
-    flags = {
-        "--size": args.size,
-        "--min-path": args.min_path,
-        "--train": args.train,
-        "--test": args.test,
-    }
-    if args.size < 2:
-        raise UsageError(f"--size must be >= 2, got {args.size}")
-    if args.min_path < 0:
-        raise UsageError(f"--min-path must be >= 0, got {args.min_path}")
-    for flag in ("--train", "--test"):
-        if flags[flag] < 0:
-            raise UsageError(f"{flag} must be >= 0, got {flags[flag]}")
-    if args.workers < 1:
-        raise UsageError(f"--workers must be >= 1, got {args.workers}")
-    if not args.max_minutes >= 0:  # NaN too
-        raise UsageError(f"--max-minutes must be >= 0 (0: no bound), got {args.max_minutes}")
+def maze_config(args: argparse.Namespace) -> MazeDataConfig:
+    """The flags' config (each flag's type refused what its field refuses), and one line
+    naming --min-path when no maze of --size can have so long a path."""
+    config = from_args(MazeDataConfig, args)
     try:
-        check_parameters(args.size, args.min_path, args.train, args.test)
+        check_parameters(config.size, config.min_path, config.train, config.test)
     except TaskError as err:
-        raise UsageError(f"--min-path {args.min_path}: {err}") from None
+        raise UsageError(f"--min-path {config.min_path}: {err}") from None
+    return config

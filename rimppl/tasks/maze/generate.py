@@ -83,6 +83,7 @@ from tqdm.auto import tqdm
 from rimppl.tasks.base import TaskError
 from rimppl.tasks.maze import bitboard as bb
 from rimppl.tasks.maze.bfs import tie_rule_paths
+from rimppl.tasks.maze.config import check_setting
 from rimppl.tasks.maze.encoding import GOAL, OPEN, PATH, START, WALL, Mazes, layout_keys
 from rimppl.tasks.maze.pace import Pace, Ticker, rate_text
 
@@ -105,14 +106,13 @@ def longest_possible_path(size: int) -> int:
 
 
 def check_parameters(size: int, min_path: int, *counts: int) -> None:
-    """Fail early (TaskError) on parameters no maze can satisfy."""
-    if isinstance(size, bool) or not isinstance(size, int) or size < 2:
-        raise TaskError(f"maze size must be an integer >= 2, got {size!r}")
-    if isinstance(min_path, bool) or not isinstance(min_path, int) or min_path < 0:
-        raise TaskError(f"maze min_path must be an integer >= 0, got {min_path!r}")
+    """Fail early (TaskError) on parameters no maze can satisfy: each against its setting
+    (:class:`~rimppl.tasks.maze.config.MazeDataConfig`), then ``min_path`` against the
+    longest path a ``size`` grid can hold."""
+    check_setting("size", size, "maze size")
+    check_setting("min_path", min_path, "maze min_path")
     for count in counts:
-        if isinstance(count, bool) or not isinstance(count, int) or count < 0:
-            raise TaskError(f"maze counts must be integers >= 0, got {count!r}")
+        check_setting("train", count, "maze counts")  # train and test take the same values
     bound = longest_possible_path(size)
     if min_path >= bound:
         raise TaskError(
@@ -360,8 +360,8 @@ def generate_split(
             "for test, odd for training) leaves the "
             f"{split} split empty: use a larger size, or holdout=1"
         )
-    if isinstance(workers, bool) or not isinstance(workers, int) or workers < 1:
-        raise TaskError(f"maze workers must be an integer >= 1, got {workers!r}")
+    check_setting("workers", workers, "maze workers")
+    check_setting("seed", seed, "maze seed")
     cells = size * size
     inputs, labels, ratings = [], [], []
     seen: set[bytes] = set()
@@ -443,12 +443,8 @@ def generate_dataset(
     is raised after a few seconds of sampling, instead of running on (None or 0: no bound).
     """
     check_parameters(size, min_path, train, test)
-    if max_minutes is not None and (
-        isinstance(max_minutes, bool) or not isinstance(max_minutes, int | float) or max_minutes < 0
-    ):
-        raise TaskError(
-            f"maze max_minutes must be a number >= 0 (0: no bound), got {max_minutes!r}"
-        )
+    if max_minutes is not None:
+        check_setting("max_minutes", max_minutes, "maze max_minutes")
     pace = Pace(
         train + test,
         max_minutes * 60 if max_minutes else None,
