@@ -18,6 +18,8 @@ from __future__ import annotations
 
 import time
 from collections.abc import Callable
+from dataclasses import dataclass, field
+from typing import Any
 
 import numpy as np
 import torch
@@ -34,6 +36,7 @@ from rimppl.tasks.base import TaskError
 FIELDS = ("seed", "noise", "method", "auc_roc", "auc_pr", "rate", "seconds", "ess", "dropped",
           "choice")  # fmt: skip
 TEXT_FIELDS = ("method", "dropped", "choice")  # choice: what --select chose ("" without it)
+NAN = float("nan")
 SeedProgress = Callable[[int, int, str], None]  # (steps done, steps in the seed, stage)
 
 
@@ -121,48 +124,95 @@ def run_seed(
     steps = _Steps(progress, fit_steps + level_steps * len(cfg.all_levels))
     fitted = backend.fit(train, progress=steps.scaled(0, fit_steps, "fit"))
     steps.at(fit_steps, "fit")
-    rows = []
-
-    drop = ";".join(dropped)
-
-    def add(level, method, auc, seconds=0.0, rate=float("nan"), ess=float("nan"), choice=""):
-        rows.append(dict(seed=seed, noise=level, method=method, auc_roc=auc[0], auc_pr=auc[1],
-                         rate=rate, seconds=seconds, ess=ess, dropped=drop,
-                         choice=choice))  # fmt: skip
-
-    add(0.0, "clean", scores(test.y, direct_predict(fitted, test.x, fill=train)[:, 1]))
+    run = _Seed(cfg, backend, seed, train, test, fitted, steps, ";".join(dropped), notes)
+    run.add(0.0, "clean", scores(test.y, direct_predict(fitted, test.x, fill=train)[:, 1]))
     domain = train.domain()
     for k, level in enumerate(cfg.all_levels):  # the protocol's replicates
-        start, stage = fit_steps + k * level_steps, f"noise {level:g}"
+        run.level(level, fit_steps + k * level_steps, domain)
+    return run.rows, run.notes
+
+
+@dataclass
+class _Seed:
+    """One seed after the fit: its split, fitted backend and step counter, and the rows and
+    notes written so far."""
+
+    cfg: Config
+    backend: Any
+    seed: int
+    train: Table
+    test: Table
+    fitted: Any
+    steps: _Steps
+    dropped: str  # the dropped features, ";"-joined
+    notes: list[str]
+    rows: list[dict] = field(default_factory=list)
+
+    def add(self, level, method, auc, seconds=0.0, rate=NAN, ess=NAN, choice="") -> None:
+        self.rows.append(
+            dict(
+                seed=self.seed,
+                noise=level,
+                method=method,
+                auc_roc=auc[0],
+                auc_pr=auc[1],
+                rate=rate,
+                seconds=seconds,
+                ess=ess,
+                dropped=self.dropped,
+                choice=choice,
+            )
+        )
+
+    def level(self, level: float, start: int, domain) -> None:
+        """The rows of one noise level (direct, TabRIM or the selection's fallback, the
+        baselines), its progress from step ``start`` of the plan."""
+        cfg, seed, train, test, steps = self.cfg, self.seed, self.train, self.test, self.steps
+        stage = f"noise {level:g}"
         rng = np.random.default_rng(stream(seed, level, 0))
         noisy, mask = corrupt(test, level, rng=rng, domain=domain)
-        p_direct = direct_predict(fitted, noisy, fill=train)[:, 1]
-        add(level, "direct", scores(test.y, p_direct))
+        p_direct = direct_predict(self.fitted, noisy, fill=train)[:, 1]
+        self.add(level, "direct", scores(test.y, p_direct))
         steps.at(start + 1, stage)
         t0 = time.perf_counter()
         em = EM_SWEEPS if cfg.rate == "em" else 0
-        choice = _select(cfg, backend, train, level, seed)
+        choice = _select(cfg, self.backend, train, level, seed)
         if choice is not None:
-            notes.append(f"seed {seed}, noise {level:g}: {choice.describe()}")
+            self.notes.append(f"seed {seed}, noise {level:g}: {choice.describe()}")
         if choice is not None and choice.method == "direct":  # the fallback: no denoising
             secs = time.perf_counter() - t0
-            add(level, "tabrim", scores(test.y, p_direct), secs, choice=choice.label())
-            _baselines(cfg, train, test.y, noisy, mask, seed, level, add, steps, start + 1 + em)
-            continue
-        rate = _rate(cfg, fitted, train, noisy, level, seed, steps.scaled(start + 1, em, stage))
-        rate = rate if choice is None else choice.rate
-        emission = Emission.from_table(train, rate, variant=cfg.variant)
+            self.add(level, "tabrim", scores(test.y, p_direct), secs, choice=choice.label())
+        else:
+            rate = _rate(
+                cfg, self.fitted, train, noisy, level, seed, steps.scaled(start + 1, em, stage)
+            )
+            rate = rate if choice is None else choice.rate
+            label = "" if choice is None else choice.label()
+            gibbs = steps.scaled(start + 1 + em, cfg.sweeps, f"{stage}: gibbs")
+            self._tabrim(level, noisy, rate, label, t0, gibbs)
+        _baselines(cfg, train, test.y, noisy, mask, seed, level, self.add, steps, start + 1 + em)
+
+    def _tabrim(self, level, noisy, rate: float, label: str, t0: float, progress) -> None:
+        """TabRIM's row of one level: Gibbs under the emission of ``rate`` (timed from t0)."""
+        cfg = self.cfg
+        emission = Emission.from_table(self.train, rate, variant=cfg.variant)
         p, res = tabrim_predict(
-            fitted, emission, noisy, fill=train, form=cfg.form, chains=cfg.chains,
-            burn_in=cfg.burn_in, samples=cfg.samples, seed=torch_seed(stream(seed, level, 1)),
-            resample=cfg.resample, min_ess=cfg.min_ess,
-            progress=steps.scaled(start + 1 + em, cfg.sweeps, f"{stage}: gibbs"),
-        )  # fmt: skip
-        ess = float(res.ess.median()) if cfg.form == "weighted" else float("nan")
-        label = "" if choice is None else choice.label()
-        add(level, "tabrim", scores(test.y, p[:, 1]), time.perf_counter() - t0, rate, ess, label)
-        _baselines(cfg, train, test.y, noisy, mask, seed, level, add, steps, start + 1 + em)
-    return rows, notes
+            self.fitted,
+            emission,
+            noisy,
+            fill=self.train,
+            form=cfg.form,
+            chains=cfg.chains,
+            burn_in=cfg.burn_in,
+            samples=cfg.samples,
+            seed=torch_seed(stream(self.seed, level, 1)),
+            resample=cfg.resample,
+            min_ess=cfg.min_ess,
+            progress=progress,
+        )
+        ess = float(res.ess.median()) if cfg.form == "weighted" else NAN
+        auc = scores(self.test.y, p[:, 1])
+        self.add(level, "tabrim", auc, time.perf_counter() - t0, rate, ess, label)
 
 
 def _two_classes(table: Table, train: Table, test: Table, seed: int) -> None:
