@@ -41,9 +41,9 @@ from rimppl.evaluation.particles import ParticleConfig
 from rimppl.evaluation.unroll import predict, score_steps
 from rimppl.files import FolderLock, atomic_write, check_writable
 from rimppl.folderkind import claim
-from rimppl.settings import from_args
+from rimppl.settings import add_arguments, from_args
 from rimppl.training.compiling import compile_for_eval
-from rimppl.training.config import resolve_device
+from rimppl.training.config import TrainConfig, resolve_device
 from rimppl.training.trained import load_trained, resolve_checkpoint
 
 
@@ -106,9 +106,6 @@ def add_parser(sub):
 def _compute_flags(p) -> None:
     """Test-time compute, each flag typed by the TrainConfig field it overrides (None: the
     run's own value)."""
-    from rimppl.settings import add_arguments
-    from rimppl.training.config import TrainConfig
-
     add_arguments(p, TrainConfig,
                   only=("max_sup_steps", "cycles", "latent_steps", "threads", "compile"),
                   defaults=False, flags={"max_sup_steps": "--sup-steps"},
@@ -133,9 +130,6 @@ class _Renamed(argparse.Action):
 
 def _particle_flags(g) -> None:
     """The particle group: one flag per ParticleConfig field, built from its description."""
-    from rimppl.evaluation.particles import ParticleConfig
-    from rimppl.settings import add_arguments
-
     g.add_argument("--interpreter", choices=["unroll", "smc"], default="unroll",
                    help="unroll: the deterministic reasoner; smc: particles with noisy "
                         "proposals, weighed after each supervision step")  # fmt: skip
