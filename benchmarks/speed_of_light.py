@@ -14,9 +14,7 @@ units) and thread count: the best of square matmuls of a few sizes.
 from __future__ import annotations
 
 import argparse
-import statistics
 import sys
-import time
 from pathlib import Path
 
 sys.path.insert(0, str(Path(__file__).parent))
@@ -25,22 +23,14 @@ from _timing import parse_with_threads  # noqa: E402
 from compile_speed import CPU_PRESETS, train_row  # noqa: E402
 
 from rimppl.training.flops import step_flops  # noqa: E402
+from rimppl.training.precision import matmul_seconds  # noqa: E402
 from rimppl.training.presets import PRESETS  # noqa: E402
 
 
 def matmul_peak(dtype: torch.dtype, sizes=(512, 1024, 2048), repeats: int = 5) -> float:
-    """The machine's matmul rate in FLOP/s: the best median over square sizes."""
-    best = 0.0
-    for n in sizes:
-        a, b = torch.randn(n, n, dtype=dtype), torch.randn(n, n, dtype=dtype)
-        a @ b
-        times = []
-        for _ in range(repeats):
-            t0 = time.perf_counter()
-            a @ b
-            times.append(time.perf_counter() - t0)
-        best = max(best, 2 * n**3 / statistics.median(times))
-    return best
+    """The machine's matmul rate in FLOP/s: the best median over square sizes (each timed as
+    the bf16 decision times it, :func:`rimppl.training.precision.matmul_seconds`)."""
+    return max(2 * n**3 / matmul_seconds((n, n, n), dtype, repeats) for n in sizes)
 
 
 def main() -> None:
