@@ -24,7 +24,10 @@ decoder: how one answer per problem is picked from its K particles: best = the h
   weight; vote = the answer holding the most weight (independent: the most particles);
   verified = the heaviest that passes the verifier; verifier / qhalt / top1 / halt_first =
   fewest defects / highest halting logit / most confident over the steps / first to halt;
-  unroll: its number of supervision steps
+  over every supervision step's answers: first_verified = the first step's verified answer
+  (none verifies: best_weight_any_step); best_weight_any_step = the answer with the highest
+  potential (the weight's exp(-lambda x defects) and/or sigmoid(q_halt)) at any step;
+  vote_all_steps = the vote over every step's answers; unroll: its number of supervision steps
 K: particles per problem; calls: network calls per problem (K x supervision steps x
   recursions x (latent updates + 1)): rows with equal calls cost the same
 some_particle_verified: share of problems where some particle's answer verifies (blank: n/a)
@@ -43,7 +46,8 @@ def shown_columns(rows: list[dict], headline: str) -> list[str]:
 def table_lines(rows: list[dict], headline: str) -> list[str]:
     cols = shown_columns(rows, headline)
     widths = [max(8, len(c)) for c in cols]  # whole names: a cut name reads as a typo
-    head = f"{'method':>11} {'decoder':>10} {'K':>4} {'calls':>7}  "
+    dw = max([10] + [len(str(r["decoder"])) for r in rows])
+    head = f"{'method':>11} {'decoder':>{dw}} {'K':>4} {'calls':>7}  "
     lines = [head + "  ".join(f"{c:>{w}}" for c, w in zip(cols, widths, strict=True))]
     for r in rows:
         cells = "  ".join(
@@ -51,7 +55,7 @@ def table_lines(rows: list[dict], headline: str) -> list[str]:
             for c, w in zip(cols, widths, strict=True)
         )
         lines.append(
-            f"{r['method']:>11} {r['decoder']:>10} {r['particles']:>4} {r['calls']:>7}  " + cells
+            f"{r['method']:>11} {r['decoder']:>{dw}} {r['particles']:>4} {r['calls']:>7}  " + cells
         )
     return lines
 

@@ -102,6 +102,7 @@ def compare(
             batch_size=batch_size,
             progress=progress,
             checked=True,
+            rank_by=cfg.rank_weight(task),  # both runs rank answers across steps alike
         )
         if results is not None:
             results[method] = res

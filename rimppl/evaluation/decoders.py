@@ -7,6 +7,14 @@
   (highest final halting logit), ``vote`` (majority vote), ``top1`` (highest mean top-1
   probability over supervision steps: C-Voting), ``halt_first`` (the particle whose q_halt
   crosses 0 first, with its answer at that step: "speed is confidence").
+- both, over every weighted step's answers (:class:`Steps`), at no extra network call:
+  ``first_verified`` (the first step, in order, at which some particle's answer passes the
+  verifier, and the heaviest such particle then; where no step verifies, the
+  ``best_weight_any_step`` answer), ``best_weight_any_step`` (the answer with the highest
+  potential under the run's ranking weight over all steps and particles: -lambda x defects,
+  log sigmoid(q_halt), or both; ties by the particle's normalised weight at that step, then
+  q_halt, then the later step), ``vote_all_steps`` (the weighted vote over all steps'
+  answers, every step's normalised weights summing to 1: independent runs' are uniform).
 
 Every decoder is a batched tensor selection over (problems b, particles K).
 
@@ -20,10 +28,55 @@ Every decoder is a batched tensor selection over (problems b, particles K).
 
 from __future__ import annotations
 
+import math
+from dataclasses import dataclass
+
 import torch
 
-SMC_DECODERS = ("best", "vote", "verified")
-INDEPENDENT_DECODERS = ("verifier", "qhalt", "vote", "top1", "halt_first")
+ALL_STEP_DECODERS = ("first_verified", "best_weight_any_step", "vote_all_steps")
+SMC_DECODERS = ("best", "vote", "verified", *ALL_STEP_DECODERS)
+INDEPENDENT_DECODERS = ("verifier", "qhalt", "vote", "top1", "halt_first", *ALL_STEP_DECODERS)
+DECODERS = tuple(dict.fromkeys(SMC_DECODERS + INDEPENDENT_DECODERS))
+NEEDS_VERIFIER = ("verified", "verifier", "first_verified")
+
+
+@dataclass
+class Steps:
+    """Every weighted step's particles, in each step's own particle order (S steps).
+
+    answers (S, b, K, L); q (S, b, K) halting logits; defects (S, b, K) or None without a
+    verifier; weights (S, b, K) the normalised weights after the step's increment (before
+    its resampling; uniform for unweighted runs); potential (S, b, K) the log-potential of
+    each answer under the ranking weight.
+    """
+
+    answers: torch.Tensor
+    q: torch.Tensor
+    defects: torch.Tensor | None
+    weights: torch.Tensor
+    potential: torch.Tensor
+
+    def flat(self, t: torch.Tensor) -> torch.Tensor:
+        """(S, b, K, ...) -> (b, S * K, ...), step-major within a problem."""
+        s, b, k = t.shape[:3]
+        return t.movedim(0, 1).reshape(b, s * k, *t.shape[3:])
+
+
+def lex_argmax(keys, mask: torch.Tensor | None = None) -> torch.Tensor:
+    """(b,) index of the lexicographic maximum of ``keys`` (each (b, M)) over M, among the
+    ``mask`` (b, M) candidates (None: all; a row with none falls back to all); ties after
+    the last key: the lowest index.
+
+    >>> lex_argmax([torch.tensor([[1., 2., 2.]]), torch.tensor([[9., 0., 1.]])]).tolist()
+    [2]
+    """
+    cand = torch.ones_like(keys[0], dtype=torch.bool) if mask is None else mask.clone()
+    cand = torch.where(cand.any(1, keepdim=True), cand, torch.ones_like(cand))
+    for key in keys:
+        key = torch.nan_to_num(key.double(), nan=-math.inf)
+        masked = torch.where(cand, key, -math.inf)
+        cand = cand & (masked >= masked.max(1, keepdim=True).values)
+    return cand.double().argmax(1)  # the first remaining candidate
 
 
 def pick(values: torch.Tensor, idx: torch.Tensor) -> torch.Tensor:
@@ -54,8 +107,12 @@ def vote(answers: torch.Tensor, weights: torch.Tensor) -> torch.Tensor:
     return candidate.argmax(1)
 
 
-def decode(decoders, answers, q, lw, defects, record, b, K):
-    """{decoder: (answers (b, L), q_halt (b,))}."""
+def decode(decoders, answers, q, lw, defects, record, b, K, *, independent=None, steps=None):
+    """{decoder: (answers (b, L), q_halt (b,))}. ``independent`` (None: ``record`` is not
+    None) makes ``vote`` count particles instead of weights; ``steps`` (a :class:`Steps`)
+    feeds the all-step decoders."""
+    if independent is None:
+        independent = record is not None
     out = {}
     weights = torch.nan_to_num(lw.exp(), nan=0.0)  # a failed problem: all weights 0
     big = torch.finfo(torch.float32).max
@@ -67,7 +124,7 @@ def decode(decoders, answers, q, lw, defects, record, b, K):
             score = torch.where(ok, torch.nan_to_num(lw, nan=-big), torch.full_like(lw, -big))
             idx = torch.where(ok.any(1), score.argmax(1), torch.nan_to_num(lw, nan=-big).argmax(1))
         elif d == "vote":
-            w = weights if record is None else torch.ones_like(weights)
+            w = torch.ones_like(weights) if independent else weights
             idx = vote(answers, w)
         elif d == "verifier":
             # fewest defects; ties by the halting head
@@ -80,6 +137,9 @@ def decode(decoders, answers, q, lw, defects, record, b, K):
             idx = top1.argmax(1)
         elif d == "halt_first":
             out[d] = halt_first(record, answers, q, b, K)
+            continue
+        elif d in ALL_STEP_DECODERS:
+            out[d] = ALL_STEP[d](steps)
             continue
         else:  # pragma: no cover - the tuples above list every decoder
             raise ValueError(f"unknown decoder {d!r}")
@@ -104,8 +164,55 @@ def halt_first(record, answers, q, b, K):
     return chosen, qs[step, rows, idx]
 
 
+def best_weight_any_step(steps: Steps) -> tuple[torch.Tensor, torch.Tensor]:
+    """The highest-potential answer over all steps and particles (module docstring)."""
+    s = steps.potential.shape[0]
+    later = torch.arange(s, device=steps.q.device, dtype=torch.float64)[:, None, None]
+    keys = [steps.potential, steps.weights, steps.q, later.expand_as(steps.q)]
+    idx = lex_argmax([steps.flat(k) for k in keys])
+    return pick(steps.flat(steps.answers), idx), pick(steps.flat(steps.q), idx)
+
+
+def first_verified(steps: Steps) -> tuple[torch.Tensor, torch.Tensor]:
+    """The first step's heaviest verified answer; the best_weight_any_step one where no step
+    verifies (module docstring)."""
+    if steps.defects is None:
+        raise ValueError("first_verified needs a verifier's defects")
+    ok = steps.defects == 0  # (S, b, K)
+    step_ok = ok.any(2)  # (S, b)
+    first = step_ok.double().argmax(0)  # (b,) the first step with a verified answer
+    rows = torch.arange(first.shape[0], device=first.device)
+    at = lambda t: t[first, rows]  # noqa: E731  (b, K, ...) at each problem's first step
+    idx = lex_argmax([at(steps.weights), at(steps.q)], mask=at(ok))
+    found = step_ok.any(0)
+    fallback, q_fallback = best_weight_any_step(steps)
+    chosen = torch.where(found[:, None], pick(at(steps.answers), idx), fallback)
+    return chosen, torch.where(found, pick(at(steps.q), idx), q_fallback)
+
+
+def vote_all_steps(steps: Steps) -> tuple[torch.Tensor, torch.Tensor]:
+    """The weighted vote over every step's answers (each step's weights sum to 1)."""
+    idx = vote(steps.flat(steps.answers), steps.flat(steps.weights.double()))
+    return pick(steps.flat(steps.answers), idx), pick(steps.flat(steps.q), idx)
+
+
+ALL_STEP = {
+    "first_verified": first_verified,
+    "best_weight_any_step": best_weight_any_step,
+    "vote_all_steps": vote_all_steps,
+}
+
+
 __all__ = [
+    "ALL_STEP_DECODERS",
+    "DECODERS",
     "INDEPENDENT_DECODERS",
+    "NEEDS_VERIFIER",
+    "Steps",
+    "best_weight_any_step",
+    "first_verified",
+    "lex_argmax",
+    "vote_all_steps",
     "SMC_DECODERS",
     "count_distinct",
     "decode",

@@ -26,8 +26,10 @@ updates + 1), the same count an Unroll of K x as many supervision steps costs.
 ...                               layers=1, puzzle_emb_len=1), cycles=1, steps=1)
 >>> cfg = ParticleConfig(particles=8, weight="verifier", noise=0.3)
 >>> out = run_particles(r, task, task.test_split(), cfg, sup_steps=2)
->>> sorted(out.answers), out.answers["best"].shape, out.calls_per_problem
-(['best', 'verified', 'vote'], torch.Size([4, 16]), 32)
+>>> list(out.answers)
+['best', 'vote', 'verified', 'first_verified', 'best_weight_any_step', 'vote_all_steps']
+>>> out.answers["best"].shape, out.calls_per_problem
+(torch.Size([4, 16]), 32)
 """
 
 from __future__ import annotations
@@ -37,14 +39,18 @@ from dataclasses import asdict, dataclass
 from typing import Any
 
 import torch
+import torch.nn.functional as F
 from tqdm.auto import tqdm
 
 import rimppl as rim
 from rimppl import settings
 from rimppl.errors import RimError
 from rimppl.evaluation.decoders import (
+    DECODERS,
     INDEPENDENT_DECODERS,
+    NEEDS_VERIFIER,
     SMC_DECODERS,
+    Steps,
     count_distinct,
     decode,
 )
@@ -126,6 +132,11 @@ class ParticleConfig:
     seed: int | None = setting(
         0, low=0, help="seed of the noise and resampling draws (none: torch's global generator)"
     )
+    decoders: str = setting(
+        "all",
+        help="the decoders to report: all (those the task allows), or a comma-separated "
+        "list of " + ", ".join(DECODERS),
+    )
 
     def validate(self, task) -> ParticleConfig:
         """Every field against its description, then what depends on the task or on two
@@ -136,6 +147,7 @@ class ParticleConfig:
                 f"weight {self.weight!r} needs a verifier, and task {task.name!r} has none: "
                 "use weight qhalt (the learned halting head)"
             )
+        self.chosen_decoders(task, independent=False)  # names checked against the task
         if self.particles > 1 and self.noise == 0 and (self.init_noise or 0) == 0:
             raise ParticleError(
                 f"{self.particles} particles without noise are {self.particles} copies of one "
@@ -143,12 +155,42 @@ class ParticleConfig:
             )
         return self
 
+    def chosen_decoders(self, task, *, independent: bool) -> tuple[str, ...]:
+        """The decoders a run reports (SMC's, or the independent runs'), in table order; a
+        named decoder that is unknown, or needs a verifier the task lacks, is refused."""
+        verifier = getattr(task, "has_verifier", False)
+        own = INDEPENDENT_DECODERS if independent else SMC_DECODERS
+        if self.decoders == "all":
+            return tuple(d for d in own if verifier or d not in NEEDS_VERIFIER)
+        wanted = [d.strip() for d in self.decoders.split(",") if d.strip()]
+        for d in wanted:
+            if d not in DECODERS:
+                raise ParticleError(
+                    f"decoders: {d!r} is not one of all, {', '.join(DECODERS)}: fix the name"
+                )
+            if d in NEEDS_VERIFIER and not verifier:
+                raise ParticleError(
+                    f"decoders: {d} needs a verifier, and task {task.name!r} has none: drop "
+                    "it (best_weight_any_step and vote_all_steps use every step without one)"
+                )
+        if not wanted:
+            raise ParticleError("decoders: empty: name at least one decoder, or all")
+        return tuple(d for d in own if d in wanted)
+
+    def rank_weight(self, task) -> str:
+        """The weight whose potential ranks answers across steps (best_weight_any_step):
+        the run's own, or for unweighted runs the verifier where there is one, else qhalt."""
+        if self.weight != "none":
+            return self.weight
+        return "verifier" if getattr(task, "has_verifier", False) else "qhalt"
+
     def interpreter(self) -> rim.SMC:
         return rim.SMC(
             particles=self.particles,
             resample=self.resample,
             ess_threshold=self.ess_threshold,
             resampler=self.resampler,
+            record_weights=True,
         )
 
     @property
@@ -170,7 +212,9 @@ class ParticleResult:
     config: dict[str, Any]
 
 
-def episode_machine(reasoner, task, cfg: ParticleConfig, *, record=None) -> rim.Machine:
+def episode_machine(
+    reasoner, task, cfg: ParticleConfig, *, record: dict | None = None
+) -> rim.Machine:
     """The reasoner's networks as proposals, its Reweighters, and the answer weight."""
     clock = StepClock()
     gen_net = reasoner.net_h if reasoner.net_h is not None else reasoner.trm.net
@@ -184,7 +228,7 @@ def episode_machine(reasoner, task, cfg: ParticleConfig, *, record=None) -> rim.
         clock=clock,
     )
     if record is not None:
-        answer = _Recording(answer, reasoner, record)
+        answer = _Recording(answer, reasoner, record, task if task.has_verifier else None)
     reweight = dict(reasoner.machine_reweighters())
     reweight["answer"] = answer
     return rim.Machine(
@@ -200,16 +244,20 @@ def episode_machine(reasoner, task, cfg: ParticleConfig, *, record=None) -> rim.
 
 
 class _Recording:
-    """The answer weight, also keeping per-step answers, q_halt and mean top-1 probability
-    (only meaningful without resampling: the records are in particle order of each step)."""
+    """The answer weight, also keeping per-step answers, q_halt, mean top-1 probability and
+    (with a verifier) defects, in each step's particle order (before its resampling)."""
 
-    def __init__(self, inner, reasoner, record: dict):
+    def __init__(self, inner, reasoner, record: dict, verifier=None):
         self.inner, self.reasoner, self.record = inner, reasoner, record
+        self.verifier = verifier
 
     def __call__(self, y, y_previous, tokens):
         logits = self.reasoner.trm.logits(y)  # (N, L, V)
         probs = torch.softmax(logits.float(), -1)
-        self.record.setdefault("answers", []).append(logits.argmax(-1))
+        answers = logits.argmax(-1)
+        self.record.setdefault("answers", []).append(answers)
+        if self.verifier is not None:
+            self.record.setdefault("defects", []).append(self.verifier.verify(tokens, answers))
         self.record.setdefault("q_halt", []).append(self.reasoner.trm.q_logits(y)[:, 0].float())
         self.record.setdefault("top1", []).append(probs.max(-1).values.mean(-1))
         return self.inner(y, y_previous, tokens)
@@ -233,12 +281,15 @@ def run_particles(
     batch_size: int = 16,
     progress: bool = False,
     checked: bool = False,
+    rank_by: str | None = None,
 ) -> ParticleResult:
     """Run every problem of ``split`` with ``cfg.particles`` particles (see module doc).
 
     ``batch_size`` problems run at once (batch_size x K rows per network call). ``cycles`` and
     ``steps`` (None: the reasoner's own) are the recursions T and latent updates n per
     supervision step. ``cfg`` is validated here, once (``checked=True``: the caller did).
+    ``rank_by`` (None: :meth:`ParticleConfig.rank_weight`) is the weight whose potential
+    ranks answers across steps.
     """
     if not checked:
         cfg.validate(task)
@@ -258,9 +309,8 @@ def run_particles(
     kwargs["per_recursion"] = cfg.every == "recursion"
     inner = PROGRAMS.build(reasoner.program_name).program
     interp = cfg.interpreter()
-    decoders = INDEPENDENT_DECODERS if independent else SMC_DECODERS
-    if not task.has_verifier:
-        decoders = tuple(d for d in decoders if d not in ("verifier", "verified"))
+    decoders = cfg.chosen_decoders(task, independent=independent)
+    rank_by = rank_by or cfg.rank_weight(task)
     parts: dict[str, list] = {d: [] for d in decoders}
     q_parts: dict[str, list] = {d: [] for d in decoders}
     distinct, verified, ess, resampled = [], [], [], []
@@ -277,7 +327,7 @@ def run_particles(
                 tokens = split.inputs[rows].to(device)  # (b, L)
                 ids = split.puzzle_ids[rows].to(device)
                 b = tokens.shape[0]
-                record: dict | None = {} if independent else None
+                record: dict = {}
                 machine = episode_machine(reasoner, task, cfg, record=record)
                 x = reasoner.trm.embed(tokens, ids)  # (b, P + L, D)
                 y0, z0 = reasoner.initial_carry(b)
@@ -299,7 +349,9 @@ def run_particles(
                 distinct.append(count_distinct(answers).cpu())
                 ess.append(res.ess.cpu())
                 resampled.append(res.resampled.cpu())
-                chosen = decode(decoders, answers, q, lw, defects, record, b, K)
+                steps_ = _steps(record, res.step_weights, b, K, rank_by, cfg.lam)
+                chosen = decode(decoders, answers, q, lw, defects, record, b, K,
+                                independent=independent, steps=steps_)  # fmt: skip
                 for d, (ans, qq) in chosen.items():
                     parts[d].append(ans.cpu())
                     q_parts[d].append(qq.cpu())
@@ -319,6 +371,26 @@ def run_particles(
         else torch.zeros(0, n, dtype=torch.bool),
         config={**asdict(cfg), "sup_steps": sup_steps, "cycles": cycles, "steps": steps},
     )
+
+
+def _steps(record: dict, step_weights, b: int, K: int, rank_by: str, lam: float) -> Steps:
+    """Every weighted step's particles (:class:`~rimppl.evaluation.decoders.Steps`) from the
+    recording and SMC's per-step weights (uniform where the run had no weighted steps)."""
+    answers = torch.stack(record["answers"])
+    S = answers.shape[0]
+    answers = answers.view(S, b, K, -1)
+    q = torch.stack(record["q_halt"]).view(S, b, K)
+    defects = torch.stack(record["defects"]).view(S, b, K) if "defects" in record else None
+    if step_weights is not None and step_weights.shape[0] == S:
+        weights = step_weights.float()
+    else:
+        weights = torch.full((S, b, K), 1.0 / K, device=q.device)
+    potential = torch.zeros_like(q)
+    if rank_by in ("verifier", "both") and defects is not None:
+        potential = potential - lam * defects.float()
+    if rank_by in ("qhalt", "both"):
+        potential = potential + F.logsigmoid(q)
+    return Steps(answers, q, defects, weights, potential)
 
 
 @contextmanager

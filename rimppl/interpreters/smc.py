@@ -81,6 +81,8 @@ class SMCResult:
     ancestors: (B, K) the initial particle each final particle descends from.
     failed: (B,) problems whose weights died or turned invalid.
     ancestry: per resampled step, the (B, K) ancestor indices (only if record_ancestry).
+    step_weights: (S, B, K) the normalised weights after each weighted step's increment,
+        before its resampling, in that step's particle order (only if record_weights).
     """
 
     values: Any
@@ -91,6 +93,7 @@ class SMCResult:
     ancestors: torch.Tensor
     failed: torch.Tensor
     ancestry: list[torch.Tensor] | None = None
+    step_weights: torch.Tensor | None = None
 
     @property
     def weights(self) -> torch.Tensor:
@@ -130,6 +133,7 @@ class _ParticleState:
         self.sum_sq: list[torch.Tensor] = []  # sum_k W_k^2 = 1 / ESS per weighted step, (B,)
         self.resampled: list[torch.Tensor] = []
         self.ancestry: list[torch.Tensor] = []
+        self.step_weights: list[torch.Tensor] = []
 
     def promote(self, dtype: torch.dtype) -> None:
         """Carry on in a wider dtype (a handler's float64 weights with float32 inputs)."""
@@ -250,6 +254,8 @@ class SMCMessenger(WeighingMessenger):
             alive = ~st.failed.squeeze(-1)
             sum_sq = torch.where(alive, sum_sq, math.inf)  # ESS 0 for failed problems
         st.sum_sq.append(sum_sq)
+        if self.interp.record_weights:
+            st.step_weights.append(weights.clone())
         need = rule.need(sum_sq, alive)
         if need is None:  # never: the resampled history is filled in once, at the end
             st.log_w = log_w
@@ -346,6 +352,8 @@ class SMC(Interpreter):
         ess_threshold: the adaptive threshold as a fraction of K.
         record_ancestry: keep the (B, K) ancestors of every resampling step (memory grows
             with the number of steps; off by default).
+        record_weights: keep the (B, K) normalised weights of every weighted step, before
+            its resampling (``SMCResult.step_weights``; off by default).
         grad: run with autograd on (needs resample="never": in-place resampling cannot be
             differentiated); proposals are reparameterised where the distribution allows.
         on_nan: "fail" (default: a NaN or +inf log-weight fails its problem) or "raise" (an
@@ -363,7 +371,9 @@ class SMC(Interpreter):
         record_ancestry: bool = False,
         grad: bool = False,
         on_nan: str = "fail",
+        record_weights: bool = False,
     ):
+        self.record_weights = bool_option("SMC", "record_weights", record_weights)
         self.particles = int_option("SMC", "particles", particles, 1)
         self.resampler = registry_option("SMC", "resampler", resampler, RESAMPLERS)
         self.resample = choice_option("SMC", "resample", resample, RESAMPLE_MODES)
@@ -413,4 +423,14 @@ class SMC(Interpreter):
             ancestors=state.ancestors,
             failed=failed,
             ancestry=state.ancestry if self.record_ancestry else None,
+            step_weights=_stacked(state.step_weights, batch, k, device, state.dtype)
+            if self.record_weights
+            else None,
         )
+
+
+def _stacked(weights: list[torch.Tensor], batch: int, k: int, device, dtype) -> torch.Tensor:
+    """(S, B, K): the recorded steps' weights (S = 0: an empty tensor)."""
+    if weights:
+        return torch.stack([w.to(dtype) for w in weights])
+    return torch.zeros(0, batch, k, device=device, dtype=dtype)
