@@ -20,6 +20,10 @@ path measure times exp(-lambda V_T), with exp(-lambda V_t) as intermediate twist
 steering with potential differences). ``form="potential"`` weighs each step by the potential
 itself (the product over steps favours trajectories that are good early as well).
 
+``beta`` tempers the target over the episode: step t's target is exp(beta_t x potential_t),
+so an increment is beta_t phi_t - beta_{t-1} phi_{t-1} (beta_0 = beta_1: the initial state is
+every particle's) and a potential beta_t phi_t; beta_1 = 0 weighs the first step uniformly.
+
 The handler also advances the episode's :class:`~rimppl.models.proposals.StepClock`.
 
 >>> import torch
@@ -59,6 +63,8 @@ class AnswerWeight:
         form: "increment" or "potential" (see the module docstring).
         lam: lambda, the verifier's inverse temperature.
         clock: advanced once per call (the episode's supervision step).
+        beta: step t (1, 2, ...) -> the target's temperature beta_t (None: 1 throughout;
+            needs ``clock``).
     """
 
     def __init__(
@@ -71,6 +77,7 @@ class AnswerWeight:
         form: str = "increment",
         lam: float = 1.0,
         clock=None,
+        beta: Callable[[int], float] | None = None,
     ):
         if weight not in WEIGHTS:
             raise ValueError(f"unknown answer weight {weight!r}; choose one of {WEIGHTS}")
@@ -82,6 +89,9 @@ class AnswerWeight:
             raise ValueError(f"the verifier's lambda must be > 0, got {lam}")
         self.logits, self.q_logits, self.task = logits, q_logits, task
         self.weight, self.form, self.lam, self.clock = weight, form, float(lam), clock
+        if beta is not None and clock is None:
+            raise ValueError("a tempered answer weight (beta) needs the episode's clock")
+        self.beta = beta
 
     def potential(self, y: torch.Tensor, tokens: torch.Tensor) -> torch.Tensor:
         """(N,) log-potential of the answer decoded from y (float32)."""
@@ -98,9 +108,16 @@ class AnswerWeight:
             self.clock.advance()
         if self.weight == "none":
             return y
-        lw = self.potential(y, tokens)
+        if self.beta is None:
+            lw = self.potential(y, tokens)
+            if self.form == "increment":
+                lw = lw - self.potential(y_previous, tokens)
+            return rim.Weighted(y, lw)
+        t = self.clock.step
+        now, before = self.beta(t), self.beta(max(t - 1, 1))
+        lw = now * self.potential(y, tokens)
         if self.form == "increment":
-            lw = lw - self.potential(y_previous, tokens)
+            lw = lw - before * self.potential(y_previous, tokens)
         return rim.Weighted(y, lw)
 
 

@@ -99,4 +99,47 @@ class NoisyInit:
         return rim.Gaussian(state, self.sigma) if self.sigma > 0 else state
 
 
-__all__ = ["NoisyInit", "NoisyUpdate", "StepClock"]
+class CopyMove:
+    """Resample-move: ``moves`` noisy latent updates ``f(z, injection) + sigma eps`` on the
+    particle rows that are copies of an earlier row of their problem (what a resampling
+    made), so copies part again; every other row keeps its z. All rows are computed (one
+    batched call per move, counted as network calls), the copies take the result.
+
+    >>> net = lambda h, injection: h
+    >>> move = CopyMove(net, sigma=1.0, moves=1, particles=3)
+    >>> z = torch.tensor([[1.0], [1.0], [2.0]])            # row 1 copies row 0
+    >>> out = move(z, torch.zeros(3, 1))
+    >>> bool(out[0] == 1.0), bool(out[1] != 1.0), bool(out[2] == 2.0)
+    (True, True, True)
+    """
+
+    def __init__(
+        self,
+        net,
+        sigma: float,
+        moves: int,
+        particles: int,
+        decay: float = 1.0,
+        clock: StepClock | None = None,
+    ):
+        self.update = NoisyUpdate(net, sigma, decay, clock)
+        self.moves, self.particles = int(moves), int(particles)
+
+    def copies(self, z: torch.Tensor) -> torch.Tensor:
+        """(N,) bool: rows equal to an earlier row of their problem (K rows each)."""
+        k = self.particles
+        flat = z.reshape(-1, k, z[0].numel())  # (b, K, M)
+        same = (flat[:, :, None, :] == flat[:, None, :, :]).all(-1)  # (b, K, K)
+        earlier = torch.ones(k, k, dtype=torch.bool, device=z.device).tril(-1)
+        return (same & earlier).any(-1).reshape(-1)
+
+    def __call__(self, z: torch.Tensor, injection: torch.Tensor):
+        moving = self.copies(z).view(-1, *([1] * (z.dim() - 1)))
+        for _ in range(self.moves):
+            out = self.update(z, injection)
+            out = out.sample() if isinstance(out, rim.Gaussian) else out
+            z = torch.where(moving, out, z)
+        return z
+
+
+__all__ = ["CopyMove", "NoisyInit", "NoisyUpdate", "StepClock"]

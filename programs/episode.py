@@ -15,7 +15,9 @@ Sites, beyond those of the inner reasoner program (``inner``: TRM, HRM, RIMA, RI
   program then runs one recursion at a time, the same computation for TRM, RIMA and HRM; a
   program with a history restarts it per call, so it is refused); its handler decodes the
   answer and returns a log-weight (a verifier's potential, the halting head's confidence,
-  ...), or the identity.
+  ...), or the identity;
+- ``solve("move", z, y + x)`` (only with ``move=True``): after each "answer" site, a move of
+  the latent (resample-move: its handler updates the copies a resampling made).
 
 >>> import torch, rimppl as rim
 >>> from rimppl.programs import simrim_s
@@ -35,9 +37,12 @@ import rimppl as rim
 
 
 @rim.program
-def deep_supervision(x, y, z, tokens, *, inner, sup_steps, per_recursion=False, **inner_kwargs):
+def deep_supervision(
+    x, y, z, tokens, *, inner, sup_steps, per_recursion=False, move=False, **inner_kwargs
+):
     """``sup_steps`` supervision steps of ``inner(x, y, z, **inner_kwargs) -> (y, z)`` from
-    the initial states, each followed by the "answer" reweight site; returns the last (y, z)."""
+    the initial states, each followed by the "answer" reweight site (and, with ``move``,
+    the "move" site); returns the last (y, z)."""
     y = rim.solve("y0", y)
     z = rim.solve("z0", z)
     if per_recursion:
@@ -48,11 +53,15 @@ def deep_supervision(x, y, z, tokens, *, inner, sup_steps, per_recursion=False, 
             previous = y
             y, z = inner(x, y, z, cycles=1, **inner_kwargs)
             y = rim.reweight("answer", y, previous, tokens)
+            if move:
+                z = rim.solve("move", z, y + x)
         return y, z
     for _ in range(sup_steps):
         previous = y
         y, z = inner(x, y, z, **inner_kwargs)
         y = rim.reweight("answer", y, previous, tokens)
+        if move:
+            z = rim.solve("move", z, y + x)
     return y, z
 
 

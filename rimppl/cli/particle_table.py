@@ -32,12 +32,13 @@ K: particles per problem; calls: network calls per problem (K x supervision step
   recursions x (latent updates + 1)): rows with equal calls cost the same
 some_particle_verified: share of problems where some particle's answer verifies (blank: n/a)
 results.json holds every row in full: its weight, every metric, distinct_answers (distinct
-  final answers among the K), mean_ess (mean ESS after each weighing), resampled_steps"""
+  final answers among the K), mean_ess (mean ESS after each weighing), resampled_steps, and
+  settings (the particle settings the row ran with)"""
 
 
 def shown_columns(rows: list[dict], headline: str) -> list[str]:
     """The metric columns of the printed table (the rest stays in results.json)."""
-    skip = set(ROW_FIELDS) | set(DIAGNOSTIC_FIELDS)
+    skip = set(ROW_FIELDS) | set(DIAGNOSTIC_FIELDS) | {"settings"}
     metrics = [k for k in rows[0] if k not in skip]
     cols = metrics[:2] + ([headline] if headline in metrics[2:] else [])
     return cols + [d for d in SHOWN_DIAGNOSTICS if any(d in r for r in rows)]

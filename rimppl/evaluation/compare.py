@@ -40,6 +40,31 @@ ROW_FIELDS = ("method", "decoder", "particles", "weight", "calls")
 DIAGNOSTIC_FIELDS = ("some_particle_verified", "distinct_answers", "mean_ess", "resampled_steps")
 
 
+# The particle settings a row records (results.json), beside the weight and K.
+SETTING_FIELDS = (
+    "noise",
+    "noise_decay",
+    "init_noise",
+    "noise_on",
+    "init_on",
+    "form",
+    "lam",
+    "temper",
+    "temper_start",
+    "move_steps",
+    "soft",
+    "resample",
+    "ess_threshold",
+    "every",
+    "seed",
+)
+
+
+def row_settings(cfg: ParticleConfig) -> dict[str, Any]:
+    """The settings of ``cfg`` a result row carries (``SETTING_FIELDS``)."""
+    return {f: getattr(cfg, f) for f in SETTING_FIELDS}
+
+
 def compare(
     reasoner,
     task,
@@ -88,7 +113,8 @@ def compare(
                 **task.score(split, preds[-1], q[-1]),
             )
         )
-    runs = [("independent", replace(cfg, weight="none", resample="never"))]
+    plain = dict(temper="none", temper_start=0.0, move_steps=0, soft=0.0)  # nothing to steer
+    runs = [("independent", replace(cfg, weight="none", resample="never", **plain))]
     runs = (runs if baselines else []) + [("smc", cfg)]
     for method, c in runs:
         res = run_particles(
@@ -115,6 +141,7 @@ def compare(
                 calls=res.calls_per_problem,
                 **metrics,
             )
+            row["settings"] = row_settings(c)
             if res.any_verified is not None:
                 row["some_particle_verified"] = res.any_verified.double().mean().item()
             row["distinct_answers"] = res.distinct.double().mean().item()
@@ -125,4 +152,11 @@ def compare(
     return rows
 
 
-__all__ = ["DIAGNOSTIC_FIELDS", "ROW_FIELDS", "compare", "score_particles"]
+__all__ = [
+    "DIAGNOSTIC_FIELDS",
+    "ROW_FIELDS",
+    "SETTING_FIELDS",
+    "compare",
+    "row_settings",
+    "score_particles",
+]

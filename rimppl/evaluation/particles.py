@@ -56,7 +56,7 @@ from rimppl.evaluation.decoders import (
 )
 from rimppl.interpreters.resampling import RESAMPLE_MODES, RESAMPLERS
 from rimppl.models.answer_weights import FORMS, WEIGHTS, AnswerWeight
-from rimppl.models.proposals import NoisyInit, NoisyUpdate, StepClock
+from rimppl.models.proposals import CopyMove, NoisyInit, NoisyUpdate, StepClock
 from rimppl.programs import PROGRAMS
 from rimppl.programs.episode import deep_supervision
 from rimppl.settings import setting
@@ -71,6 +71,8 @@ class ParticleError(RimError, ValueError):
 
 
 EVERY = ("step", "recursion")
+PLACES = ("both", "latent", "solution")  # where Gaussian noise goes: z, y, or both
+TEMPERS = ("none", "linear")
 
 
 def _resamplers() -> tuple[str, ...]:
@@ -119,6 +121,39 @@ class ParticleConfig:
     init_noise: float | None = setting(
         None, low=0.0, help="sigma around z0 (none: the same as noise)"
     )
+    noise_on: str = setting(
+        "both",
+        choices=PLACES,
+        help="which updates get noise: latent (z), solution (y), or both",
+    )
+    init_on: str = setting(
+        "latent",
+        choices=PLACES,
+        help="which initial state gets init_noise: latent (z0), solution (y0), or both",
+    )
+    temper: str = setting(
+        "none",
+        choices=TEMPERS,
+        help="the weight's temperature over the weighted steps: none (1 throughout); "
+        "linear (beta from temper_start at the first step up to 1 at the last)",
+    )
+    temper_start: float = setting(
+        0.0, low=0.0, high=1.0, help="beta at the first weighted step (temper linear)"
+    )
+    move_steps: int = setting(
+        0,
+        low=0,
+        help="resample-move: noisy latent updates of the copies after each weighing (each "
+        "counted as K network calls per step)",
+    )
+    soft: float = setting(
+        0.0,
+        low=0.0,
+        high=1.0,
+        high_open=True,
+        help="soft resampling: draw from (1 - soft) W + soft / K, offspring weighted by "
+        "the correction (0: plain resampling)",
+    )
     resample: str = setting(
         "adaptive",
         choices=RESAMPLE_MODES,
@@ -148,12 +183,34 @@ class ParticleConfig:
                 "use weight qhalt (the learned halting head)"
             )
         self.chosen_decoders(task, independent=False)  # names checked against the task
+        self._check_diversity()
         if self.particles > 1 and self.noise == 0 and (self.init_noise or 0) == 0:
             raise ParticleError(
                 f"{self.particles} particles without noise are {self.particles} copies of one "
                 "deterministic run: set noise > 0 (e.g. 0.3)"
             )
         return self
+
+    def _check_diversity(self) -> None:
+        """The diversity options refused where they would do nothing."""
+        if self.temper == "none" and self.temper_start != 0:
+            raise ParticleError("temper_start: acts only with temper linear: set temper linear")
+        if self.temper != "none" and self.weight == "none":
+            raise ParticleError("temper: weight none weighs nothing to temper: drop --temper")
+        if self.soft > 0 and self.resample == "never":
+            raise ParticleError("soft: resample never draws nothing: drop --soft")
+        if self.move_steps and (self.resample == "never" or self.noise == 0):
+            raise ParticleError(
+                "move_steps: moves part the copies a resampling makes, with noise: needs "
+                "resample adaptive or always and noise > 0"
+            )
+
+    def beta(self, weighted_steps: int):
+        """Step t (1-based) -> the target's temperature (None: untempered)."""
+        if self.temper == "none":
+            return None
+        start, span = self.temper_start, max(weighted_steps - 1, 1)
+        return lambda t: min(1.0, start + (1.0 - start) * (t - 1) / span)
 
     def chosen_decoders(self, task, *, independent: bool) -> tuple[str, ...]:
         """The decoders a run reports (SMC's, or the independent runs'), in table order; a
@@ -191,6 +248,7 @@ class ParticleConfig:
             ess_threshold=self.ess_threshold,
             resampler=self.resampler,
             record_weights=True,
+            soft=self.soft,
         )
 
     @property
@@ -213,9 +271,11 @@ class ParticleResult:
 
 
 def episode_machine(
-    reasoner, task, cfg: ParticleConfig, *, record: dict | None = None
+    reasoner, task, cfg: ParticleConfig, *, record: dict | None = None, weighted_steps: int = 1
 ) -> rim.Machine:
-    """The reasoner's networks as proposals, its Reweighters, and the answer weight."""
+    """The reasoner's networks as proposals, its Reweighters, and the answer weight
+    (``weighted_steps``: how many "answer" sites the episode has, for tempering); with
+    ``cfg.move_steps`` also the "move" handler (run the program with ``move=True``)."""
     clock = StepClock()
     gen_net = reasoner.net_h if reasoner.net_h is not None else reasoner.trm.net
     answer = AnswerWeight(
@@ -226,19 +286,29 @@ def episode_machine(
         form=cfg.form,
         lam=cfg.lam,
         clock=clock,
+        beta=cfg.beta(weighted_steps),
     )
     if record is not None:
         answer = _Recording(answer, reasoner, record, task if task.has_verifier else None)
     reweight = dict(reasoner.machine_reweighters())
     reweight["answer"] = answer
+    z_noise = cfg.noise if cfg.noise_on in ("both", "latent") else 0.0
+    y_noise = cfg.noise if cfg.noise_on in ("both", "solution") else 0.0
+    z0_noise = cfg.sigma0 if cfg.init_on in ("both", "latent") else 0.0
+    y0_noise = cfg.sigma0 if cfg.init_on in ("both", "solution") else 0.0
+    solve = {
+        "z": NoisyUpdate(reasoner.trm.net, z_noise, cfg.noise_decay, clock),
+        "y0": NoisyInit(y0_noise, clock),
+        "z0": NoisyInit(z0_noise, clock),
+    }
+    if cfg.move_steps:
+        solve["move"] = CopyMove(
+            reasoner.trm.net, cfg.noise, cfg.move_steps, cfg.particles, cfg.noise_decay, clock
+        )
     return rim.Machine(
         deep_supervision,
-        solve={
-            "z": NoisyUpdate(reasoner.trm.net, cfg.noise, cfg.noise_decay, clock),
-            "y0": NoisyInit(0.0, clock),
-            "z0": NoisyInit(cfg.sigma0, clock),
-        },
-        generate={"y": NoisyUpdate(gen_net, cfg.noise, cfg.noise_decay, clock)},
+        solve=solve,
+        generate={"y": NoisyUpdate(gen_net, y_noise, cfg.noise_decay, clock)},
         reweight=reweight,
     )
 
@@ -263,9 +333,12 @@ class _Recording:
         return self.inner(y, y_previous, tokens)
 
 
-def network_calls(sup_steps: int, cycles: int, steps: int, particles: int) -> int:
-    """Network calls per problem: K x supervision steps x recursions x (latent updates + 1)."""
-    return particles * sup_steps * cycles * (steps + 1)
+def network_calls(
+    sup_steps: int, cycles: int, steps: int, particles: int, moves: int = 0, weighted: int = 0
+) -> int:
+    """Network calls per problem: K x supervision steps x recursions x (latent updates + 1),
+    plus K x ``moves`` per weighted step (resample-move) over ``weighted`` steps."""
+    return particles * (sup_steps * cycles * (steps + 1) + moves * weighted)
 
 
 @torch.no_grad()
@@ -307,6 +380,14 @@ def run_particles(
                 "recursion: weigh per supervision step (every='step')"
             )
     kwargs["per_recursion"] = cfg.every == "recursion"
+    weighted_steps = sup_steps * cycles if kwargs["per_recursion"] else sup_steps
+    if cfg.move_steps:
+        if reasoner.history:
+            raise ParticleError(
+                f"move_steps: {reasoner.program_name} keeps a history that a move would have "
+                "to extend: use move_steps 0 with it"
+            )
+        kwargs["move"] = True
     inner = PROGRAMS.build(reasoner.program_name).program
     interp = cfg.interpreter()
     decoders = cfg.chosen_decoders(task, independent=independent)
@@ -328,7 +409,9 @@ def run_particles(
                 ids = split.puzzle_ids[rows].to(device)
                 b = tokens.shape[0]
                 record: dict = {}
-                machine = episode_machine(reasoner, task, cfg, record=record)
+                machine = episode_machine(
+                    reasoner, task, cfg, record=record, weighted_steps=weighted_steps
+                )
                 x = reasoner.trm.embed(tokens, ids)  # (b, P + L, D)
                 y0, z0 = reasoner.initial_carry(b)
                 res = machine.run(
@@ -350,8 +433,18 @@ def run_particles(
                 ess.append(res.ess.cpu())
                 resampled.append(res.resampled.cpu())
                 steps_ = _steps(record, res.step_weights, b, K, rank_by, cfg.lam)
-                chosen = decode(decoders, answers, q, lw, defects, record, b, K,
-                                independent=independent, steps=steps_)  # fmt: skip
+                chosen = decode(
+                    decoders,
+                    answers,
+                    q,
+                    lw,
+                    defects,
+                    record,
+                    b,
+                    K,
+                    independent=independent,
+                    steps=steps_,
+                )
                 for d, (ans, qq) in chosen.items():
                     parts[d].append(ans.cpu())
                     q_parts[d].append(qq.cpu())
@@ -362,7 +455,9 @@ def run_particles(
     return ParticleResult(
         answers={d: torch.cat(v) for d, v in parts.items()},
         q_halt={d: torch.cat(v) for d, v in q_parts.items()},
-        calls_per_problem=network_calls(sup_steps, cycles, steps, cfg.particles),
+        calls_per_problem=network_calls(
+            sup_steps, cycles, steps, cfg.particles, cfg.move_steps, weighted_steps
+        ),
         distinct=torch.cat(distinct),
         any_verified=torch.cat(verified) if verified else None,
         ess=torch.cat(ess, 1) if ess and ess[0].numel() else torch.zeros(0, n),

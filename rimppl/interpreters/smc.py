@@ -277,12 +277,40 @@ class SMCMessenger(WeighingMessenger):
                     return
                 every = bool(need.all())
             if every:
-                st.log_w = torch.full_like(log_w, self.log_uniform)
-                self.reindex(self.resample_fn(weights))
+                anc, fresh, shift = self.draw(weights)
+                st.log_w = torch.full_like(log_w, self.log_uniform) if fresh is None else fresh
+                if shift is not None:
+                    st.log_z = st.log_z + shift
+                self.reindex(anc)
                 return
-        anc = torch.where(need[:, None], self.resample_fn(weights), st.identity)
-        st.log_w = torch.where(need[:, None], self.log_uniform, log_w)
+        drawn, fresh, shift = self.draw(weights)
+        anc = torch.where(need[:, None], drawn, st.identity)
+        st.log_w = torch.where(need[:, None], self.log_uniform if fresh is None else fresh, log_w)
+        if shift is not None:
+            st.log_z = st.log_z + torch.where(need[:, None], shift, 0.0)
         self.reindex(anc)
+
+    def draw(self, weights: torch.Tensor):
+        """(ancestors (B, K), their normalised log-weights or None (uniform), the log-evidence
+        shift (B, 1) or None). Soft resampling draws from q = (1 - soft) W + soft / K and
+        weights offspring k by W / (K q) at its ancestor, so the weighted offspring still
+        represent W without bias: the log-weights are those normalised and log Z gets the
+        log of their sum. A problem whose offspring all drew weight-0 ancestors (possible
+        only for tiny K) is resampled plainly instead."""
+        soft = self.interp.soft
+        if soft == 0:
+            return self.resample_fn(weights), None, None
+        k = weights.shape[-1]
+        q = (1 - soft) * weights + soft / k
+        anc = self.resample_fn(q)
+        ratio = (weights / q).gather(1, anc) / k  # (B, K) unnormalised offspring weights
+        total = ratio.sum(-1, keepdim=True)
+        dead = total <= 0
+        log_w = (ratio / total.clamp(min=torch.finfo(ratio.dtype).tiny)).log()
+        if bool(dead.any()):
+            anc = torch.where(dead, self.resample_fn(weights), anc)
+            log_w = torch.where(dead, self.log_uniform, log_w)
+        return anc, log_w, torch.where(dead, 0.0, total.log())
 
     def _exact(self, inc, w, lse, e, total) -> tuple[torch.Tensor, torch.Tensor]:
         """The step problem by problem. A problem whose weights grew large against the dtype's
@@ -354,6 +382,8 @@ class SMC(Interpreter):
             with the number of steps; off by default).
         record_weights: keep the (B, K) normalised weights of every weighted step, before
             its resampling (``SMCResult.step_weights``; off by default).
+        soft: in [0, 1): soft resampling, ancestors drawn from (1 - soft) W + soft / K and
+            weighted by W / that mixture (0: ordinary resampling to uniform weights).
         grad: run with autograd on (needs resample="never": in-place resampling cannot be
             differentiated); proposals are reparameterised where the distribution allows.
         on_nan: "fail" (default: a NaN or +inf log-weight fails its problem) or "raise" (an
@@ -372,8 +402,12 @@ class SMC(Interpreter):
         grad: bool = False,
         on_nan: str = "fail",
         record_weights: bool = False,
+        soft: float = 0.0,
     ):
         self.record_weights = bool_option("SMC", "record_weights", record_weights)
+        self.soft = float_option("SMC", "soft", soft, 0.0, 1.0)
+        if self.soft >= 1:
+            raise RimError(f"SMC soft must be < 1 (1 would ignore the weights), got {soft}")
         self.particles = int_option("SMC", "particles", particles, 1)
         self.resampler = registry_option("SMC", "resampler", resampler, RESAMPLERS)
         self.resample = choice_option("SMC", "resample", resample, RESAMPLE_MODES)
