@@ -39,6 +39,7 @@ from rimppl.evaluation import memory
 from rimppl.evaluation.compare import compare
 from rimppl.evaluation.particles import ParticleConfig
 from rimppl.evaluation.unroll import predict, score_steps
+from rimppl.evaluation.validation import validation_split
 from rimppl.files import FolderLock, atomic_write, check_writable
 from rimppl.folderkind import claim
 from rimppl.settings import from_args
@@ -85,6 +86,14 @@ def add_parser(sub):
         type=_positive,
         default=None,
         help="held-out rows (the task's test_size option)",
+    )
+    p.add_argument(
+        "--validation",
+        type=_positive,
+        default=None,
+        metavar="N",
+        help="score N held-out rows drawn apart from the test split (for tuning: the rows "
+        "after it in a larger generated split) instead of the test",
     )
     p.add_argument("--batch-size", type=_positive, default=None, help="rows per forward pass")
     p.add_argument(
@@ -177,7 +186,11 @@ def load_for_eval(args):
     if args.device is not None:
         trained = replace(trained, config=replace(trained.config, device=args.device))
     split = trained.task.test_split()
-    split.info["provenance"] = trained.task.holdout_note(own_task)  # for the header
+    note = trained.task.holdout_note(own_task)
+    if getattr(args, "validation", None):
+        split = validation_split(trained.task, args.validation)
+        note = f"{split.info['provenance']}; {note}"
+    split.info["provenance"] = note  # for the header
     return trained, split
 
 
