@@ -26,8 +26,10 @@ updates + 1), the same count an Unroll of K x as many supervision steps costs.
 ...                               layers=1, puzzle_emb_len=1), cycles=1, steps=1)
 >>> cfg = ParticleConfig(particles=8, weight="verifier", noise=0.3)
 >>> out = run_particles(r, task, task.test_split(), cfg, sup_steps=2)
->>> sorted(out.answers), out.answers["best"].shape, out.calls_per_problem
-(['best', 'verified', 'vote'], torch.Size([4, 16]), 32)
+>>> list(out.answers)
+['best', 'vote', 'verified', 'first_verified', 'best_weight_any_step', 'vote_all_steps']
+>>> out.answers["best"].shape, out.calls_per_problem
+(torch.Size([4, 16]), 32)
 """
 
 from __future__ import annotations
@@ -37,20 +39,24 @@ from dataclasses import asdict, dataclass
 from typing import Any
 
 import torch
+import torch.nn.functional as F
 from tqdm.auto import tqdm
 
 import rimppl as rim
 from rimppl import settings
 from rimppl.errors import RimError
 from rimppl.evaluation.decoders import (
+    DECODERS,
     INDEPENDENT_DECODERS,
+    NEEDS_VERIFIER,
     SMC_DECODERS,
+    Steps,
     count_distinct,
     decode,
 )
 from rimppl.interpreters.resampling import RESAMPLE_MODES, RESAMPLERS
 from rimppl.models.answer_weights import FORMS, WEIGHTS, AnswerWeight
-from rimppl.models.proposals import NoisyInit, NoisyUpdate, StepClock
+from rimppl.models.proposals import CopyMove, NoisyInit, NoisyUpdate, StepClock
 from rimppl.programs import PROGRAMS
 from rimppl.programs.episode import deep_supervision
 from rimppl.settings import setting
@@ -65,6 +71,8 @@ class ParticleError(RimError, ValueError):
 
 
 EVERY = ("step", "recursion")
+PLACES = ("both", "latent", "solution")  # where Gaussian noise goes: z, y, or both
+TEMPERS = ("none", "linear")
 
 
 def _resamplers() -> tuple[str, ...]:
@@ -113,6 +121,39 @@ class ParticleConfig:
     init_noise: float | None = setting(
         None, low=0.0, help="sigma around z0 (none: the same as noise)"
     )
+    noise_on: str = setting(
+        "both",
+        choices=PLACES,
+        help="which updates get noise: latent (z), solution (y), or both",
+    )
+    init_on: str = setting(
+        "latent",
+        choices=PLACES,
+        help="which initial state gets init_noise: latent (z0), solution (y0), or both",
+    )
+    temper: str = setting(
+        "none",
+        choices=TEMPERS,
+        help="the weight's temperature over the weighted steps: none (1 throughout); "
+        "linear (beta from temper_start at the first step up to 1 at the last)",
+    )
+    temper_start: float = setting(
+        0.0, low=0.0, high=1.0, help="beta at the first weighted step (temper linear)"
+    )
+    move_steps: int = setting(
+        0,
+        low=0,
+        help="resample-move: noisy latent updates of the copies after each weighing (each "
+        "counted as K network calls per step)",
+    )
+    soft: float = setting(
+        0.0,
+        low=0.0,
+        high=1.0,
+        high_open=True,
+        help="soft resampling: draw from (1 - soft) W + soft / K, offspring weighted by "
+        "the correction (0: plain resampling)",
+    )
     resample: str = setting(
         "adaptive",
         choices=RESAMPLE_MODES,
@@ -126,6 +167,11 @@ class ParticleConfig:
     seed: int | None = setting(
         0, low=0, help="seed of the noise and resampling draws (none: torch's global generator)"
     )
+    decoders: str = setting(
+        "all",
+        help="the decoders to report: all (those the task allows), or a comma-separated "
+        "list of " + ", ".join(DECODERS),
+    )
 
     def validate(self, task) -> ParticleConfig:
         """Every field against its description, then what depends on the task or on two
@@ -136,6 +182,8 @@ class ParticleConfig:
                 f"weight {self.weight!r} needs a verifier, and task {task.name!r} has none: "
                 "use weight qhalt (the learned halting head)"
             )
+        self.chosen_decoders(task, independent=False)  # names checked against the task
+        self._check_diversity()
         if self.particles > 1 and self.noise == 0 and (self.init_noise or 0) == 0:
             raise ParticleError(
                 f"{self.particles} particles without noise are {self.particles} copies of one "
@@ -143,12 +191,64 @@ class ParticleConfig:
             )
         return self
 
+    def _check_diversity(self) -> None:
+        """The diversity options refused where they would do nothing."""
+        if self.temper == "none" and self.temper_start != 0:
+            raise ParticleError("temper_start: acts only with temper linear: set temper linear")
+        if self.temper != "none" and self.weight == "none":
+            raise ParticleError("temper: weight none weighs nothing to temper: drop --temper")
+        if self.soft > 0 and self.resample == "never":
+            raise ParticleError("soft: resample never draws nothing: drop --soft")
+        if self.move_steps and (self.resample == "never" or self.noise == 0):
+            raise ParticleError(
+                "move_steps: moves part the copies a resampling makes, with noise: needs "
+                "resample adaptive or always and noise > 0"
+            )
+
+    def beta(self, weighted_steps: int):
+        """Step t (1-based) -> the target's temperature (None: untempered)."""
+        if self.temper == "none":
+            return None
+        start, span = self.temper_start, max(weighted_steps - 1, 1)
+        return lambda t: min(1.0, start + (1.0 - start) * (t - 1) / span)
+
+    def chosen_decoders(self, task, *, independent: bool) -> tuple[str, ...]:
+        """The decoders a run reports (SMC's, or the independent runs'), in table order; a
+        named decoder that is unknown, or needs a verifier the task lacks, is refused."""
+        verifier = getattr(task, "has_verifier", False)
+        own = INDEPENDENT_DECODERS if independent else SMC_DECODERS
+        if self.decoders == "all":
+            return tuple(d for d in own if verifier or d not in NEEDS_VERIFIER)
+        wanted = [d.strip() for d in self.decoders.split(",") if d.strip()]
+        for d in wanted:
+            if d not in DECODERS:
+                raise ParticleError(
+                    f"decoders: {d!r} is not one of all, {', '.join(DECODERS)}: fix the name"
+                )
+            if d in NEEDS_VERIFIER and not verifier:
+                raise ParticleError(
+                    f"decoders: {d} needs a verifier, and task {task.name!r} has none: drop "
+                    "it (best_weight_any_step and vote_all_steps use every step without one)"
+                )
+        if not wanted:
+            raise ParticleError("decoders: empty: name at least one decoder, or all")
+        return tuple(d for d in own if d in wanted)
+
+    def rank_weight(self, task) -> str:
+        """The weight whose potential ranks answers across steps (best_weight_any_step):
+        the run's own, or for unweighted runs the verifier where there is one, else qhalt."""
+        if self.weight != "none":
+            return self.weight
+        return "verifier" if getattr(task, "has_verifier", False) else "qhalt"
+
     def interpreter(self) -> rim.SMC:
         return rim.SMC(
             particles=self.particles,
             resample=self.resample,
             ess_threshold=self.ess_threshold,
             resampler=self.resampler,
+            record_weights=True,
+            soft=self.soft,
         )
 
     @property
@@ -170,8 +270,12 @@ class ParticleResult:
     config: dict[str, Any]
 
 
-def episode_machine(reasoner, task, cfg: ParticleConfig, *, record=None) -> rim.Machine:
-    """The reasoner's networks as proposals, its Reweighters, and the answer weight."""
+def episode_machine(
+    reasoner, task, cfg: ParticleConfig, *, record: dict | None = None, weighted_steps: int = 1
+) -> rim.Machine:
+    """The reasoner's networks as proposals, its Reweighters, and the answer weight
+    (``weighted_steps``: how many "answer" sites the episode has, for tempering); with
+    ``cfg.move_steps`` also the "move" handler (run the program with ``move=True``)."""
     clock = StepClock()
     gen_net = reasoner.net_h if reasoner.net_h is not None else reasoner.trm.net
     answer = AnswerWeight(
@@ -182,42 +286,59 @@ def episode_machine(reasoner, task, cfg: ParticleConfig, *, record=None) -> rim.
         form=cfg.form,
         lam=cfg.lam,
         clock=clock,
+        beta=cfg.beta(weighted_steps),
     )
     if record is not None:
-        answer = _Recording(answer, reasoner, record)
+        answer = _Recording(answer, reasoner, record, task if task.has_verifier else None)
     reweight = dict(reasoner.machine_reweighters())
     reweight["answer"] = answer
+    z_noise = cfg.noise if cfg.noise_on in ("both", "latent") else 0.0
+    y_noise = cfg.noise if cfg.noise_on in ("both", "solution") else 0.0
+    z0_noise = cfg.sigma0 if cfg.init_on in ("both", "latent") else 0.0
+    y0_noise = cfg.sigma0 if cfg.init_on in ("both", "solution") else 0.0
+    solve = {
+        "z": NoisyUpdate(reasoner.trm.net, z_noise, cfg.noise_decay, clock),
+        "y0": NoisyInit(y0_noise, clock),
+        "z0": NoisyInit(z0_noise, clock),
+    }
+    if cfg.move_steps:
+        solve["move"] = CopyMove(
+            reasoner.trm.net, cfg.noise, cfg.move_steps, cfg.particles, cfg.noise_decay, clock
+        )
     return rim.Machine(
         deep_supervision,
-        solve={
-            "z": NoisyUpdate(reasoner.trm.net, cfg.noise, cfg.noise_decay, clock),
-            "y0": NoisyInit(0.0, clock),
-            "z0": NoisyInit(cfg.sigma0, clock),
-        },
-        generate={"y": NoisyUpdate(gen_net, cfg.noise, cfg.noise_decay, clock)},
+        solve=solve,
+        generate={"y": NoisyUpdate(gen_net, y_noise, cfg.noise_decay, clock)},
         reweight=reweight,
     )
 
 
 class _Recording:
-    """The answer weight, also keeping per-step answers, q_halt and mean top-1 probability
-    (only meaningful without resampling: the records are in particle order of each step)."""
+    """The answer weight, also keeping per-step answers, q_halt, mean top-1 probability and
+    (with a verifier) defects, in each step's particle order (before its resampling)."""
 
-    def __init__(self, inner, reasoner, record: dict):
+    def __init__(self, inner, reasoner, record: dict, verifier=None):
         self.inner, self.reasoner, self.record = inner, reasoner, record
+        self.verifier = verifier
 
     def __call__(self, y, y_previous, tokens):
         logits = self.reasoner.trm.logits(y)  # (N, L, V)
         probs = torch.softmax(logits.float(), -1)
-        self.record.setdefault("answers", []).append(logits.argmax(-1))
+        answers = logits.argmax(-1)
+        self.record.setdefault("answers", []).append(answers)
+        if self.verifier is not None:
+            self.record.setdefault("defects", []).append(self.verifier.verify(tokens, answers))
         self.record.setdefault("q_halt", []).append(self.reasoner.trm.q_logits(y)[:, 0].float())
         self.record.setdefault("top1", []).append(probs.max(-1).values.mean(-1))
         return self.inner(y, y_previous, tokens)
 
 
-def network_calls(sup_steps: int, cycles: int, steps: int, particles: int) -> int:
-    """Network calls per problem: K x supervision steps x recursions x (latent updates + 1)."""
-    return particles * sup_steps * cycles * (steps + 1)
+def network_calls(
+    sup_steps: int, cycles: int, steps: int, particles: int, moves: int = 0, weighted: int = 0
+) -> int:
+    """Network calls per problem: K x supervision steps x recursions x (latent updates + 1),
+    plus K x ``moves`` per weighted step (resample-move) over ``weighted`` steps."""
+    return particles * (sup_steps * cycles * (steps + 1) + moves * weighted)
 
 
 @torch.no_grad()
@@ -233,12 +354,15 @@ def run_particles(
     batch_size: int = 16,
     progress: bool = False,
     checked: bool = False,
+    rank_by: str | None = None,
 ) -> ParticleResult:
     """Run every problem of ``split`` with ``cfg.particles`` particles (see module doc).
 
     ``batch_size`` problems run at once (batch_size x K rows per network call). ``cycles`` and
     ``steps`` (None: the reasoner's own) are the recursions T and latent updates n per
     supervision step. ``cfg`` is validated here, once (``checked=True``: the caller did).
+    ``rank_by`` (None: :meth:`ParticleConfig.rank_weight`) is the weight whose potential
+    ranks answers across steps.
     """
     if not checked:
         cfg.validate(task)
@@ -256,11 +380,18 @@ def run_particles(
                 "recursion: weigh per supervision step (every='step')"
             )
     kwargs["per_recursion"] = cfg.every == "recursion"
+    weighted_steps = sup_steps * cycles if kwargs["per_recursion"] else sup_steps
+    if cfg.move_steps:
+        if reasoner.history:
+            raise ParticleError(
+                f"move_steps: {reasoner.program_name} keeps a history that a move would have "
+                "to extend: use move_steps 0 with it"
+            )
+        kwargs["move"] = True
     inner = PROGRAMS.build(reasoner.program_name).program
     interp = cfg.interpreter()
-    decoders = INDEPENDENT_DECODERS if independent else SMC_DECODERS
-    if not task.has_verifier:
-        decoders = tuple(d for d in decoders if d not in ("verifier", "verified"))
+    decoders = cfg.chosen_decoders(task, independent=independent)
+    rank_by = rank_by or cfg.rank_weight(task)
     parts: dict[str, list] = {d: [] for d in decoders}
     q_parts: dict[str, list] = {d: [] for d in decoders}
     distinct, verified, ess, resampled = [], [], [], []
@@ -277,8 +408,10 @@ def run_particles(
                 tokens = split.inputs[rows].to(device)  # (b, L)
                 ids = split.puzzle_ids[rows].to(device)
                 b = tokens.shape[0]
-                record: dict | None = {} if independent else None
-                machine = episode_machine(reasoner, task, cfg, record=record)
+                record: dict = {}
+                machine = episode_machine(
+                    reasoner, task, cfg, record=record, weighted_steps=weighted_steps
+                )
                 x = reasoner.trm.embed(tokens, ids)  # (b, P + L, D)
                 y0, z0 = reasoner.initial_carry(b)
                 res = machine.run(
@@ -299,7 +432,19 @@ def run_particles(
                 distinct.append(count_distinct(answers).cpu())
                 ess.append(res.ess.cpu())
                 resampled.append(res.resampled.cpu())
-                chosen = decode(decoders, answers, q, lw, defects, record, b, K)
+                steps_ = _steps(record, res.step_weights, b, K, rank_by, cfg.lam)
+                chosen = decode(
+                    decoders,
+                    answers,
+                    q,
+                    lw,
+                    defects,
+                    record,
+                    b,
+                    K,
+                    independent=independent,
+                    steps=steps_,
+                )
                 for d, (ans, qq) in chosen.items():
                     parts[d].append(ans.cpu())
                     q_parts[d].append(qq.cpu())
@@ -310,7 +455,9 @@ def run_particles(
     return ParticleResult(
         answers={d: torch.cat(v) for d, v in parts.items()},
         q_halt={d: torch.cat(v) for d, v in q_parts.items()},
-        calls_per_problem=network_calls(sup_steps, cycles, steps, cfg.particles),
+        calls_per_problem=network_calls(
+            sup_steps, cycles, steps, cfg.particles, cfg.move_steps, weighted_steps
+        ),
         distinct=torch.cat(distinct),
         any_verified=torch.cat(verified) if verified else None,
         ess=torch.cat(ess, 1) if ess and ess[0].numel() else torch.zeros(0, n),
@@ -319,6 +466,26 @@ def run_particles(
         else torch.zeros(0, n, dtype=torch.bool),
         config={**asdict(cfg), "sup_steps": sup_steps, "cycles": cycles, "steps": steps},
     )
+
+
+def _steps(record: dict, step_weights, b: int, K: int, rank_by: str, lam: float) -> Steps:
+    """Every weighted step's particles (:class:`~rimppl.evaluation.decoders.Steps`) from the
+    recording and SMC's per-step weights (uniform where the run had no weighted steps)."""
+    answers = torch.stack(record["answers"])
+    S = answers.shape[0]
+    answers = answers.view(S, b, K, -1)
+    q = torch.stack(record["q_halt"]).view(S, b, K)
+    defects = torch.stack(record["defects"]).view(S, b, K) if "defects" in record else None
+    if step_weights is not None and step_weights.shape[0] == S:
+        weights = step_weights.float()
+    else:
+        weights = torch.full((S, b, K), 1.0 / K, device=q.device)
+    potential = torch.zeros_like(q)
+    if rank_by in ("verifier", "both") and defects is not None:
+        potential = potential - lam * defects.float()
+    if rank_by in ("qhalt", "both"):
+        potential = potential + F.logsigmoid(q)
+    return Steps(answers, q, defects, weights, potential)
 
 
 @contextmanager
