@@ -46,11 +46,11 @@ _ALIASES = {"true": "on", "1": "on", "yes": "on", "false": "off", "0": "off", "n
 # The shortest run ``auto`` compiles on a CPU, in optimizer steps still to run. Measured with
 # benchmarks/compile_speed.py (one thread, a cold compile cache, per-step medians): compiling
 # pays for itself after 1200 (sudoku4-cpu, whose compile is the process's first and carries
-# inductor's start-up), 221 (sudoku6-cpu), 160 (maze-cpu) and 66 (arc-cpu) steps; with a warm
-# cache (a resume on the same machine) after 52 and 12. At 600, each CPU preset whose run
-# outlasts its break-even compiles (sudoku6 1200 steps, maze 1500, arc 600) and sudoku4-cpu
-# (500 steps) stays eager. On CUDA the kernel launches that compiling fuses away are a larger
-# share of a small network's step, so ``auto`` always compiles there.
+# inductor's start-up), 221 (sudoku6-cpu), 160 (maze-cpu when it was attention) and 66 (arc-cpu)
+# steps; with a warm cache (a resume on the same machine) after 52 and 12. At 600, each CPU
+# preset whose run outlasts its break-even compiles (sudoku6 1200 steps, maze 3000, arc 600)
+# and sudoku4-cpu (500 steps) stays eager. On CUDA the kernel launches that compiling fuses
+# away are a larger share of a small network's step, so ``auto`` always compiles there.
 AUTO_MIN_STEPS = 600
 
 

@@ -21,8 +21,9 @@ sudoku_quality.py, ...), not here.
   ``task.data_dir`` to a folder from ``rimppl data maze`` or the published CSVs; otherwise the
   data is generated once, about 20 CPU minutes, and cached).
 - ``maze-cpu``: an 8x8 proxy whose shortest paths exceed 18 moves (between the 99th and the
-  99.9th percentile of random 8x8 mazes), 2000 train / 500 test; attention D=64, T=2, n=2,
-  N_sup=4, 1500 steps. (A 10x10 proxy with paths > 24 learns about 3x slower per step.)
+  99.9th percentile of random 8x8 mazes), 30,000 train (generated once, about 2 minutes, and
+  cached) / 500 test; MLP-T D=64, T=2, n=2, N_sup=4, batch 64, lr 2e-3, warm-up 200, 3000
+  steps. (A 10x10 proxy with paths > 24 learns about 3x slower per step.)
 - ``arc1-paper`` / ``arc2-paper``: ARC-AGI-1 / ARC-AGI-2 as TRM trains them (attention with
   RoPE, T=3, n=4, 1000 augmentations per puzzle, one puzzle identifier per augmented puzzle
   trained by sparse SignSGD at lr 1e-2, wd 0.1). GPU work.
@@ -215,21 +216,32 @@ preset(
     cycles=3,
     latent_steps=4,
 )
+# maze-cpu until issue 16 was attention with RoPE on 2000 training mazes, lr 1e-3, 1500 steps:
+# TRM reached 2.5 +- 1.6% exact after 900 steps and 11.4% after 1200, too little to compare
+# variants. Changed, by measurement (README, Benchmarks): MLP-T instead of attention (a fixed
+# 8x8 board of 64 tokens; at step 500, 2.4% exact and 0.898 cell accuracy where attention had
+# 0% and 0.840, at about the same CPU time per step); 30,000 training mazes instead of 2000
+# (3000 steps of batch 64 see each about 6 times; 1500 steps saw each of the 2000 48 times);
+# lr 2e-3 with warm-up 200; 3000 steps, where TRM is near 90% exact and still short of its
+# plateau, so variants can differ both ways. The hardness filter (paths > 18) and the 500 test
+# mazes stay.
 preset(
     "maze-cpu",
     "maze-paper",
-    "8x8 Maze proxy (paths > 18 moves): about 20 minutes on 2 cores",
+    "8x8 Maze proxy (paths > 18 moves), MLP-T, 30,000 training mazes",
     default_for="maze",
-    **_CPU,
+    **{**_CPU, "lr": 2e-3, "emb_lr": 2e-3},
     dim=64,
+    mixer="mlp_t",
+    pos_encoding="none",
     cycles=2,
     latent_steps=2,
-    task_options={"size": 8, "min_path": 18, "train_size": 2000, "test_size": 500},
+    task_options={"size": 8, "min_path": 18, "train_size": 30000, "test_size": 500},
     max_sup_steps=4,
-    warmup=100,
+    warmup=200,
     ema_rate=0.99,
-    train_steps=1500,
-    eval_every=300,
+    train_steps=3000,
+    eval_every=500,
     eval_batch_size=250,
-    checkpoint_every=300,
+    checkpoint_every=500,
 )
