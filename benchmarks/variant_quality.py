@@ -55,7 +55,7 @@ def table(config: dict, results: dict[str, list[dict]]) -> str:
     lines = [
         f"{config['task']} {config['task_options']}, {config['train_steps']} steps, batch "
         f"{config['batch_size']}, N_sup {config['max_sup_steps']}, D={config['dim']}, "
-        f"T={config['cycles']}, n={config['steps']}",
+        f"T={config['cycles']}, n={config.get('latent_steps', config.get('steps'))}",
         f"{'variant':>10} | seeds | " + " | ".join(f"{m:>17}" for m in metrics),
     ]
     for variant, rows in results.items():

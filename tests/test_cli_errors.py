@@ -75,6 +75,9 @@ def test_configuration_mistakes(tmp_path, capsys):
     _fails(capsys, ["train", *out, "--preset", "tiny", *lookback],
            "program 'trm' does not keep", "['rimformer']", "identity")  # fmt: skip
     _fails(capsys, ["train", *out, "--preset", "tiny", "--task", "nosuch"], "nosuch")
+    # the network's own rules are one line too (RoPE rotates attention queries)
+    _fails(capsys, ["train", *out, "--preset", "arc-cpu", "--set", "mixer=mlp_t"],
+           "pos_encoding='rope'", "use mixer='attention'")  # fmt: skip
     if not torch.cuda.is_available():
         _fails(capsys, ["train", *out, "--preset", "tiny", "--device", "cuda"], "no CUDA")
     _fails(capsys, ["train", *out, "--preset", "tiny", "--device", "gpu"], "not a device")

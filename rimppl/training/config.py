@@ -172,7 +172,19 @@ class TrainConfig:
         settings.validate(self, error=lambda key, problem: ConfigError(f"{key}: {problem}"))
         if str(self.bf16).lower() not in ("auto", "on", "off", "true", "false", "1", "0"):
             raise ConfigError(f"bf16: {self.bf16!r} is not one of auto, on, off")
+        self._check_network()
         return self
+
+    def _check_network(self) -> None:
+        """The network's own rules (RoPE needs attention, heads divide dim, ...), checked on
+        this config's sizes before any data is built: a mistake is one line naming the keys."""
+        try:
+            self.net(TaskMeta(vocab_size=2, seq_len=1, num_puzzle_identifiers=1))
+        except ValueError as err:
+            raise ConfigError(
+                f"mixer={self.mixer!r}, pos_encoding={self.pos_encoding!r}, dim={self.dim}, "
+                f"heads={self.heads}: {err}"
+            ) from None
 
     def _check_pairing(self) -> None:
         """A reweighter that weighs against a history needs a program that keeps one."""
