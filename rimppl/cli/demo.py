@@ -18,6 +18,7 @@ from __future__ import annotations
 
 import itertools
 import math
+import sys
 import tempfile
 import time
 from dataclasses import replace
@@ -132,12 +133,16 @@ def reasoner_demo(out=None, train_steps: int = 200, particles: int = 16, test_si
     from rimppl.training.trainer import Trainer
 
     base = PRESETS.build("sudoku4-cpu")
+    # bars only on a terminal: in a log file tqdm's carriage returns make one huge line, and the
+    # demo's own lines already say what ran and how long it took
+    bars = sys.stdout.isatty()
     cfg = replace(
         base,
         train_steps=train_steps,
         eval_every=0,
         checkpoint_every=0,
         task_options={**base.task_options, "test_size": test_size},
+        progress=bars,
     )
     print(
         f"Training TRM on 4x4 Sudoku ({cfg.task_options['num_blanks']} blanks) for "
@@ -160,7 +165,7 @@ def reasoner_demo(out=None, train_steps: int = 200, particles: int = 16, test_si
         trainer.test,
         pcfg,
         sup_steps=cfg.max_sup_steps,
-        progress=True,
+        progress=bars,
     )
     dt = time.perf_counter() - t0
     print(f"\nThe same weights on {test_size} held-out puzzles ({dt:.0f} s)")
