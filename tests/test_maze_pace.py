@@ -119,3 +119,12 @@ def test_a_hopeless_split_stops_after_the_warmup(size, min_path):
 def test_generate_dataset_checks_its_bound():
     with pytest.raises(gen.TaskError, match="max_minutes: must be a finite number >= 0"):
         gen.generate_dataset(5, 7, 1, 1, max_minutes=-1)
+
+
+def test_a_maze_task_with_a_hopeless_min_path_stops_in_its_time_bound():
+    # 6x6 mazes have no shortest path longer than 23 moves: with no bound this would run forever
+    from rimppl.tasks.maze.task import MazeTask
+
+    task = MazeTask(size=6, min_path=23, train_size=50, test_size=5, cache=False, max_minutes=0.01)
+    with pytest.raises(TooSlow, match="max_minutes"):
+        task.test_split()

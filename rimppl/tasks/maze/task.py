@@ -84,6 +84,9 @@ class MazeOptions:
     cache: bool = True  # keep generated data under ~/.cache/rimppl/maze
     check_rating: bool = True  # files: the rating must be the path length
     holdout: int = 2  # generated data: 2 the held-out rule (module doc); 1 runs made before it
+    # generated data: stop in one line when the acceptance rate shows the mazes cannot come in
+    # this many minutes (0: no bound), so a hopeless min_path does not hang a training run
+    max_minutes: float = 60.0
 
 
 def cache_root() -> Path:
@@ -155,6 +158,7 @@ class MazeTask(Task):
                 workers=o.workers,
                 progress=True,
                 holdout=o.holdout == 2,
+                max_minutes=o.max_minutes,
             )
             if o.cache:
                 self._write_cache(folder, files, train, test)
