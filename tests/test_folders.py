@@ -235,3 +235,12 @@ def test_a_full_disk_during_data_generation_replaces_nothing(tmp_path, monkeypat
     monkeypatch.undo()
     assert _snapshot(data) == before and not _temporaries(data)
     assert check_folder(data) is not None and len(_read(data)[0]) == 2
+
+
+def test_a_full_disk_during_eval_is_one_line(run_dir, tmp_path, monkeypatch, capsys):
+    ckpt = str(run_dir / "checkpoint.safetensors")
+    out = tmp_path / "eval"
+    monkeypatch.setattr(files, "_write_all", _disk_full)
+    _fails(capsys, ["eval", "--checkpoint", ckpt, "--out", str(out), "--no-progress"],
+           "disk is full", "free space")  # fmt: skip
+    assert not out.exists() or not _temporaries(out)

@@ -15,6 +15,7 @@ import sys
 from rimppl import __version__
 from rimppl.cli.suggest import unknown_flags_message
 from rimppl.errors import RimError
+from rimppl.files import is_disk_full
 from rimppl.registry import Registry
 
 # name -> "module:add_parser"; each module also defines run(args).
@@ -85,6 +86,16 @@ def main(argv: list[str] | None = None) -> int:
         if args.debug:
             raise
         print(f"rimppl {args.command}: error: {one_line(err)}", file=sys.stderr)
+        return 2
+    except OSError as err:  # a full disk is the user's to fix; other OS errors are bugs
+        if args.debug or not is_disk_full(err):
+            raise
+        where = f" (writing {err.filename})" if err.filename else ""
+        print(
+            f"rimppl {args.command}: error: the disk is full{where}: free space, then run the "
+            "same command again",
+            file=sys.stderr,
+        )
         return 2
     except KeyboardInterrupt as err:  # a command may say what was kept and how to go on
         detail = f": {one_line(err)}" if str(err) else ""
