@@ -128,3 +128,23 @@ def test_a_maze_task_with_a_hopeless_min_path_stops_in_its_time_bound():
     task = MazeTask(size=6, min_path=23, train_size=50, test_size=5, cache=False, max_minutes=0.01)
     with pytest.raises(TooSlow, match="max_minutes"):
         task.test_split()
+
+
+def test_a_test_split_of_another_size_does_not_draw_the_training_mazes(tmp_path, monkeypatch):
+    from rimppl.tasks.maze import task as maze_task
+
+    monkeypatch.setenv("XDG_CACHE_HOME", str(tmp_path))
+    options = dict(size=5, min_path=7, train_size=40, test_size=6)
+    both = maze_task.MazeTask(**options, cache=False)
+    expected = both._data[1]  # the test split generated beside the training mazes
+    assert both.test_split().inputs.shape[0] == 6
+
+    def no_training_mazes(*args, **kwargs):
+        raise AssertionError("the training mazes were generated for a test split")
+
+    monkeypatch.setattr(maze_task, "generate_dataset", no_training_mazes)
+    for cache in (True, True, False):  # generated and cached, read back, generated again
+        alone = maze_task.MazeTask(**options, cache=cache).test_split()
+        assert (alone.inputs.numpy() == expected.inputs).all()
+        assert (alone.labels.numpy() == expected.labels).all()
+    assert (tmp_path / "rimppl" / "maze").exists()

@@ -177,6 +177,7 @@ def test_generated_data_is_cached_and_read_back(tmp_path, monkeypatch, data):
     monkeypatch.setenv("XDG_CACHE_HOME", str(tmp_path))
     options = {**SMALL, "cache": True}
     first = MazeTask(**options)
+    first.stream(seed=0)  # training draws both splits (a test split alone: test_maze_pace)
     x = first.test_split().inputs
     files = sorted(p.name for p in first.cache_dir.iterdir())
     assert files == ["test.csv", "train.csv"] and str(first.cache_dir).startswith(str(tmp_path))
@@ -191,4 +192,4 @@ def test_generated_data_is_cached_and_read_back(tmp_path, monkeypatch, data):
     other = MazeTask(**{**options, "data_seed": 1})
     assert other.cache_dir != first.cache_dir
     with pytest.raises(AssertionError, match="cache was not used"):
-        other.test_split()
+        other.stream(seed=0)

@@ -443,17 +443,40 @@ def generate_dataset(
     is raised after a few seconds of sampling, instead of running on (None or 0: no bound).
     """
     check_parameters(size, min_path, train, test)
-    if max_minutes is not None:
-        check_setting("max_minutes", max_minutes, "maze max_minutes")
-    pace = Pace(
-        train + test,
-        max_minutes * 60 if max_minutes else None,
-        f"{size}x{size} mazes with paths longer than {min_path} moves",
-        fix="ask for fewer mazes, a lower min_path or a larger size, or a larger max_minutes "
-        "(0: no bound)",
-    )
+    pace = _pace(size, min_path, train + test, max_minutes)
     common = dict(seed=seed, workers=workers, progress=progress, holdout=holdout, pace=pace)
     held_out = generate_split(size, min_path, test, split="test", **common)
     exclude = frozenset() if holdout else frozenset(held_out.layouts())
     training = generate_split(size, min_path, train, split="train", exclude=exclude, **common)
     return held_out, training
+
+
+def generate_test_split(
+    size: int,
+    min_path: int,
+    test: int,
+    *,
+    seed: int = 0,
+    workers: int = 1,
+    progress: bool = False,
+    max_minutes: float | None = None,
+) -> Mazes:
+    """The test split of :func:`generate_dataset` under the held-out rule, alone: it depends
+    only on (size, min_path, test, seed), so evaluating on another ``test`` size need not draw
+    the training mazes again (30,000 of them in the maze-cpu preset)."""
+    check_parameters(size, min_path, 1, test)
+    pace = _pace(size, min_path, test, max_minutes)
+    common = dict(seed=seed, workers=workers, progress=progress, holdout=True, pace=pace)
+    return generate_split(size, min_path, test, split="test", **common)
+
+
+def _pace(size: int, min_path: int, wanted: int, max_minutes: float | None) -> Pace:
+    if max_minutes is not None:
+        check_setting("max_minutes", max_minutes, "maze max_minutes")
+    return Pace(
+        wanted,
+        max_minutes * 60 if max_minutes else None,
+        f"{size}x{size} mazes with paths longer than {min_path} moves",
+        fix="ask for fewer mazes, a lower min_path or a larger size, or a larger max_minutes "
+        "(0: no bound)",
+    )

@@ -66,7 +66,12 @@ from rimppl.tasks.grids import NUM_DIHEDRAL, dihedral_batch
 from rimppl.tasks.maze.bfs import shortest_distance
 from rimppl.tasks.maze.encoding import VOCAB_SIZE, Mazes, layout_keys, maze_parts
 from rimppl.tasks.maze.folder import check_folder
-from rimppl.tasks.maze.generate import GENERATOR_VERSION, check_parameters, generate_dataset
+from rimppl.tasks.maze.generate import (
+    GENERATOR_VERSION,
+    check_parameters,
+    generate_dataset,
+    generate_test_split,
+)
 from rimppl.tasks.maze.io import read_maze_csv, write_maze_csv
 from rimppl.tasks.maze.verifier import defects
 
@@ -201,9 +206,44 @@ class MazeTask(Task):
         x = torch.from_numpy(mazes.inputs.astype(np.int64))
         return x, torch.from_numpy(mazes.labels.astype(np.int64))
 
+    @property
+    def test_cache_dir(self) -> Path:
+        """Where a test split generated alone is kept (held-out rule 2 only)."""
+        o = self.options
+        name = f"v{GENERATOR_VERSION}-holdout2-size{o.size}-minpath{o.min_path}"
+        return cache_root() / f"{name}-test{o.test_size}-seed{o.data_seed}-testonly"
+
+    def _test_mazes(self) -> Mazes:
+        """The test rows; under held-out rule 2 without the training mazes when those are
+        neither cached nor loaded (the test split does not depend on them)."""
+        o = self.options
+        full = self.cache_dir / "train.csv", self.cache_dir / "test.csv"
+        cached = o.cache and all(f.exists() for f in full)
+        if o.data_dir or o.holdout != 2 or cached or "_data" in self.__dict__:
+            return self._data[1]
+        path = self.test_cache_dir / "test.csv"
+        if o.cache and path.exists():
+            return self._read(path, o.test_size)
+        test = generate_test_split(
+            o.size,
+            o.min_path,
+            o.test_size,
+            seed=o.data_seed,
+            workers=o.workers,
+            progress=True,
+            max_minutes=o.max_minutes,
+        )
+        if o.cache:
+            try:
+                path.parent.mkdir(parents=True, exist_ok=True)
+                write_maze_csv(path, test)
+            except OSError as err:  # a cache is a convenience: warn, do not fail the run
+                warnings.warn(f"could not cache maze data in {path.parent}: {err}", stacklevel=2)
+        return test
+
     @cached_property
     def _test(self) -> Split:
-        x, y = self._tensors(self._data[1])
+        x, y = self._tensors(self._test_mazes())
         split = Split("test", x, y, torch.zeros(len(x), dtype=torch.long))
         split.info["shortest"] = shortest_distance(*maze_parts(x))
         return split
