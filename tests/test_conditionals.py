@@ -83,6 +83,77 @@ def test_sklearn_conditionals_shapes_and_probabilities(model):
     assert probs[y == 1, 1].mean() > probs[y == 0, 1].mean() + 0.2
 
 
+def test_sklearn_heads_match_sklearn_on_an_independently_built_design():
+    """The batched encoder and full-width linear heads give what sklearn's own models give on
+    a one-hot / standardised design built column by column in numpy (the oracle)."""
+    table = mixed_table()
+    fitted = get_backend("sklearn").fit(table)
+    rng = np.random.default_rng(1)
+    n = 40
+    x = np.c_[rng.integers(0, 3, n), rng.integers(0, 2, n), rng.normal(size=(n, 2))]
+    y = rng.integers(0, 2, n)
+    mean, std = np.nanmean(table.x, 0), np.nanstd(table.x, 0)
+    blocks = [
+        np.eye(3)[x[:, 0].astype(int)],
+        np.eye(2)[x[:, 1].astype(int)],
+        ((x[:, 2] - mean[2]) / std[2])[:, None],
+        ((x[:, 3] - mean[3]) / std[3])[:, None],
+    ]
+    y_block = np.eye(2)[y]
+    filled = np.where(np.isnan(table.x), np.nanmedian(table.x, 0), table.x)
+    filled[3, 1] = np.bincount(table.x[~np.isnan(table.x[:, 1]), 1].astype(int)).argmax()
+    train_blocks = [
+        np.eye(3)[filled[:, 0].astype(int)],
+        np.eye(2)[filled[:, 1].astype(int)],
+        ((filled[:, 2] - mean[2]) / std[2])[:, None],
+        ((filled[:, 3] - mean[3]) / std[3])[:, None],
+    ]
+    xt, yt = torch.tensor(x, dtype=torch.float32), torch.as_tensor(y)
+    z = fitted.encoder(xt, yt).double().numpy()
+    assert np.allclose(z, np.concatenate(blocks + [y_block], 1), atol=1e-6)
+    for i in range(4):
+        design = np.concatenate([b for j, b in enumerate(blocks) if j != i] + [y_block], 1)
+        est, got = fitted.heads[i].est, fitted.feature_conditional(xt, i, yt)
+        if i < 2:
+            want = np.zeros((n, (3, 2)[i]))
+            want[:, est.classes_] = est.predict_proba(design)
+            want = (1 - fitted.smoothing) * want + fitted.smoothing / want.shape[1]
+            assert np.allclose(got.probs.double().numpy(), want, atol=1e-5)
+        else:  # sklearn's Ridge refitted on the training rows, its out-of-fold residual std
+            from sklearn.linear_model import Ridge
+            from sklearn.model_selection import KFold, cross_val_predict
+
+            train = np.concatenate(
+                [b for j, b in enumerate(train_blocks) if j != i] + [np.eye(2)[table.y]], 1
+            )
+            ref = Ridge(alpha=1.0).fit(train, table.x[:, i])
+            assert np.allclose(got.loc.double().numpy(), ref.predict(design), atol=1e-4)
+            folds = KFold(5, shuffle=True, random_state=0)
+            oof = cross_val_predict(Ridge(alpha=1.0), train, table.x[:, i], cv=folds)
+            want = np.sqrt(np.mean((table.x[:, i] - oof) ** 2))
+            assert np.isclose(float(got.scale[0]), want, rtol=1e-5)
+    target = fitted.target_head.est.predict_proba(np.concatenate(blocks, 1))
+    assert np.allclose(fitted.target_probs(xt).double().numpy(), target, atol=1e-5)
+
+
+def test_feature_conditionals_see_at_most_fit_rows_rows_and_the_target_all():
+    from sklearn.linear_model import LogisticRegression
+
+    table = mixed_table(n=300, seed=2)
+    capped = get_backend("sklearn", fit_rows=100, seed=5).fit(table)
+    full = get_backend("sklearn", fit_rows=None).fit(table)
+    rows = np.sort(np.random.default_rng(5).choice(300, 100, replace=False))  # the stated rule
+    design = capped.encoder(torch.as_tensor(np.nan_to_num(table.x)), torch.as_tensor(table.y))
+    cols = capped.heads[0].cols.numpy()
+    ref = LogisticRegression(max_iter=2000).fit(design.numpy()[rows][:, cols], table.x[rows, 0])
+    assert np.allclose(capped.heads[0].est.coef_, ref.coef_, atol=1e-4)
+    assert not np.allclose(full.heads[0].est.coef_, ref.coef_, atol=1e-2)
+    assert np.allclose(capped.target_head.est.coef_, full.target_head.est.coef_)  # all rows
+    for bad in (5, 2.5, True):
+        with pytest.raises(ValueError, match="fit_rows must be an integer >= 10 or None"):
+            get_backend("sklearn", fit_rows=bad)
+
+
 def test_conditioning_on_y_is_checked_and_matters():
     table = mixed_table()
     fitted = get_backend("sklearn").fit(table)

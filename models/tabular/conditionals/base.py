@@ -143,7 +143,9 @@ def smoothed_categorical(probs: Tensor, alpha: float) -> Categorical:
     tensor([[0.9500, 0.0500]])
     """
     v = probs.shape[-1]
-    return Categorical(probs=(1 - alpha) * probs + alpha / v)
+    # no argument check: a mixture with a floor is a distribution by construction, and the
+    # check was a measurable part of a Gibbs sweep on large tables
+    return Categorical(probs=(1 - alpha) * probs + alpha / v, validate_args=False)
 
 
 def expand_columns(probs: Tensor, seen: Tensor, v: int) -> Tensor:
