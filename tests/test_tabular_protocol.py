@@ -287,6 +287,23 @@ def test_a_seed_reports_monotone_progress_through_fit_sweeps_and_baselines(tmp_p
     assert gibbs == [11, 12, 13]  # after fit (4) + level 0.1 (5) + its direct: each sweep
 
 
+def test_the_selection_reports_progress_fold_by_fold_and_sweep_by_sweep(tmp_path):
+    from rimppl.models.tabular.conditionals import get_backend
+    from rimppl.tabrim.data.sources import load
+    from rimppl.tabrim.protocol import run_seed
+
+    data = write_csv(tmp_path / "t.csv")
+    cfg = csv_config(data, tmp_path / "a", levels=(), baselines=(), select=True)
+    table = load(cfg.source)[0]
+    events = []
+    run_seed(cfg, table, get_backend("sklearn"), 0, progress=lambda *e: events.append(e))
+    done = [d for d, _, _ in events]
+    assert all(a < b for a, b in zip(done, done[1:], strict=False)) and done[-1] == events[0][1]
+    chose = [d for d, _, s in events if s.endswith("selection")]
+    # after the fit (3 features + the target) and direct: 3 inner folds x (1 fit + 3 sweeps)
+    assert chose == list(range(6, 6 + 3 * (1 + 3)))
+
+
 def test_the_run_tells_every_seed_and_the_command_line_prints_lines_without_a_tty(tmp_path):
     import io
 

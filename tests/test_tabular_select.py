@@ -54,6 +54,24 @@ def test_too_few_minority_rows_to_cross_validate_is_direct_and_says_so():
     assert choice.method == "direct" and "2 minority training rows" in choice.reason
 
 
+def test_a_large_training_split_is_cross_validated_on_a_stratified_sample_and_says_so():
+    seen = []
+
+    class Spy:  # records the rows of every inner fit
+        def fit(self, t, progress=None):
+            seen.append((len(t), float(t.y.mean())))
+            return get_backend("sklearn").fit(t, progress)
+
+    t = dependent(300, 2)
+    choice = select.choose(Spy(), t, 0.25, seed=0, max_rows=120, chains=1, burn_in=1, samples=1)
+    assert "on 120 of 300 rows" in choice.reason
+    assert [n for n, _ in seen] == [80, 80, 80]  # 3 inner folds of the 120 rows
+    assert all(abs(m - t.y.mean()) < 0.03 for _, m in seen)  # stratified by the target
+    seen.clear()
+    select.choose(Spy(), t, 0.25, seed=0, max_rows=None, chains=1, burn_in=1, samples=1)
+    assert [n for n, _ in seen] == [200, 200, 200]
+
+
 def test_the_selection_never_touches_a_test_row(monkeypatch):
     # Sentinel: a row-id column; every table the selection fits on or corrupts is recorded.
     base = dependent(120, 3)

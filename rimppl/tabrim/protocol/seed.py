@@ -30,7 +30,7 @@ from rimppl.tabrim import baselines
 from rimppl.tabrim.data.table import Table, corrupt, stratified_split
 from rimppl.tabrim.machine import EM_SWEEPS, direct_predict, estimate_rate, tabrim_predict
 from rimppl.tabrim.protocol.config import TEST_SIZE, Config
-from rimppl.tabrim.select import choose
+from rimppl.tabrim.select import FOLDS, RATE_SCALES, choose
 from rimppl.tasks.base import TaskError
 
 FIELDS = ("seed", "noise", "method", "auc_roc", "auc_pr", "rate", "seconds", "ess", "dropped",
@@ -71,7 +71,17 @@ def plan(cfg: Config, n_features: int) -> tuple[int, int]:
     (14, 17)
     """
     em = EM_SWEEPS if cfg.rate == "em" else 0
-    return n_features + 1, 1 + em + cfg.sweeps + len(cfg.baselines)
+    return n_features + 1, 1 + selection_steps(cfg) + em + cfg.sweeps + len(cfg.baselines)
+
+
+def selection_steps(cfg: Config) -> int:
+    """Steps of ``--select`` per level: each inner fold's fit and each of its Gibbs sweeps
+    (the longest part of a selected seed, so it is shown moving too).
+
+    >>> selection_steps(Config(select=True)), selection_steps(Config())   # 3 x (1 + 15)
+    (48, 0)
+    """
+    return FOLDS * (1 + len(RATE_SCALES) * cfg.sweeps) if cfg.select else 0
 
 
 class _Steps:
@@ -114,7 +124,18 @@ def split(table: Table, seed: int) -> tuple[Table, Table, list[str]]:
 def run_seed(
     cfg: Config, table: Table, backend, seed: int, progress: SeedProgress | None = None
 ) -> tuple[list[dict], list[str]]:
-    """The rows (one per level x method) and notes of one seed (see the module docstring)."""
+    """The rows (one per level x method) and notes of one seed (see the module docstring).
+
+    BLAS and OpenMP run on one thread here, as torch does in the runner: their spinning
+    workers on shared cores made each small L-BFGS step of the conditionals' logistic fits
+    ~100x slower under load (12 ms against 0.1 ms per step, 2 cores with 5 other jobs).
+    """
+    threadpoolctl = require("threadpoolctl", "tabular", "rimppl tabular (scikit-learn's threads)")
+    with threadpoolctl.threadpool_limits(1):
+        return _run_seed(cfg, table, backend, seed, progress)
+
+
+def _run_seed(cfg: Config, table: Table, backend, seed: int, progress) -> tuple[list, list]:
     train, test, dropped = split(table, seed)
     _two_classes(table, train, test, seed)
     notes = [f"seed {seed}: dropped {dropped}: no observed training value"] if dropped else []
@@ -129,6 +150,7 @@ def run_seed(
     domain = train.domain()
     for k, level in enumerate(cfg.all_levels):  # the protocol's replicates
         run.level(level, fit_steps + k * level_steps, domain)
+        steps.at(fit_steps + (k + 1) * level_steps, f"noise {level:g}")  # a fallback skips Gibbs
     return run.rows, run.notes
 
 
@@ -175,8 +197,9 @@ class _Seed:
         self.add(level, "direct", scores(test.y, p_direct))
         steps.at(start + 1, stage)
         t0 = time.perf_counter()
-        em = EM_SWEEPS if cfg.rate == "em" else 0
-        choice = _select(cfg, self.backend, train, level, seed)
+        em, sel = EM_SWEEPS if cfg.rate == "em" else 0, selection_steps(cfg)
+        told = steps.scaled(start + 1, sel, f"{stage}: selection")
+        choice = _select(cfg, self.backend, train, level, seed, told)
         if choice is not None:
             self.notes.append(f"seed {seed}, noise {level:g}: {choice.describe()}")
         if choice is not None and choice.method == "direct":  # the fallback: no denoising
@@ -184,13 +207,15 @@ class _Seed:
             self.add(level, "tabrim", scores(test.y, p_direct), secs, choice=choice.label())
         else:
             rate = _rate(
-                cfg, self.fitted, train, noisy, level, seed, steps.scaled(start + 1, em, stage)
-            )
+                cfg, self.fitted, train, noisy, level, seed,
+                steps.scaled(start + 1 + sel, em, stage),
+            )  # fmt: skip
             rate = rate if choice is None else choice.rate
             label = "" if choice is None else choice.label()
-            gibbs = steps.scaled(start + 1 + em, cfg.sweeps, f"{stage}: gibbs")
+            gibbs = steps.scaled(start + 1 + sel + em, cfg.sweeps, f"{stage}: gibbs")
             self._tabrim(level, noisy, rate, label, t0, gibbs)
-        _baselines(cfg, train, test.y, noisy, mask, seed, level, self.add, steps, start + 1 + em)
+        at = start + 1 + sel + em
+        _baselines(cfg, train, test.y, noisy, mask, seed, level, self.add, steps, at)
 
     def _tabrim(self, level, noisy, rate: float, label: str, t0: float, progress) -> None:
         """TabRIM's row of one level: Gibbs under the emission of ``rate`` (timed from t0)."""
@@ -233,14 +258,14 @@ def _baselines(cfg, train, test_y, noisy, mask, seed, level, add, steps, at) -> 
         steps.at(at + cfg.sweeps + j + 1, f"noise {level:g}: {name}")
 
 
-def _select(cfg: Config, backend, train: Table, level: float, seed: int):
+def _select(cfg: Config, backend, train: Table, level: float, seed: int, progress=None):
     """With ``cfg.select``: direct or TabRIM (and its rate), from the training rows alone."""
     if not cfg.select:
         return None
     seq = stream(seed, level, 4)  # purpose 4: the selection's inner folds and noise
     return choose(backend, train, level, seed=int(seq.generate_state(1)[0]),
                   variant=cfg.variant, form=cfg.form, chains=cfg.chains, burn_in=cfg.burn_in,
-                  samples=cfg.samples)  # fmt: skip
+                  samples=cfg.samples, progress=progress)  # fmt: skip
 
 
 def _baseline(cfg, name, train, noisy, mask, seed, level) -> np.ndarray:
