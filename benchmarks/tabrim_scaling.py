@@ -12,7 +12,8 @@ by 3 latent factors, so the conditionals have something to find; the target a lo
 factors). Timed per cell: the conditionals' fit, TabRIM's row (selection + Gibbs), the three
 baselines, and the seed in all. The growth exponent is the slope of log(seconds) against
 log(rows) (features fixed) and against log(features) (rows fixed), least squares over the
-sweep's cells.
+sweep's cells. CPU seconds (this process, one thread) are the figure to compare: on shared
+cores the wall clock measures the other jobs too (the load average is recorded per cell).
 
 Results go to ``<out>/<rows>x<features>[_noselect].json``, one file per cell, so a rerun skips
 the finished cells (the session can end at any time).
@@ -22,6 +23,7 @@ from __future__ import annotations
 
 import argparse
 import json
+import os
 import sys
 import time
 from pathlib import Path
@@ -82,8 +84,8 @@ def measure(rows: int, features: int, select: bool) -> dict:
     return dict(rows=rows, features=features, select=select, fit=stamps["fit"],
                 tabrim=by["tabrim"]["seconds"], total=total, cpu=cpu,
                 choice=by["tabrim"]["choice"], auc_direct=by["direct"]["auc_roc"],
-                auc_tabrim=by["tabrim"]["auc_roc"],
-                threads=torch.get_num_threads())  # fmt: skip
+                auc_tabrim=by["tabrim"]["auc_roc"], threads=torch.get_num_threads(),
+                load=os.getloadavg()[0], cores=os.cpu_count())  # fmt: skip
 
 
 def slope(points: list[tuple[float, float]]) -> float:
@@ -134,9 +136,12 @@ def main(argv: list[str] | None = None) -> None:
             done.append(json.loads(path.read_text()))
     print(report(done))
     target = [c for c in done if (c["rows"], c["features"]) == TARGET]
-    if target:
-        ok = "under" if target[0]["total"] < 60 else "over"
-        print(f"\n{TARGET[0]} x {TARGET[1]}: {target[0]['total']:.1f} s per seed ({ok} a minute)")
+    if target:  # CPU seconds: what an idle machine's wall clock would show on one thread
+        c = target[0]
+        load = f"load {c['load']:.1f} on {c['cores']} cores" if "load" in c else "load unknown"
+        print(f"\n{TARGET[0]} x {TARGET[1]}: {c['cpu']:.1f} CPU s per seed "
+              f"({'under' if c['cpu'] < 60 else 'over'} a minute), {c['total']:.1f} s wall "
+              f"({load})")  # fmt: skip
 
 
 if __name__ == "__main__":
