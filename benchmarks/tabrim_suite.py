@@ -8,8 +8,9 @@
 Each suite table (rimppl.tabrim.data.suite, never the paper's two) is one ``rimppl tabular``
 run at 25% noise (sklearn backend, folded form) in ``<out>/<table>_<variant>``, resumable seed
 by seed (more seeds extend a run; an interrupted run keeps its finished seeds). The variant
-``select`` is TabRIM's default under test (``Config.select``: direct or TabRIM chosen per seed
-by inner cross-validation on the training rows); ``fixed`` is TabRIM as configured, always on.
+``select`` is ``--select`` (``Config.select``: direct or TabRIM chosen per seed by inner
+cross-validation on the training rows); ``fixed`` is TabRIM as configured, always on (the
+command line's default; at 20 seeds it beat ``select`` on every count, see README).
 
 Printed: per table, each method's mean AUC-ROC ± standard error over seeds, then TabRIM − direct
 and TabRIM − the best deployable baseline (logreg or logreg-aug, whichever has the higher mean
