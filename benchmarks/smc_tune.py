@@ -1,18 +1,27 @@
-"""Every particle method tuned alike: per checkpoint, each (method, decoder) picks its best
-setting on a validation split drawn apart from the test split, and is reported on test.
+"""Every particle method tuned alike: per checkpoint, each (method, weight, decoder) picks its
+best setting on a validation split drawn apart from the test split, and is reported on test.
 
-For each checkpoint and each point of the grid (``--grid noise=0.1,0.3 move_steps=0,2``: the
-product of ParticleConfig fields' values, over ``--base`` settings), :func:`compare` runs on
-``--validation`` rows (:func:`rimppl.evaluation.validation.validation_split`); for every
-(method, decoder) row the setting with the best headline metric on validation (ties: the
-first in grid order) is then run on the test split, and the table shows the chosen setting,
-its validation and test scores. The deterministic unroll has no setting and is reported as
-it is. Runs are kept in ``--results`` (JSON lines, one per (checkpoint, split, setting)) and
+The runs are factored so that nothing is computed twice: the deterministic unroll (and the
+unroll of K x as many steps) once per split; K independent noisy runs once per point of
+``--independent-grid`` (they have no weight, so tempering, soft resampling and moves do not
+apply to them); SMC once per point of ``--grid`` (the product of ParticleConfig fields'
+values, the weight among them; grids joined by ``+`` are unioned), over ``--base`` settings
+shared by both particle kinds. Every
+row of a run keeps, beside the task's metrics, which puzzles it solved (``correct``, a 0/1
+string in split order) and, with a verifier, ``covered``: the puzzles where some particle at
+some weighted step had a verified answer (``first_verified`` finds it), so
+``smc_summary.py`` can pair methods puzzle by puzzle.
+
+For every (method, weight, decoder) row the setting with the best headline metric on
+validation (ties: the first in grid order) is then run on the test split. Runs are kept in
+``--results`` (JSON lines, one per (checkpoint, task overrides, split, K, kind, setting)) and
 skipped when already there, so an interrupted run resumes and slices of a grid run apart
-merge into one file.
+merge into one file; the tuned rows go to ``--table`` (JSON lines, rewritten per call for
+the checkpoints given).
 
-    python benchmarks/smc_tune.py --checkpoints runs/a/checkpoint.safetensors runs/b \\
-        --validation 128 --test-size 256 --particles 16 --grid noise=0.1,0.3,0.5 \\
+    python benchmarks/smc_tune.py --checkpoints runs/a runs/b --task-set task.num_blanks=24 \\
+        --validation 128 --test-size 256 --particles 16 --independent-grid noise=0.1,0.3 \\
+        --grid weight=verifier noise=0.3 soft=0,0.5 + weight=qhalt noise=0.3 \\
         --results benchmarks/results/smc-tune/results.jsonl
 """
 
@@ -28,7 +37,8 @@ from pathlib import Path
 import torch
 
 from rimppl.evaluation.compare import compare
-from rimppl.evaluation.particles import ParticleConfig
+from rimppl.evaluation.particles import ParticleConfig, network_calls
+from rimppl.evaluation.unroll import predict
 from rimppl.evaluation.validation import validation_split
 from rimppl.training.trained import load_trained, resolve_checkpoint
 
@@ -48,8 +58,33 @@ def parse_grid(items: list[str]) -> list[dict]:
     return [dict(combo) for combo in itertools.product(*axes)] or [{}]
 
 
-def key(checkpoint: str, split: str, setting: dict) -> str:
-    return json.dumps([checkpoint, split, setting], sort_keys=True)
+def parse_groups(items: list[str]) -> list[dict]:
+    """Grids joined by ``+`` -> the union of their products, in order, without repeats:
+    ``["weight=verifier", "soft=0,0.5", "+", "weight=qhalt"]`` -> 3 settings."""
+    groups, current = [], []
+    for item in [*items, "+"]:
+        if item == "+":
+            groups += [g for g in parse_grid(current) if g not in groups]
+            current = []
+        else:
+            current.append(item)
+    return groups
+
+
+def plan(args) -> list[tuple[str, dict]]:
+    """The (kind, setting) runs of one validation sweep, in grid order (SMC's weight:
+    verifier where a group does not name one)."""
+    runs = [("unroll", {})]
+    runs += [("independent", s) for s in parse_groups(args.independent_grid)]
+    runs += [("smc", {"weight": "verifier", **s}) for s in parse_groups(args.grid)]
+    return runs
+
+
+def key(args, checkpoint: str, split, kind: str, setting: dict) -> str:
+    """Everything a run depends on: the same key is the same run."""
+    what = [checkpoint, sorted(args.task_set), split.name, len(split), args.particles,
+            args.sup_steps, kind, {**args.base_settings, **setting}]  # fmt: skip
+    return json.dumps(what, sort_keys=True)
 
 
 def load_results(path: Path) -> dict[str, list[dict]]:
@@ -62,70 +97,151 @@ def load_results(path: Path) -> dict[str, list[dict]]:
     return done
 
 
-def run_one(args, trained, model, split, setting: dict, sup_steps: int) -> list[dict]:
-    cfg = ParticleConfig(**{**args.base_settings, "particles": args.particles, **setting})
-    return compare(model, trained.task, split, cfg, sup_steps=sup_steps,
-                   batch_size=args.problems_per_batch)  # fmt: skip
+def bits(mask: torch.Tensor) -> str:
+    """(N,) bool -> "0110..." (what a results line stores per puzzle)."""
+    return "".join("1" if b else "0" for b in mask.tolist())
 
 
-def rows_for(args, done, path, ckpt, trained, model, split, setting, sup_steps) -> list[dict]:
-    """The rows of one (checkpoint, split, setting), from the results file or run now."""
-    k = key(ckpt, split.name, setting)
+def _unroll_rows(args, ctx, split) -> list[dict]:
+    model, task, sup = ctx["model"], ctx["task"], ctx["sup_steps"]
+    cycles, steps = model.compute(None, None)
+    rows = []
+    for mult in sorted({1, args.particles}):
+        preds, q = predict(model, split, sup_steps=mult * sup, cycles=cycles, steps=steps)
+        right = (preds[-1].long() == split.labels).all(-1)
+        rows.append(dict(method="unroll", decoder=f"{mult * sup} steps", particles=1,
+                         weight="-", calls=network_calls(mult * sup, cycles, steps, 1),
+                         **task.score(split, preds[-1], q[-1]), correct=bits(right)))  # fmt: skip
+    return rows
+
+
+def _particle_rows(args, ctx, split, kind: str, setting: dict) -> list[dict]:
+    """SMC, or K independent runs (weight none, never resampled), with every decoder."""
+    model, task = ctx["model"], ctx["task"]
+    fixed = {"weight": "none", "resample": "never"} if kind == "independent" else {}
+    cfg = ParticleConfig(**{**args.base_settings, "particles": args.particles, **setting,
+                            **fixed})  # fmt: skip
+    runs: dict = {}
+    rows = compare(model, task, split, cfg, sup_steps=ctx["sup_steps"], baselines=False,
+                   batch_size=args.problems_per_batch, results=runs)  # fmt: skip
+    res = runs["smc"]
+    covered = None
+    if "first_verified" in res.answers:
+        covered = task.verify(split.inputs, res.answers["first_verified"]) == 0
+    for row in rows:
+        row["method"] = kind
+        right = (res.answers[row["decoder"]].long() == split.labels).all(-1)
+        row["correct"] = bits(right)
+        if covered is not None:
+            row["covered"] = bits(covered)
+    return rows
+
+
+def rows_for(args, done, path, ckpt, ctx, split, kind, setting) -> list[dict]:
+    """The rows of one (checkpoint, split, kind, setting), from the results file or run now."""
+    k = key(args, ckpt, split, kind, setting)
     if k not in done:
-        done[k] = run_one(args, trained, model, split, setting, sup_steps)
+        if kind == "unroll":
+            rows = _unroll_rows(args, ctx, split)
+        else:
+            rows = _particle_rows(args, ctx, split, kind, setting)
+        done[k] = rows
         with path.open("a") as f:
-            f.write(json.dumps({"key": k, "rows": done[k]}) + "\n")
+            f.write(json.dumps({"key": k, "rows": rows}) + "\n")
+        print(f"  ran {ckpt} {split.name} {kind} {json.dumps(setting)}", flush=True)
     return done[k]
 
 
-def tune_checkpoint(args, ckpt: str, grid: list[dict], done, path) -> list[dict]:
+def load_context(args, ckpt: str) -> dict:
     trained = load_trained(resolve_checkpoint(ckpt))
-    if args.test_size:
-        trained = trained.with_task_overrides([f"task.test_size={args.test_size}"])
+    overrides = list(args.task_set) + ([f"task.test_size={args.test_size}"] if args.test_size
+                                       else [])  # fmt: skip
+    trained = trained.with_task_overrides(overrides)
     model = trained.reasoner("ema" if trained.has_ema else "raw").eval()
-    task, head = trained.task, trained.task.headline
-    sup_steps = trained.config.test_time(args.sup_steps)[0]
+    return dict(trained=trained, model=model, task=trained.task,
+                sup_steps=trained.config.test_time(args.sup_steps)[0])  # fmt: skip
+
+
+def _per_run(scored: dict[tuple, list]) -> dict[tuple, list]:
+    """SMC tuned per (weight): every decoder of an SMC weight gets the setting whose best
+    decoder scored highest on validation (one test run per weight); ranked by that best
+    score, ties by grid order."""
+    out = {}
+    for (method, weight, decoder), tries in scored.items():
+        if method != "smc":
+            out[(method, weight, decoder)] = tries
+            continue
+        peers = [t for (m, w, _), ts in scored.items() if (m, w) == (method, weight) for t in ts]
+        order = [s for _, _, s in tries]
+        top = {i: max(v for v, _, s in peers if s == order[i]) for i in range(len(order))}
+        best = max(range(len(order)), key=lambda i: top[i])
+        out[(method, weight, decoder)] = [tries[best]]  # the decoder's own validation score
+    return out
+
+
+def tune_checkpoint(args, ckpt: str, done, path) -> list[dict]:
+    ctx = load_context(args, ckpt)
+    task, head = ctx["task"], ctx["task"].headline
     val, test = validation_split(task, args.validation), task.test_split()
+    runs = plan(args)
     scored: dict[tuple, list] = {}
-    for setting in grid:
-        for r in rows_for(args, done, path, ckpt, trained, model, val, setting, sup_steps):
-            scored.setdefault((r["method"], r["decoder"]), []).append((r[head], setting))
+    for kind, setting in runs:
+        for r in rows_for(args, done, path, ckpt, ctx, val, kind, setting):
+            scored.setdefault((r["method"], r["weight"], r["decoder"]), []).append(
+                (r[head], kind, setting)
+            )
+    if args.tune_smc == "run":
+        scored = _per_run(scored)
     out = []
-    for (method, decoder), tries in scored.items():
-        best_val, best = max(tries, key=lambda t: t[0])  # max keeps the first of ties
-        best = {} if method == "unroll" else best
-        rows = rows_for(args, done, path, ckpt, trained, model, test, best, sup_steps)
-        test_row = next(r for r in rows if (r["method"], r["decoder"]) == (method, decoder))
-        out.append(dict(checkpoint=ckpt, method=method, decoder=decoder, calls=test_row["calls"],
-                        setting=best, validation=best_val, test=test_row[head]))  # fmt: skip
+    for which, tries in scored.items():
+        best_val, kind, best = max(tries, key=lambda t: t[0])  # max keeps the first of ties
+        rows = rows_for(args, done, path, ckpt, ctx, test, kind, best)
+        row = next(r for r in rows if (r["method"], r["weight"], r["decoder"]) == which)
+        out.append(dict(row, checkpoint=ckpt, particles_k=args.particles, setting=best,
+                        validation=best_val, test=row[head], headline=head))  # fmt: skip
     return out
 
 
 def main(argv=None) -> None:
     p = argparse.ArgumentParser(description=__doc__.split("\n\n")[0])
     p.add_argument("--checkpoints", nargs="+", required=True)
-    p.add_argument("--grid", nargs="*", default=[], metavar="FIELD=V1,V2")
+    p.add_argument("--task-set", nargs="*", default=[], metavar="task.KEY=V",
+                   help="task overrides for both splits (e.g. task.num_blanks=24)")  # fmt: skip
+    p.add_argument("--independent-grid", nargs="*", default=[], metavar="FIELD=V1,V2")
+    p.add_argument("--grid", nargs="*", default=[], metavar="FIELD=V1,V2",
+                   help="SMC's grid (weight a field like the others); grids joined by + are "
+                   "unioned")  # fmt: skip
     p.add_argument("--base", nargs="*", default=[], metavar="FIELD=V",
-                   help="settings shared by every grid point (e.g. weight=verifier)")  # fmt: skip
+                   help="settings shared by every particle run (e.g. noise_on=latent)")  # fmt: skip
+    p.add_argument("--tune-smc", choices=("row", "run"), default="row",
+                   help="row: each SMC decoder picks its own setting; run: one setting per "
+                   "SMC weight, the one whose best decoder is best on validation")  # fmt: skip
     p.add_argument("--validation", type=int, default=128, help="validation rows")
     p.add_argument("--test-size", type=int, default=None)
     p.add_argument("--particles", type=int, default=16)
     p.add_argument("--sup-steps", type=int, default=None)
     p.add_argument("--problems-per-batch", type=int, default=16)
     p.add_argument("--results", default="benchmarks/results/smc-tune/results.jsonl")
+    p.add_argument("--table", default=None, help="tuned rows (default: tuned-K<K>.jsonl)")
     p.add_argument("--threads", type=int, default=1)
     args = p.parse_args(argv)
     torch.set_num_threads(args.threads)
     args.base_settings = parse_grid(args.base)[0] if args.base else {}
-    grid = parse_grid(args.grid)
+    for bad in ("weight", "particles"):
+        if bad in args.base_settings:
+            raise SystemExit(f"smc_tune: --base {bad}: set it with --grid / --particles")
     path = Path(args.results)
     path.parent.mkdir(parents=True, exist_ok=True)
     done = load_results(path)
-    table = [row for c in args.checkpoints for row in tune_checkpoint(args, c, grid, done, path)]
-    print(f"{'method':>11} {'decoder':>20} {'calls':>6} {'val':>7} {'test':>7}  setting")
+    table = [row for c in args.checkpoints for row in tune_checkpoint(args, c, done, path)]
+    out = Path(args.table or path.parent / f"tuned-K{args.particles}.jsonl")
+    out.write_text("".join(json.dumps(r) + "\n" for r in table))
+    print(f"{'method':>11} {'weight':>8} {'decoder':>20} {'calls':>6} {'val':>7} {'test':>7}  "
+          "setting")  # fmt: skip
     for r in table:
-        print(f"{r['method']:>11} {r['decoder']:>20} {r['calls']:>6} {r['validation']:7.4f} "
-              f"{r['test']:7.4f}  {json.dumps(r['setting'])}   [{r['checkpoint']}]")  # fmt: skip
+        print(f"{r['method']:>11} {r['weight']:>8} {r['decoder']:>20} {r['calls']:>6} "
+              f"{r['validation']:7.4f} {r['test']:7.4f}  {json.dumps(r['setting'])}   "
+              f"[{r['checkpoint']}]")  # fmt: skip
 
 
 if __name__ == "__main__":
