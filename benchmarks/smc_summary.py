@@ -1,8 +1,8 @@
 """SMC against independent runs over several checkpoints, from smc_tune's tuned rows.
 
-Reads the ``tuned-K<K>.jsonl`` files of ``benchmarks/smc_tune.py`` (one row per checkpoint x
+Reads the ``tuned-K<K>*.jsonl`` files of ``benchmarks/smc_tune.py`` (one row per checkpoint x
 (method, weight, decoder), each at its setting chosen on validation, with the test puzzles
-it solved) and prints, as markdown:
+it solved; files of the same K are joined) and prints, as markdown:
 
 - per row: test accuracy as mean over checkpoints +- standard error, each checkpoint's value,
   the settings chosen, distinct final answers, mean ESS, resampling events, and coverage
@@ -229,10 +229,10 @@ def cross_k_table(small: list[dict], large: list[dict]) -> list[str]:
 
 
 def summary(files: list[Path]) -> str:
-    tables = {}
-    for f in files:
-        rows = load(f)
-        tables[rows[0]["particles_k"]] = rows
+    tables: dict[int, list[dict]] = {}
+    for f in files:  # files of one K (e.g. one per checkpoint) are joined
+        for r in load(f):
+            tables.setdefault(r["particles_k"], []).append(r)
     lines = []
     for k, rows in sorted(tables.items()):
         ckpts = list(_by_checkpoint(rows))

@@ -40,6 +40,7 @@ from rimppl.evaluation.compare import compare
 from rimppl.evaluation.particles import ParticleConfig, network_calls
 from rimppl.evaluation.unroll import predict
 from rimppl.evaluation.validation import validation_split
+from rimppl.tasks.base import Split
 from rimppl.training.trained import load_trained, resolve_checkpoint
 
 FIELDS = {f.name: f for f in dataclasses.fields(ParticleConfig)}
@@ -183,6 +184,10 @@ def tune_checkpoint(args, ckpt: str, done, path) -> list[dict]:
     ctx = load_context(args, ckpt)
     task, head = ctx["task"], ctx["task"].headline
     val, test = validation_split(task, args.validation), task.test_split()
+    if args.test_rows:  # the first rows of the test split; validation stays past all of it
+        rows = slice(0, args.test_rows)
+        test = Split(test.name, test.inputs[rows], test.labels[rows], test.puzzle_ids[rows],
+                     {**test.info, "provenance": f"first {args.test_rows} test rows"})  # fmt: skip
     runs = plan(args)
     scored: dict[tuple, list] = {}
     for kind, setting in runs:
@@ -218,6 +223,9 @@ def main(argv=None) -> None:
                    "SMC weight, the one whose best decoder is best on validation")  # fmt: skip
     p.add_argument("--validation", type=int, default=128, help="validation rows")
     p.add_argument("--test-size", type=int, default=None)
+    p.add_argument("--test-rows", type=int, default=None,
+                   help="report on the first N rows of the --test-size split (the validation "
+                   "rows lie past all --test-size of them)")  # fmt: skip
     p.add_argument("--particles", type=int, default=16)
     p.add_argument("--sup-steps", type=int, default=None)
     p.add_argument("--problems-per-batch", type=int, default=16)
