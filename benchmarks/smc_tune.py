@@ -180,14 +180,43 @@ def _per_run(scored: dict[tuple, list]) -> dict[tuple, list]:
     return out
 
 
-def tune_checkpoint(args, ckpt: str, done, path) -> list[dict]:
+def reuse_checkpoint(args, ckpt: str, done, path) -> list[dict]:
+    """Each row at the setting it was tuned to in ``--settings-from`` (another K's tuned
+    rows: validation there, never test), run on test only; the unroll at this K."""
     ctx = load_context(args, ckpt)
-    task, head = ctx["task"], ctx["task"].headline
-    val, test = validation_split(task, args.validation), task.test_split()
+    test = _test_split(args, ctx["task"])
+    head = ctx["task"].headline
+    tuned = [json.loads(line) for line in Path(args.settings_from).read_text().splitlines()
+             if line.strip()]  # fmt: skip
+    tuned = [r for r in tuned if r["checkpoint"] == ckpt and r["method"] != "unroll"]
+    if not tuned:
+        raise SystemExit(f"smc_tune: --settings-from {args.settings_from}: no rows of {ckpt}")
+    out = [dict(r, checkpoint=ckpt, particles_k=args.particles, setting={}, validation=None,
+                test=r[head], headline=head)
+           for r in rows_for(args, done, path, ckpt, ctx, test, "unroll", {})]  # fmt: skip
+    for t in tuned:
+        rows = rows_for(args, done, path, ckpt, ctx, test, t["method"], t["setting"])
+        which = (t["method"], t["weight"], t["decoder"])
+        row = next(r for r in rows if (r["method"], r["weight"], r["decoder"]) == which)
+        out.append(dict(row, checkpoint=ckpt, particles_k=args.particles, setting=t["setting"],
+                        validation=t["validation"], tuned_at_k=t["particles_k"], test=row[head],
+                        headline=head))  # fmt: skip
+    return out
+
+
+def _test_split(args, task) -> Split:
+    test = task.test_split()
     if args.test_rows:  # the first rows of the test split; validation stays past all of it
         rows = slice(0, args.test_rows)
         test = Split(test.name, test.inputs[rows], test.labels[rows], test.puzzle_ids[rows],
                      {**test.info, "provenance": f"first {args.test_rows} test rows"})  # fmt: skip
+    return test
+
+
+def tune_checkpoint(args, ckpt: str, done, path) -> list[dict]:
+    ctx = load_context(args, ckpt)
+    task, head = ctx["task"], ctx["task"].headline
+    val, test = validation_split(task, args.validation), _test_split(args, task)
     runs = plan(args)
     scored: dict[tuple, list] = {}
     for kind, setting in runs:
@@ -221,6 +250,9 @@ def main(argv=None) -> None:
     p.add_argument("--tune-smc", choices=("row", "run"), default="row",
                    help="row: each SMC decoder picks its own setting; run: one setting per "
                    "SMC weight, the one whose best decoder is best on validation")  # fmt: skip
+    p.add_argument("--settings-from", default=None, metavar="TUNED.jsonl",
+                   help="no tuning: every row at the setting another K's tuned table chose "
+                   "for it on validation, run on test")  # fmt: skip
     p.add_argument("--validation", type=int, default=128, help="validation rows")
     p.add_argument("--test-size", type=int, default=None)
     p.add_argument("--test-rows", type=int, default=None,
@@ -241,14 +273,16 @@ def main(argv=None) -> None:
     path = Path(args.results)
     path.parent.mkdir(parents=True, exist_ok=True)
     done = load_results(path)
-    table = [row for c in args.checkpoints for row in tune_checkpoint(args, c, done, path)]
+    run = reuse_checkpoint if args.settings_from else tune_checkpoint
+    table = [row for c in args.checkpoints for row in run(args, c, done, path)]
     out = Path(args.table or path.parent / f"tuned-K{args.particles}.jsonl")
     out.write_text("".join(json.dumps(r) + "\n" for r in table))
     print(f"{'method':>11} {'weight':>8} {'decoder':>20} {'calls':>6} {'val':>7} {'test':>7}  "
           "setting")  # fmt: skip
     for r in table:
+        val = "-" if r["validation"] is None else f"{r['validation']:.4f}"
         print(f"{r['method']:>11} {r['weight']:>8} {r['decoder']:>20} {r['calls']:>6} "
-              f"{r['validation']:7.4f} {r['test']:7.4f}  {json.dumps(r['setting'])}   "
+              f"{val:>7} {r['test']:7.4f}  {json.dumps(r['setting'])}   "
               f"[{r['checkpoint']}]")  # fmt: skip
 
 
