@@ -160,7 +160,7 @@ def paired_lines(name: str, pairs: list[tuple[dict, dict]]) -> str:
     only_b = sum(discordant(x, y)[1] for x, y in bits)
     pooled = "".join(x for x, _ in bits), "".join(y for _, y in bits)
     obs, (lo, hi), p_boot = paired_bootstrap(bits)
-    chosen = ", ".join(f"{_label(a)} vs {_label(b)}" for a, b in pairs)
+    chosen = ", ".join(dict.fromkeys(f"{_label(a)} vs {_label(b)}" for a, b in pairs))
     return (
         f"| {name} | {' / '.join(f'{100 * d:+.1f}' for d in per)} | {100 * m:+.1f} ± "
         f"{_pct(se)} | {100 * obs:+.1f} [{100 * lo:+.1f}, {100 * hi:+.1f}] | "
