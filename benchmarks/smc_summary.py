@@ -14,7 +14,8 @@ it solved; files of the same K are joined) and prints, as markdown:
   pooled puzzles x checkpoints with McNemar's exact test and a bootstrap (puzzles resampled
   within each checkpoint) 95% interval and two-sided p-value; the same difference against
   the independent decoder with the best mean *test* score (a post-hoc, harder baseline);
-- with a K=4 and a K=16 file: SMC at K=4 against best-of-16 by the same weight.
+- with a K=4 and a K=16 file: SMC at K=4 against best-of-16 by the same weight (its final
+  answers), and against the independent K=16 runs' all-step ``first_verified``.
 
     python benchmarks/smc_summary.py benchmarks/results/smc-tune/tuned-K16.jsonl \\
         --out benchmarks/results/smc-tune/TABLE.md
@@ -213,17 +214,18 @@ def cross_k_table(small: list[dict], large: list[dict]) -> list[str]:
     ]
     bs, bl = _by_checkpoint(small), _by_checkpoint(large)
     weights = dict.fromkeys(r["weight"] for r in small if r["method"] == "smc")
-    for w in weights:
+    # best-of-K by the same weight (final answers), and the all-step first_verified
+    for w, base in [(w, BEST_OF[w]) for w in weights] + [(w, "first_verified") for w in weights]:
         pairs = []
         for c in bs:
             mine = [r for r in bs[c] if r["method"] == "smc" and r["weight"] == w]
             other = [r for r in bl.get(c, []) if r["method"] == "independent"
-                     and r["decoder"] == BEST_OF[w]]  # fmt: skip
+                     and r["decoder"] == base]  # fmt: skip
             if mine and other:
                 pairs.append((_best(mine, "validation"), other[0]))
         if pairs:
             k_s, k_l = pairs[0][0]["particles_k"], pairs[0][1]["particles_k"]
-            out.append(paired_lines(f"SMC {w} K={k_s} minus best-of-{k_l} by {BEST_OF[w]}",
+            out.append(paired_lines(f"SMC {w} K={k_s} minus independent K={k_l} / {base}",
                                     pairs))  # fmt: skip
     return out
 

@@ -31,6 +31,7 @@ import argparse
 import dataclasses
 import itertools
 import json
+import math
 import sys
 from pathlib import Path
 
@@ -224,6 +225,10 @@ def tune_checkpoint(args, ckpt: str, done, path) -> list[dict]:
             scored.setdefault((r["method"], r["weight"], r["decoder"]), []).append(
                 (r[head], kind, setting)
             )
+    if args.validation_only:  # exploring settings: no test split is touched
+        return [dict(checkpoint=ckpt, method=m, weight=w, decoder=d, calls=0, setting=s,
+                     validation=v, test=math.nan) for (m, w, d), t in scored.items()
+                for v, _, s in t]  # fmt: skip
     if args.tune_smc == "run":
         scored = _per_run(scored)
     out = []
@@ -253,6 +258,11 @@ def main(argv=None) -> None:
     p.add_argument("--settings-from", default=None, metavar="TUNED.jsonl",
                    help="no tuning: every row at the setting another K's tuned table chose "
                    "for it on validation, run on test")  # fmt: skip
+    p.add_argument(
+        "--validation-only",
+        action="store_true",
+        help="run and print the validation grid only (no tuned table written)",
+    )
     p.add_argument("--validation", type=int, default=128, help="validation rows")
     p.add_argument("--test-size", type=int, default=None)
     p.add_argument("--test-rows", type=int, default=None,
@@ -275,8 +285,9 @@ def main(argv=None) -> None:
     done = load_results(path)
     run = reuse_checkpoint if args.settings_from else tune_checkpoint
     table = [row for c in args.checkpoints for row in run(args, c, done, path)]
-    out = Path(args.table or path.parent / f"tuned-K{args.particles}.jsonl")
-    out.write_text("".join(json.dumps(r) + "\n" for r in table))
+    if not args.validation_only:
+        out = Path(args.table or path.parent / f"tuned-K{args.particles}.jsonl")
+        out.write_text("".join(json.dumps(r) + "\n" for r in table))
     print(f"{'method':>11} {'weight':>8} {'decoder':>20} {'calls':>6} {'val':>7} {'test':>7}  "
           "setting")  # fmt: skip
     for r in table:
