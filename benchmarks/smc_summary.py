@@ -200,12 +200,25 @@ def paired_table(rows: list[dict]) -> list[str]:
                 what = ("best independent, chosen on validation" if base == "validation"
                         else f"independent / {strongest} (best mean test: post hoc)")  # fmt: skip
                 out.append(paired_lines(f"SMC {w} (decoder by validation) minus {what}", pairs))
+    # final answers only, the comparison of the earlier measurements: SMC's final pick
+    # against best-of-K by the same weight (qhalt: neither side consults the verifier)
+    for w in weights:
+        mine = "best" if w == "qhalt" else "verified"
+        pairs = []
+        for c in by:
+            a = [r for r in smc[c] if r["weight"] == w and r["decoder"] == mine]
+            b = [r for r in indep[c] if r["decoder"] == BEST_OF[w]]
+            if a and b:
+                pairs.append((a[0], b[0]))
+        if pairs:
+            out.append(paired_lines(f"SMC {w} / {mine} minus independent / {BEST_OF[w]} "
+                                    "(final answers only)", pairs))  # fmt: skip
     return out
 
 
 def cross_k_table(small: list[dict], large: list[dict]) -> list[str]:
-    """SMC at the small K (its best decoder on validation, per weight) against best-of-K by
-    the same weight at the large K, paired per checkpoint."""
+    """SMC at the small K against the independent runs at the large K, decoder for decoder
+    (see the comments), paired per checkpoint."""
     out = [
         "| SMC K=small minus best-of-K=large, same weight | per checkpoint (points) | mean ± SE "
         "| pooled puzzles, bootstrap 95% | only SMC : only other | McNemar p | bootstrap p "
@@ -214,19 +227,24 @@ def cross_k_table(small: list[dict], large: list[dict]) -> list[str]:
     ]
     bs, bl = _by_checkpoint(small), _by_checkpoint(large)
     weights = dict.fromkeys(r["weight"] for r in small if r["method"] == "smc")
-    # best-of-K by the same weight (final answers), and the all-step first_verified
-    for w, base in [(w, BEST_OF[w]) for w in weights] + [(w, "first_verified") for w in weights]:
+    # like for like: SMC's final pick against best-of-K by the same weight (qhalt: neither
+    # consults the verifier), and SMC's first_verified against the runs' first_verified
+    final = {"verifier": "verified", "both": "verified", "qhalt": "best"}
+    combos = [(w, final[w], BEST_OF[w]) for w in weights]
+    combos += [(w, "first_verified", "first_verified") for w in weights]
+    for w, mine, base in combos:
         pairs = []
         for c in bs:
-            mine = [r for r in bs[c] if r["method"] == "smc" and r["weight"] == w]
-            other = [r for r in bl.get(c, []) if r["method"] == "independent"
-                     and r["decoder"] == base]  # fmt: skip
-            if mine and other:
-                pairs.append((_best(mine, "validation"), other[0]))
+            a = [r for r in bs[c] if r["method"] == "smc" and r["weight"] == w
+                 and r["decoder"] == mine]  # fmt: skip
+            b = [r for r in bl.get(c, []) if r["method"] == "independent"
+                 and r["decoder"] == base]  # fmt: skip
+            if a and b:
+                pairs.append((a[0], b[0]))
         if pairs:
             k_s, k_l = pairs[0][0]["particles_k"], pairs[0][1]["particles_k"]
-            out.append(paired_lines(f"SMC {w} K={k_s} minus independent K={k_l} / {base}",
-                                    pairs))  # fmt: skip
+            out.append(paired_lines(f"SMC {w} / {mine} K={k_s} minus independent K={k_l} / "
+                                    f"{base}", pairs))  # fmt: skip
     return out
 
 
