@@ -150,3 +150,12 @@ def test_resume_continues_exactly_in_the_checkpoints_folder(tmp_path):
     assert straight == split and len(straight) == 6 + 2
     sessions = json.loads((tmp_path / "split" / "run.json").read_text())["sessions"]
     assert len(sessions) == 2 and sessions[1]["resumed_from"] == str(ckpt)
+
+
+def test_resume_takes_the_run_folder_for_its_checkpoint(tmp_path):
+    run = tmp_path / "run"
+    common = ["--preset", "tiny", "--set", "eval_every=0", "checkpoint_every=2"]
+    assert main(["train", "--out", str(run), *common, "train_steps=2"]) == 0
+    assert main(["train", "--resume", str(run), "--set", "train_steps=4"]) == 0
+    state, _ = load_checkpoint(run / "checkpoint.safetensors")
+    assert state["step"] == 4  # continued in the folder, as with the checkpoint's own path

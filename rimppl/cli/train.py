@@ -32,7 +32,7 @@ from rimppl.settings import add_arguments
 from rimppl.tasks import TASKS
 from rimppl.training.config import TrainConfig, apply_overrides, help_text
 from rimppl.training.presets import PRESETS, default_preset, preset_task
-from rimppl.training.trained import read_checkpoint
+from rimppl.training.trained import read_checkpoint, resolve_checkpoint
 
 
 def add_parser(sub):
@@ -94,7 +94,12 @@ def _run_flags(p) -> None:
         default=None,
         help="run folder (default runs/<preset or task>; with --resume the checkpoint's folder)",
     )
-    p.add_argument("--resume", default=None, metavar="CHECKPOINT", help="continue a run")
+    p.add_argument(
+        "--resume",
+        default=None,
+        metavar="CHECKPOINT",
+        help="continue a run (its checkpoint or folder)",
+    )
     p.add_argument(
         "--overwrite", action="store_true", help="replace a run found in --out (its files only)"
     )
@@ -198,6 +203,8 @@ def run(args) -> None:
     from rimppl.training.trainer import train
 
     # --resume's checkpoint is read once: its config is the base, the Trainer takes its state.
+    if args.resume:  # a run folder stands for the checkpoint in it (as in rimppl eval)
+        args.resume = str(resolve_checkpoint(args.resume))
     checkpoint = _read(args.resume) if args.resume else None
     config = build_config(args, checkpoint)
     if args.show_config:
