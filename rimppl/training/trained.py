@@ -142,7 +142,7 @@ def read_checkpoint(path, map_location="cpu") -> TrainingCheckpoint:
     """Read a training checkpoint once; every way it can be wrong is one CheckpointError."""
     from rimppl.checkpoint import load_checkpoint
 
-    p = Path(path)
+    p = resolve_checkpoint(path)  # a run folder stands for its checkpoint
     if p.is_dir():
         raise CheckpointError(
             f"{p} is a folder without a {CHECKPOINT_NAME}: pass the checkpoint a training run "
