@@ -1,118 +1,148 @@
-"""Held-out quality of the RIM family under one budget on any task preset: mean ± std.
+"""Held-out quality of the RIM family under one budget, paired against TRM over seeds.
 
-Variants (same preset, same optimizer steps, same held-out split; only the program and the
-Reweighter change):
+Variants (same preset, optimizer steps and held-out split; only the program and the
+Reweighter change; ``benchmarks/_variant_runs.py`` lists them): group ``q13`` (the paper's Q1
+and Q3) is trm, rima (gated EMA), rimformer-k1 / -k4 / -kall (the whole history of a
+supervision step, k = T * n) and hrm; group ``q2`` (its appendix ablation) is trm, rima,
+fixed-alpha EMAs 0.2 / 0.4 / 0.6 / 0.8, learnable (one scalar alpha per site), and the gate on
+z only / y only.
 
-    trm         TRM: SimRIM-S, identity Reweighter
-    rima        RIMA: gated EMA on z and y (alpha = sigmoid(Linear(candidate)))
-    rimformer   RIMformer: k-lookback transformer Reweighter
-    ema         fixed-alpha EMA (alpha 0.5)
-    learnable   learnable-scalar EMA
+Each (variant, seed) is one training run, one thread, EMA weights, evaluated 6 times (the
+learning curve; the last is the result). Every finished run is its own JSON record under
+``--results`` keyed by (preset, variant, seed, steps, --set): a stopped benchmark resumes from
+the runs that finished, and ``--merge`` joins record folders made at different times or on
+different machines into the same table. Runs go seed-major (every variant of seed 0, then of
+seed 1, ...), so a partial table stays paired. ``--jobs 2`` runs two side by side.
 
-Each (variant, seed) is one training run (``rimppl.training.trainer.train``); the table shows
-the task's metrics of the final evaluation (EMA weights) after N_sup supervision steps.
-Slices (``--variants trm``, ``--seeds 0``) run in parallel, one per core, and ``--merge``
-joins their JSON files into one table. ``--smoke`` runs 1 seed x 2 variants for 40 steps.
+The report (``_variant_report.py``): per variant mean ± s.e. of the task's metrics, the paired
+difference to TRM per seed with its s.e. and a paired t-test p-value, the seeds a difference
+of the measured size and spread would need, the training time per run as a ratio to TRM, and
+learning curves (CSV, and a PNG per preset when matplotlib is installed).
 
-    python benchmarks/variant_quality.py --preset sudoku4-cpu --steps 200
-    python benchmarks/variant_quality.py --preset maze-cpu --variants trm rima --out a.json
-    python benchmarks/variant_quality.py --merge a.json b.json
+    python benchmarks/variant_quality.py --preset sudoku6-cpu --steps 450 --seeds 0 1 2 3 4
+    python benchmarks/variant_quality.py --preset sudoku6-cpu --steps 450 --group q2
+    python benchmarks/variant_quality.py --preset maze-cpu --seeds 0 1 2 3 4 --jobs 2
+    python benchmarks/variant_quality.py --merge benchmarks/results/variant-quality other/
 """
 
 from __future__ import annotations
 
 import argparse
 import json
-import statistics
 import sys
-import tempfile
-import time
-from dataclasses import replace
+from concurrent.futures import ProcessPoolExecutor
+from multiprocessing import get_context
 from pathlib import Path
 
 sys.path.insert(0, str(Path(__file__).parent))
 from _timing import parse_with_threads  # noqa: E402
+from _variant_report import RecordError, report  # noqa: E402
+from _variant_runs import (  # noqa: E402
+    GROUPS,
+    VARIANTS,
+    base_config,
+    load_records,
+    record_path,
+    resolve,
+    run_one,
+    store,
+    table_dir,
+)
 
-from rimppl.training.config import apply_overrides  # noqa: E402
+from rimppl.training.config import ConfigError  # noqa: E402
 from rimppl.training.presets import PRESETS  # noqa: E402
-from rimppl.training.trainer import train  # noqa: E402
 
-VARIANTS = {
-    "trm": dict(program="trm", reweighter="identity"),
-    "rima": dict(program="rima", reweighter="gated"),
-    "rimformer": dict(program="rimformer", reweighter="lookback"),
-    "ema": dict(program="rima", reweighter="ema", alpha=0.5),
-    "learnable": dict(program="rima", reweighter="learnable"),
-}
+RESULTS = Path(__file__).parent / "results" / "variant-quality"
 
 
-def _mean_std(xs):
-    return statistics.mean(xs), (statistics.stdev(xs) if len(xs) > 1 else 0.0)
+def _parser() -> argparse.ArgumentParser:
+    p = argparse.ArgumentParser(description=__doc__.splitlines()[0])
+    p.add_argument("--preset", default="sudoku6-cpu", choices=PRESETS.names())
+    p.add_argument("--group", default="q13", choices=list(GROUPS), help="a set of variants")
+    p.add_argument("--variants", nargs="*", default=None, choices=list(VARIANTS),
+                   help="instead of --group")  # fmt: skip
+    p.add_argument("--seeds", nargs="*", type=int, default=[0, 1, 2, 3, 4])
+    p.add_argument("--steps", type=int, default=0, help="optimizer steps (0: the preset's)")
+    p.add_argument("--set", nargs="*", default=[], metavar="KEY=VALUE")
+    p.add_argument("--jobs", type=int, default=1, help="runs side by side (one thread each)")
+    p.add_argument("--results", type=Path, default=RESULTS, help="the run records' folder")
+    p.add_argument("--runs", default=None, help="where run folders live while training "
+                   "(default: the system's temporary folder; deleted after each run)")  # fmt: skip
+    p.add_argument("--report", type=Path, default=None,
+                   help="write the table (.md), curves (.csv) and plots (.png) here")  # fmt: skip
+    p.add_argument("--merge", nargs="*", type=Path, default=None,
+                   help="only report: the records in these files or folders")  # fmt: skip
+    return p
 
 
-def table(config: dict, results: dict[str, list[dict]]) -> str:
-    metrics = next(iter(results.values()))[0]["metrics"]
-    lines = [
-        f"{config['task']} {config['task_options']}, {config['train_steps']} steps, batch "
-        f"{config['batch_size']}, N_sup {config['max_sup_steps']}, D={config['dim']}, "
-        f"T={config['cycles']}, n={config.get('latent_steps', config.get('steps'))}",
-        f"{'variant':>10} | seeds | " + " | ".join(f"{m:>17}" for m in metrics),
-    ]
-    for variant, rows in results.items():
-        cells = []
-        for m in metrics:
-            mean, std = _mean_std([r[m] for r in rows])
-            cells.append(f"{mean:8.4f} ± {std:6.4f}")
-        lines.append(f"{variant:>10} | {len(rows):5d} | " + " | ".join(cells))
-    return "\n".join(lines)
+def distinct(variants: list[str], base) -> list[str]:
+    """The variants whose configs differ on this preset; a repeat is dropped, said (on
+    maze-cpu, T * n = 4: rimformer-kall is rimformer-k4)."""
+    seen: dict[str, str] = {}
+    kept = []
+    for v in variants:
+        cfg = json.dumps(resolve(v, base, seed=0).to_dict(), sort_keys=True)
+        if cfg in seen:
+            print(f"{v} is {seen[cfg]} on this preset: run and reported once, as {seen[cfg]}")
+        else:
+            seen[cfg] = v
+            kept.append(v)
+    return kept
+
+
+def pending(args, steps: int) -> list[dict]:
+    """The keys of the runs still to do, seed-major; finished runs are skipped (said)."""
+    base = base_config(args.preset, steps, args.set)
+    variants = distinct(args.variants or GROUPS[args.group], base)
+    keys, done = [], 0
+    for seed in args.seeds:
+        for variant in variants:
+            key = dict(preset=args.preset, variant=variant, seed=seed, steps=steps,
+                       set=sorted(args.set))  # fmt: skip
+            if record_path(args.results, args.preset, steps, key["set"], variant, seed).exists():
+                done += 1
+            else:
+                keys.append(key)
+    print(f"{done} run(s) already recorded, {len(keys)} to do", flush=True)
+    return keys
+
+
+def _finish(args, record: dict) -> None:
+    k = record["key"]
+    store(record_path(args.results, k["preset"], k["steps"], k["set"], k["variant"], k["seed"]),
+          record)  # fmt: skip
+    shown = "  ".join(f"{m} {v:.4f}" for m, v in record["final"].items())
+    print(f"{k['variant']:>15} seed {k['seed']}: {shown}  ({record['wall_s']:.0f} s)", flush=True)
+
+
+def run_all(args, keys: list[dict]) -> None:
+    if args.jobs <= 1:
+        for key in keys:
+            _finish(args, run_one(key, args.runs))
+        return
+    with ProcessPoolExecutor(args.jobs, mp_context=get_context("spawn")) as pool:
+        futures = [pool.submit(run_one, key, args.runs) for key in keys]
+        for future in futures:  # in submission order: seed-major records
+            _finish(args, future.result())
 
 
 def main() -> None:
-    parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
-    parser.add_argument("--preset", default="sudoku6-cpu", choices=PRESETS.names())
-    parser.add_argument("--variants", nargs="*", default=list(VARIANTS), choices=list(VARIANTS))
-    parser.add_argument("--seeds", nargs="*", type=int, default=[0, 1, 2])
-    parser.add_argument("--steps", type=int, default=0, help="optimizer steps (0: the preset's)")
-    parser.add_argument("--set", nargs="*", default=[], metavar="KEY=VALUE")
-    parser.add_argument("--smoke", action="store_true", help="1 seed x 2 variants, 40 steps")
-    parser.add_argument("--out", default=None, help="write all results as JSON here")
-    parser.add_argument("--merge", nargs="*", default=None, help="print the table of JSON files")
+    parser = _parser()
     args = parse_with_threads(parser)
-    if args.merge:
-        config, results = None, {}
-        for path in args.merge:
-            data = json.loads(Path(path).read_text())
-            config = config or data["config"]
-            for variant, rows in data["results"].items():
-                results.setdefault(variant, []).extend(rows)
-        print(table(config, results))
-        return
-    if args.smoke:
-        args.variants, args.seeds, args.steps = args.variants[:2], args.seeds[:1], 40
-    base = apply_overrides(PRESETS.build(args.preset), args.set)
-    base = replace(base, progress=False, threads=0, checkpoint_every=0, eval_every=0,
-                   train_steps=args.steps or base.train_steps)  # fmt: skip
-    results: dict[str, list[dict]] = {v: [] for v in args.variants}
-    t_all = time.perf_counter()
-    with tempfile.TemporaryDirectory() as tmp:
-        for variant in args.variants:
-            for seed in args.seeds:
-                cfg = replace(base, seed=seed, **VARIANTS[variant])
-                t = time.perf_counter()
-                ev = train(cfg, Path(tmp) / f"{variant}-{seed}")["eval"]
-                row = {"seed": seed, "metrics": ev["metrics"], "wall_s": time.perf_counter() - t}
-                row.update({m: ev[m][-1] for m in ev["metrics"]})
-                results[variant].append(row)
-                shown = "  ".join(f"{m} {row[m]:.4f}" for m in ev["metrics"])
-                print(f"{variant:>10} seed {seed}: {shown}  ({row['wall_s']:.0f} s)", flush=True)
-    total = time.perf_counter() - t_all
-    print()
-    print(table(base.to_dict(), results))
-    runs = sum(len(r) for r in results.values())
-    print(f"total {total:.0f} s for {runs} runs ({total / max(runs, 1):.0f} s per run)")
-    if args.out:
-        Path(args.out).write_text(json.dumps({"config": base.to_dict(), "results": results},
-                                             indent=2))  # fmt: skip
+    if args.jobs < 1:
+        parser.error(f"--jobs {args.jobs}: runs side by side must be at least 1")
+    if not args.seeds or min(args.seeds) < 0:
+        parser.error(f"--seeds {args.seeds}: give one or more seeds >= 0")
+    try:
+        if args.merge:
+            print(report(load_records(args.merge), args.report))
+            return
+        steps = base_config(args.preset, args.steps, args.set).train_steps
+        run_all(args, pending(args, steps))
+        folder = table_dir(args.results, args.preset, steps, sorted(args.set))
+        print(report(load_records([folder]), args.report or folder))
+    except (RecordError, FileNotFoundError, ConfigError) as err:
+        parser.error(str(err))
 
 
 if __name__ == "__main__":

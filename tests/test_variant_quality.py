@@ -1,0 +1,178 @@
+"""benchmarks/variant_quality.py on fake run records (no training): the paired statistics
+against closed forms and scipy, resuming skips finished runs, and slices merge into the table
+of one run."""
+
+from __future__ import annotations
+
+import argparse
+import json
+import math
+import random
+import shutil
+import sys
+from pathlib import Path
+
+import pytest
+
+sys.path.insert(0, str(Path(__file__).resolve().parents[1] / "benchmarks"))
+import variant_quality as vq  # noqa: E402
+from _paired_stats import paired, seeds_needed, t_quantile, t_two_sided_p  # noqa: E402
+from _variant_report import RecordError, curves, report  # noqa: E402
+from _variant_runs import (  # noqa: E402
+    base_config,
+    load_records,
+    record_path,
+    resolve,
+    store,
+)
+
+stats = pytest.importorskip("scipy.stats")
+
+
+def test_t_p_value_matches_closed_forms_and_tables():
+    assert t_two_sided_p(1.0, 1) == pytest.approx(0.5, abs=1e-12)  # Cauchy: P(|T| > 1) = 1/2
+    for t in (0.3, 1.7, 6.0):  # 2 d.o.f.: P(|T| > t) = 1 - t / sqrt(2 + t^2)
+        assert t_two_sided_p(t, 2) == pytest.approx(1 - t / math.sqrt(2 + t * t), abs=1e-12)
+    assert t_two_sided_p(2.776445, 4) == pytest.approx(0.05, abs=1e-6)  # printed t tables
+    assert t_two_sided_p(2.228139, 10) == pytest.approx(0.05, abs=1e-6)
+    assert t_two_sided_p(0.0, 7) == 1.0
+
+
+def test_t_p_value_and_quantile_match_scipy():
+    for df in (1, 2, 3, 4, 9, 30, 200):
+        for t in (0.05, 0.5, 1.0, 2.0, 3.5, 8.0, 40.0):
+            assert t_two_sided_p(t, df) == pytest.approx(2 * stats.t.sf(t, df), rel=1e-9)
+            assert t_two_sided_p(-t, df) == t_two_sided_p(t, df)
+        assert t_quantile(0.975, df) == pytest.approx(stats.t.ppf(0.975, df), rel=1e-9)
+
+
+def test_paired_matches_scipy_ttest_rel():
+    rng = random.Random(3)
+    for n in (2, 3, 5, 8):
+        a = [rng.random() for _ in range(n)]
+        b = [x - 0.05 + 0.1 * rng.random() for x in a]
+        d, ref = paired(a, b), stats.ttest_rel(a, b)
+        assert d.t == pytest.approx(ref.statistic, rel=1e-9)
+        assert d.p == pytest.approx(ref.pvalue, rel=1e-9)
+        diffs = [x - y for x, y in zip(a, b, strict=True)]
+        assert d.se == pytest.approx(stats.sem(diffs), rel=1e-9)
+    assert paired([0.5], [0.4]).p is None  # one pair: no test
+    assert paired([0.5, 0.6], [0.4, 0.5]).p == 0.0  # the same difference on every seed
+    assert paired([0.5, 0.6], [0.5, 0.6]).p == 1.0
+    with pytest.raises(ValueError, match="equally many"):
+        paired([0.5, 0.6], [0.5])
+
+
+@pytest.mark.parametrize("effect", [1.0, 0.5])
+def test_seeds_needed_gives_about_80_percent_power(effect):
+    """The exact power of the paired t-test (noncentral t) at the returned n is about 80%,
+    and below 80% one seed fewer."""
+
+    def power(n):
+        crit = stats.t.ppf(0.975, n - 1)
+        nc = effect * math.sqrt(n)
+        return stats.nct.sf(crit, n - 1, nc) + stats.nct.cdf(-crit, n - 1, nc)
+
+    n = seeds_needed(0.02 * effect, 0.02)
+    assert 0.77 < power(n) < 0.85
+    assert power(n - 1) < 0.8
+    assert seeds_needed(0.0, 0.02) is None
+
+
+def test_runs_evaluate_six_times_unless_eval_every_is_set():
+    assert base_config("sudoku6-cpu", 450, []).eval_every == 75
+    cfg = base_config("sudoku6-cpu", 450, ["eval_every=150"])
+    assert (cfg.eval_every, cfg.train_steps, cfg.threads, cfg.checkpoint_every) == (150, 450, 1, 0)
+    assert resolve("rimformer-kall", cfg, seed=2).k == cfg.cycles * cfg.latent_steps
+
+
+def _record(variant: str, seed: int, exact: float, steps: int = 12) -> dict:
+    """A run record as run_one writes it, with made-up results."""
+    cfg = resolve(variant, base_config("tiny", steps, []), seed)
+    final = {"exact": exact, "cell": 0.5 + exact / 2}
+    curve = [{"step": s, "eval_s": 0.1, "weights": "ema", "exact": exact * s / steps,
+              "cell": 0.5} for s in (6, 12)]  # fmt: skip
+    return {"key": dict(preset="tiny", variant=variant, seed=seed, steps=steps, set=[]),
+            "config": cfg.to_dict(), "metrics": ["exact", "cell"], "final": final,
+            "weights": "ema", "curve": curve, "wall_s": 3.0, "eval_s": 0.2,
+            "train_s": 2.0 + seed * 0.1 + (0.5 if variant == "rima" else 0.0)}  # fmt: skip
+
+
+RUNS = [("trm", 0, 0.80), ("rima", 0, 0.83), ("trm", 1, 0.70), ("rima", 1, 0.74),
+        ("trm", 2, 0.90), ("rima", 2, 0.91)]  # fmt: skip
+
+
+def _store_all(root: Path, runs) -> None:
+    for variant, seed, exact in runs:
+        store(record_path(root, "tiny", 12, [], variant, seed), _record(variant, seed, exact))
+
+
+def test_the_table_holds_the_paired_test(tmp_path):
+    _store_all(tmp_path, RUNS)
+    text = report(load_records([tmp_path]))
+    rima = next(line for line in text.splitlines() if line.startswith("| rima "))
+    d = paired([0.83, 0.74, 0.91], [0.80, 0.70, 0.90])
+    assert f"{100 * d.mean:+.1f} ± {100 * d.se:.1f} (n=3)" in rima
+    assert f"| {d.p:.3f} |" in rima
+    assert f"{(2.0 + 2.1 + 2.2 + 1.5) / (2.0 + 2.1 + 2.2):.2f}" in rima  # time x TRM
+
+
+def test_resume_skips_finished_runs_in_seed_major_order(tmp_path):
+    _store_all(tmp_path, RUNS[:3])  # seed 0 done, trm of seed 1 done
+    args = argparse.Namespace(variants=["trm", "rima"], group="q13", seeds=[0, 1, 2],
+                              preset="tiny", set=[], results=tmp_path)  # fmt: skip
+    todo = [(k["variant"], k["seed"]) for k in vq.pending(args, 12)]
+    assert todo == [("rima", 1), ("trm", 2), ("rima", 2)]
+
+
+def test_a_variant_that_is_another_on_this_preset_runs_once(tmp_path, capsys):
+    """With T * n = 4 the whole history is the 4-lookback: one run, said."""
+    args = argparse.Namespace(variants=["rimformer-k4", "rimformer-kall"], group="q13",
+                              seeds=[0], preset="tiny", set=["latent_steps=2"],
+                              results=tmp_path)  # fmt: skip
+    assert [k["variant"] for k in vq.pending(args, 12)] == ["rimformer-k4"]
+    assert "rimformer-kall is rimformer-k4 on this preset" in capsys.readouterr().out
+    args.set = []  # T * n = 2: they differ
+    assert [k["variant"] for k in vq.pending(args, 12)] == ["rimformer-k4", "rimformer-kall"]
+
+
+def test_run_all_stores_each_run_and_a_rerun_does_nothing(tmp_path, monkeypatch):
+    trained = []
+
+    def fake_run(key, runs_root):
+        trained.append((key["variant"], key["seed"]))
+        return _record(key["variant"], key["seed"], 0.5)
+
+    monkeypatch.setattr(vq, "run_one", fake_run)
+    args = argparse.Namespace(variants=["trm", "rima"], group="q13", seeds=[0, 1], jobs=1,
+                              preset="tiny", set=[], results=tmp_path, runs=None)  # fmt: skip
+    vq.run_all(args, vq.pending(args, 12))
+    assert trained == [("trm", 0), ("rima", 0), ("trm", 1), ("rima", 1)]
+    assert vq.pending(args, 12) == []
+    assert len(load_records([tmp_path])) == 4
+
+
+def test_merging_two_slices_equals_one_run(tmp_path):
+    _store_all(tmp_path / "one", RUNS)
+    _store_all(tmp_path / "a", RUNS[::2])
+    _store_all(tmp_path / "b", RUNS[1::2])
+    whole = load_records([tmp_path / "one"])
+    merged = load_records([tmp_path / "b", tmp_path / "a"])
+    assert report(merged) == report(whole)
+    assert curves(merged) == curves(whole)
+    shutil.copytree(tmp_path / "a", tmp_path / "copy")  # the same run twice counts once
+    assert report(load_records([tmp_path / "one", tmp_path / "copy"])) == report(whole)
+
+
+def test_merge_refuses_conflicting_or_mixed_records(tmp_path):
+    _store_all(tmp_path / "a", RUNS)
+    _store_all(tmp_path / "b", [("trm", 0, 0.10)])  # another result for the same run
+    with pytest.raises(RecordError, match="two different records of trm seed 0"):
+        report(load_records([tmp_path / "a", tmp_path / "b"]))
+    other = _record("trm", 3, 0.5)
+    other["config"]["lr"] = 0.5
+    path = tmp_path / "c" / "trm-s3.json"
+    path.parent.mkdir()
+    path.write_text(json.dumps(other))
+    with pytest.raises(RecordError, match=r"configs differ in \['lr'\]"):
+        report(load_records([tmp_path / "a", path]))
