@@ -164,8 +164,8 @@ def plot(rows: list[dict], path: Path, metric: str) -> bool:
             [a + b for a, b in zip(y, e, strict=True)],
         )
         ax.fill_between(x, low, high, alpha=0.15)
-    ax.set(xlabel="training step", ylabel=f"held-out {metric} (%), EMA weights",
-           title=f"{rows[0]['preset']}: mean ± s.e. over seeds")  # fmt: skip
+    title = f"{rows[0]['preset']}, {rows[0]['train_steps']} steps: mean ± s.e. over seeds"
+    ax.set(xlabel="training step", ylabel=f"held-out {metric} (%), EMA weights", title=title)
     ax.grid(alpha=0.3)
     ax.legend(fontsize=8)
     fig.tight_layout()

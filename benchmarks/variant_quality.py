@@ -30,7 +30,7 @@ from __future__ import annotations
 import argparse
 import json
 import sys
-from concurrent.futures import ProcessPoolExecutor
+from concurrent.futures import ProcessPoolExecutor, as_completed
 from multiprocessing import get_context
 from pathlib import Path
 
@@ -121,9 +121,14 @@ def run_all(args, keys: list[dict]) -> None:
             _finish(args, run_one(key, args.runs))
         return
     with ProcessPoolExecutor(args.jobs, mp_context=get_context("spawn")) as pool:
-        futures = [pool.submit(run_one, key, args.runs) for key in keys]
-        for future in futures:  # in submission order: seed-major records
-            _finish(args, future.result())
+        futures = [pool.submit(run_one, key, args.runs) for key in keys]  # seed-major
+        try:
+            for future in as_completed(futures):  # stored as each finishes: none is lost
+                _finish(args, future.result())
+        except BaseException:
+            for future in futures:  # a failed run (or ^C) stops the runs not yet started
+                future.cancel()
+            raise
 
 
 def main() -> None:
