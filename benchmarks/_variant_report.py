@@ -61,8 +61,10 @@ def _order(variants) -> list[str]:
     return sorted(variants, key=lambda v: (known.index(v) if v in known else len(known), v))
 
 
-def _fmt(mean: float, se: float, scale: float = 100.0) -> str:
-    return f"{scale * mean:.1f} ± {scale * se:.1f}"
+def _fmt(xs: list[float], scale: float = 100.0) -> str:
+    """Mean ± s.e. of ``xs``; the mean alone for one value (one seed has no spread)."""
+    mean, se = mean_se(xs)
+    return f"{scale * mean:.1f} ± {scale * se:.1f}" if len(xs) > 1 else f"{scale * mean:.1f}"
 
 
 def _paired_cell(runs, variant, metric) -> tuple[str, str, str]:
@@ -75,7 +77,8 @@ def _paired_cell(runs, variant, metric) -> tuple[str, str, str]:
     p = "" if d.p is None else f"{d.p:.3f}"
     need = seeds_needed(d.mean, d.sd) if d.n >= 2 else None
     need_s = "-" if need is None else (f"{need} (have {d.n})" if need > d.n else f"≤ {d.n}")
-    return f"{100 * d.mean:+.1f} ± {100 * d.se:.1f} (n={d.n})", p, need_s
+    spread = f" ± {100 * d.se:.1f}" if d.n > 1 else ""
+    return f"{100 * d.mean:+.1f}{spread} (n={d.n})", p, need_s
 
 
 def _time_cell(runs, variant) -> str:
@@ -98,8 +101,8 @@ def table(records: list[dict]) -> str:
             f"held-out metrics in %, weights {records[0]['weights']}, mean ± s.e. over seeds; "
             f"Δ = paired difference to {BASELINE} on the seeds both have, p = two-sided paired "
             "t-test, seeds = seeds for 80% power at 5% for a true difference of the measured Δ "
-            "and spread; time = seconds in optimizer steps per run (no set-up, no evaluations) "
-            "/ TRM's, same seeds")  # fmt: skip
+            "and spread (-: no spread yet, one seed); time = seconds in optimizer steps per run "
+            "(no set-up, no evaluations) / TRM's, same seeds")  # fmt: skip
     cols = ["variant", "seeds", *metrics]
     for m in tested:
         cols += [f"Δ {m}", "p", "seeds"]
@@ -108,7 +111,7 @@ def table(records: list[dict]) -> str:
     for variant in _order({v for v, _ in runs}):
         rows = [runs[v, s] for v, s in sorted(runs) if v == variant]
         cells = [variant, str(len(rows))]
-        cells += [_fmt(*mean_se([r["final"][m] for r in rows])) for m in metrics]
+        cells += [_fmt([r["final"][m] for r in rows]) for m in metrics]
         for m in tested:
             cells += _paired_cell(runs, variant, m)
         cells += [f"{mean_se([r['train_s'] for r in rows])[0]:.0f}", _time_cell(runs, variant)]
@@ -128,7 +131,8 @@ def curves(records: list[dict]) -> list[dict]:
             row = dict(preset=mine[0]["key"]["preset"], train_steps=mine[0]["key"]["steps"],
                        variant=variant, step=step, seeds=len(points))  # fmt: skip
             for m in mine[0]["metrics"]:
-                row[m], row[f"{m}_se"] = mean_se([p[m] for p in points])
+                mean, se = mean_se([p[m] for p in points])
+                row[m], row[f"{m}_se"] = mean, (se if len(points) > 1 else "")  # no spread
             rows.append(row)
     return rows
 
@@ -157,7 +161,7 @@ def plot(rows: list[dict], path: Path, metric: str) -> bool:
         mine = [r for r in rows if r["variant"] == variant]
         x = [r["step"] for r in mine]
         y = [100 * r[metric] for r in mine]
-        e = [100 * r[f"{metric}_se"] for r in mine]
+        e = [100 * (r[f"{metric}_se"] or 0.0) for r in mine]
         ax.plot(x, y, marker="o", ms=3, label=f"{variant} (n={max(r['seeds'] for r in mine)})")
         low, high = (
             [a - b for a, b in zip(y, e, strict=True)],

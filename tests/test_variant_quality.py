@@ -117,6 +117,14 @@ def test_the_table_holds_the_paired_test(tmp_path):
     assert f"{(2.0 + 2.1 + 2.2 + 1.5) / (2.0 + 2.1 + 2.2):.2f}" in rima  # time x TRM
 
 
+def test_one_seed_shows_no_spread(tmp_path):
+    _store_all(tmp_path, RUNS[:2])
+    rima = next(line for line in report(load_records([tmp_path])).splitlines()
+                if line.startswith("| rima "))  # fmt: skip
+    assert "| 83.0 |" in rima and "| +3.0 (n=1) |" in rima and "±" not in rima
+    assert curves(load_records([tmp_path]))[0]["exact_se"] == ""
+
+
 def test_resume_skips_finished_runs_in_seed_major_order(tmp_path):
     _store_all(tmp_path, RUNS[:3])  # seed 0 done, trm of seed 1 done
     args = argparse.Namespace(variants=["trm", "rima"], group="q13", seeds=[0, 1, 2],
