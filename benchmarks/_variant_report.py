@@ -15,7 +15,7 @@ import io
 from pathlib import Path
 
 from _paired_stats import mean_se, paired, seeds_needed
-from _variant_runs import BASELINE, VARIANTS
+from _variant_runs import BASELINE, VARIANTS, table_dir
 
 VARIANT_FIELDS = {"program", "reweighter", "alpha", "k", "seed"}
 PAIRED_METRICS = ("exact", "valid_optimal")  # the ones the paired test is run on, if present
@@ -192,7 +192,7 @@ def report(records: list[dict], out: Path | None = None) -> str:
         out.mkdir(parents=True, exist_ok=True)
         (out / "table.md").write_text(text + "\n")
         for key in sorted(groups):
-            name = "-".join(str(p) for p in key[:2]) + ("-set" if key[2] else "")
+            name = table_dir(Path(), key[0], key[1], list(key[2])).name
             rows = curves(groups[key])
             (out / f"curves-{name}.csv").write_text(_csv(rows))
             plot(rows, out / f"curves-{name}.png", groups[key][0]["metrics"][0])

@@ -184,3 +184,13 @@ def test_merge_refuses_conflicting_or_mixed_records(tmp_path):
     path.write_text(json.dumps(other))
     with pytest.raises(RecordError, match=r"configs differ in \['lr'\]"):
         report(load_records([tmp_path / "a", path]))
+
+
+def test_the_report_files_are_named_after_the_table(tmp_path):
+    _store_all(tmp_path / "r", RUNS)
+    record = _record("trm", 0, 0.5)
+    record["key"]["set"] = ["lr=0.01"]  # another table of the same preset and budget
+    store(record_path(tmp_path / "r", "tiny", 12, ["lr=0.01"], "trm", 0), record)
+    report(load_records([tmp_path / "r"]), tmp_path / "out")
+    csvs = sorted(p.name for p in (tmp_path / "out").glob("curves-*.csv"))
+    assert len(csvs) == 2 and "curves-tiny-12steps.csv" in csvs
