@@ -30,8 +30,11 @@ from __future__ import annotations
 from collections.abc import Callable
 
 import torch
+from torch import nn
 
 import rimppl as rim
+
+NOISE_PLACES = ("both", "latent", "solution")  # where Gaussian noise goes: z and y, z, or y
 
 
 class StepClock:
@@ -55,6 +58,10 @@ class NoisyUpdate:
         sigma: noise scale (0: deterministic).
         decay: per-supervision-step factor on sigma (1: constant).
         clock: the episode's :class:`StepClock` (needed only when ``decay != 1``).
+        scale: a learned per-row scale (:class:`LearnedScale`): the standard deviation is
+            then ``sigma_now() * scale(out)``, out the network's output (None: sigma alone).
+
+    ``sigma`` is an attribute: a trainer that anneals the noise over training steps sets it.
     """
 
     def __init__(
@@ -63,6 +70,7 @@ class NoisyUpdate:
         sigma: float,
         decay: float = 1.0,
         clock: StepClock | None = None,
+        scale: Callable[[torch.Tensor], torch.Tensor] | None = None,
     ):
         if not sigma >= 0:
             raise ValueError(f"noise scale sigma must be >= 0, got {sigma}")
@@ -70,6 +78,7 @@ class NoisyUpdate:
             raise ValueError(f"noise decay must lie in (0, 1], got {decay}")
         self.net, self.sigma, self.decay = net, float(sigma), float(decay)
         self.clock = clock or StepClock()
+        self.scale = scale
 
     def sigma_now(self) -> float:
         return self.sigma * self.decay**self.clock.step
@@ -77,7 +86,45 @@ class NoisyUpdate:
     def __call__(self, h: torch.Tensor, injection: torch.Tensor):
         out = self.net(h, injection)  # (N, P + L, D)
         sigma = self.sigma_now()
-        return rim.Gaussian(out, sigma) if sigma > 0 else out
+        if not sigma > 0:
+            return out
+        if self.scale is not None:
+            return rim.Gaussian(out, sigma * self.scale(out))  # (N, 1, 1) per-row scale
+        return rim.Gaussian(out, sigma)
+
+
+class LearnedScale(nn.Module):
+    """A per-row multiplier on a proposal's sigma, read off the update's output at position 0
+    (where the halting head reads y): ``exp(bound * tanh(w . out[:, 0] / bound + b))``,
+    shape (N, 1, 1). It starts at exactly 1 (w = 0, b = 0: the configured sigma, and no
+    random draw at construction, so the other weights' initialisation is unchanged) and is
+    bounded to [exp(-bound), exp(bound)].
+
+    What it learns, and what does not stop it from shrinking: it is trained only by the task
+    loss through the reparameterised draw ``out + sigma * scale * eps``. Noise that hurts the
+    next answers raises the loss, so the gradient pushes the scale down wherever noise hurts
+    and leaves it where the loss does not care (no entropy bonus or prior holds it up); the
+    bound is the only floor (sigma x exp(-bound)). It learns *where* noise is cheap, per row;
+    measure it (``rimppl train`` logs ``noise_scale``, the mean multiplier of the last step)
+    rather than assume it stays up.
+
+    >>> head = LearnedScale(dim=4)
+    >>> head(torch.randn(3, 5, 4)).flatten().tolist()
+    [1.0, 1.0, 1.0]
+    """
+
+    def __init__(self, dim: int, bound: float = 3.0):
+        super().__init__()
+        self.bound = float(bound)
+        self.weight = nn.Parameter(torch.zeros(dim))
+        self.bias = nn.Parameter(torch.zeros(()))
+        self.last: torch.Tensor | None = None  # the mean multiplier of the last call
+
+    def forward(self, out: torch.Tensor) -> torch.Tensor:  # (N, P + L, D) -> (N, 1, 1)
+        raw = out[:, 0].float() @ self.weight + self.bias  # (N,)
+        factor = torch.exp(self.bound * torch.tanh(raw / self.bound))
+        self.last = factor.detach().mean()
+        return factor.to(out.dtype)[:, None, None]
 
 
 class NoisyInit:
@@ -142,4 +189,4 @@ class CopyMove:
         return z
 
 
-__all__ = ["CopyMove", "NoisyInit", "NoisyUpdate", "StepClock"]
+__all__ = ["NOISE_PLACES", "CopyMove", "LearnedScale", "NoisyInit", "NoisyUpdate", "StepClock"]

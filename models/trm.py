@@ -70,6 +70,7 @@ class TRMConfig:
     num_puzzle_identifiers: int = 1
     sparse_puzzle_emb: bool = False
     forward_dtype: torch.dtype = torch.float32  # activations; weights always stay fp32
+    value_head: bool = False  # a learned value of the trajectory (TRM.value_logits)
 
     def __post_init__(self):
         if self.mixer not in MIXERS:
@@ -202,6 +203,23 @@ class PuzzleEmbedding(nn.Module):
         return F.pad(e[:, None], (0, 0, 0, self.length - 1))
 
 
+class ValueHead(nn.Module):
+    """A logit from one position's state: ``w . h + b``, fp32, starting at w = 0, b = 0
+    (probability 1/2 for every input; no random draw at construction).
+
+    >>> ValueHead(4)(torch.randn(3, 4)).tolist()
+    [0.0, 0.0, 0.0]
+    """
+
+    def __init__(self, dim: int):
+        super().__init__()
+        self.weight = nn.Parameter(torch.zeros(dim))
+        self.bias = nn.Parameter(torch.zeros(()))
+
+    def forward(self, h: torch.Tensor) -> torch.Tensor:  # (B, D) -> (B,)
+        return h.float() @ self.weight + self.bias
+
+
 class TRM(nn.Module):
     """Everything a TRM learns or fixes: embeddings, f, the LM and halting heads, y0 and z0.
 
@@ -236,6 +254,9 @@ class TRM(nn.Module):
             self.q_head.bias.fill_(-5.0)
         self.register_buffer("y_init", trunc_normal_(torch.empty(D), std=1.0))
         self.register_buffer("z_init", trunc_normal_(torch.empty(D), std=1.0))
+        # Built last and without a random draw, so a TRM with a value head starts with the
+        # same other weights as one without.
+        self.value_head = ValueHead(D) if config.value_head else None
 
     def embed(self, tokens: torch.Tensor, puzzle_ids: torch.Tensor) -> torch.Tensor:
         """The problem description x, shape (B, P + L, D), in ``config.forward_dtype``."""
@@ -254,6 +275,13 @@ class TRM(nn.Module):
 
     def q_logits(self, y: torch.Tensor) -> torch.Tensor:  # (B, P + L, D) -> (B, 2)
         return self.q_head(y[:, 0]).float()
+
+    def value_logits(self, y: torch.Tensor) -> torch.Tensor:  # (B, P + L, D) -> (B,)
+        """The value head's logit on y at position 0: its belief that this trajectory's final
+        answer will be exactly right (trained by the trainer's ``value`` option)."""
+        if self.value_head is None:
+            raise ValueError("this TRM has no value head: train with --set value=true to learn one")
+        return self.value_head(y[:, 0])
 
     def num_parameters(self, puzzle_emb: bool = False) -> int:
         """Trainable parameters; without the puzzle embedding by default, as the published

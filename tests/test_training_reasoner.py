@@ -77,7 +77,8 @@ def test_reasoner_equals_plain_loop_exactly(program):
             ref = plain_hrm_step(r.trm, r.net_h, tokens, ids, y_in, z_in, 3, 2)
         deep_supervision_loss(ref[0], labels, ref[1], 3).loss.backward()
         theirs = _grads(r)
-        for a, b in zip(out, ref, strict=True):
+        assert out.value is None  # no value head: nothing else in the output
+        for a, b in zip(out[:5], ref, strict=True):
             assert torch.equal(a, b)
         for name in ours:
             assert (ours[name] is None) == (theirs[name] is None), name

@@ -25,7 +25,7 @@ from __future__ import annotations
 import argparse
 import json
 from contextlib import ExitStack
-from dataclasses import replace
+from dataclasses import fields, replace
 from pathlib import Path
 
 import torch
@@ -142,7 +142,12 @@ def _particle_flags(g) -> None:
     g.add_argument("--interpreter", choices=["unroll", "smc"], default="unroll",
                    help="unroll: the deterministic reasoner; smc: particles with noisy "
                         "proposals, weighed after each supervision step")  # fmt: skip
-    add_arguments(g, ParticleConfig)
+    own = [f.name for f in fields(ParticleConfig) if f.name not in TRAINED_DEFAULTS]
+    add_arguments(g, ParticleConfig, only=own)
+    add_arguments(g, ParticleConfig, only=TRAINED_DEFAULTS, defaults=False,
+                  extra_help={n: f" (default: the run's training {n} when it trained with "
+                              f"noise, else {getattr(ParticleConfig(), n)})"
+                              for n in TRAINED_DEFAULTS})  # fmt: skip
     g.add_argument("--baselines", action="store_true",
                    help="also the unroll with K x the steps and K independent noisy runs "
                         "(best-of-K, vote, top-1, halt-first) at equal network calls")  # fmt: skip
@@ -200,7 +205,9 @@ def _run(args, held) -> None:
     check_device(args.device)
     trained, split = load_for_eval(args)
     config = trained.config
-    particles = particle_config(args, trained.task) if args.interpreter == "smc" else None
+    particles = None
+    if args.interpreter == "smc":
+        particles = particle_config(args, trained.task, trained.config)
     out = _results_folder(args, trained.step, particles, held)
     threads = args.threads if args.threads is not None else config.threads
     if threads:
@@ -323,9 +330,33 @@ def _print_table(results: dict) -> None:
         print(f"{s + 1:8d}  " + "  ".join(f"{v:12.4f}" for v in values))
 
 
-def particle_config(args, task):
+# The particle settings that default to what the run was trained with (when it trained with
+# noise): the model then runs under SMC with the proposals it learned under.
+TRAINED_DEFAULTS = ("noise", "noise_on")
+
+
+def trained_defaults(args, config: TrainConfig | None) -> dict[str, str]:
+    """{setting: where its value came from} for the :data:`TRAINED_DEFAULTS` not given on the
+    command line; fills them in ``args`` (the run's, or the field's default)."""
+    noisy = config is not None and config.noise > 0
+    said = {}
+    for name in TRAINED_DEFAULTS:
+        if getattr(args, name, None) is None:
+            if noisy:
+                value = config.final_noise if name == "noise" else getattr(config, name)
+            else:
+                value = getattr(ParticleConfig(), name)
+            setattr(args, name, value)
+            said[name] = "the run's training noise" if noisy else "the default"
+    return said
+
+
+def particle_config(args, task, config: TrainConfig | None = None):
     """The particle settings of the flags (each already in its bounds: the flags are typed
-    from the fields), checked against the task before any work: the one check."""
+    from the fields; ``--noise``/``--noise-on`` not given: the run's training noise when
+    ``config`` trained with noise), checked against the task before any work: the one
+    check."""
+    args.noise_from = trained_defaults(args, config)
     return from_args(ParticleConfig, args).validate(task)
 
 
@@ -336,9 +367,12 @@ def _run_particles(args, trained, split, kinds, sup_steps, device, out, cfg) -> 
 
     print(
         f"  particles: K={cfg.particles}, weight {cfg.weight} ({cfg.form}), noise "
-        f"{cfg.noise} (z0 {cfg.sigma0}), resample {cfg.resample} at ESS < "
+        f"{cfg.noise} on {cfg.noise_on} (z0 {cfg.sigma0}), resample {cfg.resample} at ESS < "
         f"{cfg.ess_threshold} K"
     )
+    line = _noise_line(args, config)
+    if line:
+        print(line)
     payload = {
         "checkpoint": str(args.checkpoint),
         "step": trained.step,
@@ -381,6 +415,20 @@ def _run_particles(args, trained, split, kinds, sup_steps, device, out, cfg) -> 
         payload["reports"][kind] = [str(p) for p in reports]
     print("\n".join(legend_lines(rows)))
     _write_particle_results(args, out, payload)
+
+
+def _noise_line(args, config) -> str:
+    """Where the particles' noise came from, for a run trained with noise ('' otherwise)."""
+    if not config.trained_with_noise:
+        return ""
+    trained = f"sigma {config.final_noise} on {config.noise_on}"
+    if getattr(args, "noise_from", {}).get("noise") == "the run's training noise":
+        text = f"  noise: the run's own training noise ({trained}; --noise overrides)"
+    else:
+        text = f"  noise: as given (the run trained with {trained})"
+    if config.noise_schedule == "learned":
+        text += "; its learned per-row scale multiplies sigma"
+    return text
 
 
 def _write_particle_results(args, out: Path, payload: dict) -> None:

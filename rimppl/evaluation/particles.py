@@ -56,7 +56,7 @@ from rimppl.evaluation.decoders import (
 )
 from rimppl.interpreters.resampling import RESAMPLE_MODES, RESAMPLERS
 from rimppl.models.answer_weights import FORMS, WEIGHTS, AnswerWeight
-from rimppl.models.proposals import CopyMove, NoisyInit, NoisyUpdate, StepClock
+from rimppl.models.proposals import NOISE_PLACES, CopyMove, NoisyInit, NoisyUpdate, StepClock
 from rimppl.programs import PROGRAMS
 from rimppl.programs.episode import deep_supervision
 from rimppl.settings import setting
@@ -71,7 +71,7 @@ class ParticleError(RimError, ValueError):
 
 
 EVERY = ("step", "recursion")
-PLACES = ("both", "latent", "solution")  # where Gaussian noise goes: z, y, or both
+PLACES = NOISE_PLACES  # where Gaussian noise goes: z, y, or both
 TEMPERS = ("none", "linear")
 
 
@@ -296,8 +296,9 @@ def episode_machine(
     y_noise = cfg.noise if cfg.noise_on in ("both", "solution") else 0.0
     z0_noise = cfg.sigma0 if cfg.init_on in ("both", "latent") else 0.0
     y0_noise = cfg.sigma0 if cfg.init_on in ("both", "solution") else 0.0
+    scale = getattr(reasoner, "noise_head", None)  # a learned per-row scale, if trained so
     solve = {
-        "z": NoisyUpdate(reasoner.trm.net, z_noise, cfg.noise_decay, clock),
+        "z": NoisyUpdate(reasoner.trm.net, z_noise, cfg.noise_decay, clock, scale),
         "y0": NoisyInit(y0_noise, clock),
         "z0": NoisyInit(z0_noise, clock),
     }
@@ -308,7 +309,7 @@ def episode_machine(
     return rim.Machine(
         deep_supervision,
         solve=solve,
-        generate={"y": NoisyUpdate(gen_net, y_noise, cfg.noise_decay, clock)},
+        generate={"y": NoisyUpdate(gen_net, y_noise, cfg.noise_decay, clock, scale)},
         reweight=reweight,
     )
 

@@ -27,6 +27,7 @@ import torch
 
 from rimppl import settings
 from rimppl.errors import RimError
+from rimppl.models.proposals import NOISE_PLACES
 from rimppl.models.reweighters import REWEIGHTERS, needs_history
 from rimppl.models.trm import TRMConfig
 from rimppl.programs import PROGRAMS
@@ -35,6 +36,7 @@ from rimppl.tasks import TASKS, TaskMeta
 from rimppl.tasks.base import TaskError, coerce
 
 HALTING = ("auto", "threshold", "q_learning")
+NOISE_SCHEDULES = ("fixed", "anneal", "learned")
 OPTIMIZERS = ("adam_atan2", "adamw")
 COMPILE = ("auto", "on", "off")
 
@@ -94,6 +96,25 @@ class TrainConfig:
     # q_halt > q_continue, whose target takes one more no-grad step), "auto" (the program's)
     halting: str = setting("auto", choices=HALTING, help="threshold (TRM), q_learning (HRM), "
                                                          "auto (the program's)")  # fmt: skip
+    # training as a stochastic program: the updates are SMC's Gaussian proposals, drawn with
+    # reparameterised noise (Unroll(draw=True)); noise 0 and init_noise 0: the deterministic
+    # reasoner, computed exactly as without these fields
+    noise: float = setting(0.0, low=0.0, help="sigma of the Gaussian proposals around f's "
+                           "outputs during training (0: deterministic)")  # fmt: skip
+    noise_on: str = setting("both", choices=NOISE_PLACES, help="which updates get the training "
+                            "noise: latent (z), solution (y), or both")  # fmt: skip
+    init_noise: float = setting(0.0, low=0.0, help="sigma around the initial states of each "
+                                "new row during training (0: none)")  # fmt: skip
+    init_on: str = setting("latent", choices=NOISE_PLACES, help="which initial state gets "
+                           "init_noise: latent (z0), solution (y0), or both")  # fmt: skip
+    noise_schedule: str = setting("fixed", choices=NOISE_SCHEDULES, help="fixed; anneal "
+                                  "(linearly from noise at the first step to noise_end at the "
+                                  "last); learned (a per-row head multiplies sigma: "
+                                  "models.proposals.LearnedScale)")  # fmt: skip
+    noise_end: float = setting(0.0, low=0.0, help="sigma at the last step (noise_schedule "
+                               "anneal; init_noise scales alike)")  # fmt: skip
+    value: bool = setting(False, help="learn a value head: whether the trajectory's final "
+                          "answer will be exactly right (SMC's --weight value)")  # fmt: skip
     # optimisation
     batch_size: int = _int(768, 1, "global batch size")
     optimizer: str = setting("adam_atan2", choices=OPTIMIZERS, help="the optimizer")
@@ -160,6 +181,7 @@ class TrainConfig:
             pos_encoding=self.pos_encoding,
             puzzle_emb_len=self.puzzle_emb_len,
             sparse_puzzle_emb=self.sparse_puzzle_emb,
+            value_head=self.value,
         )
 
     def validate(self) -> TrainConfig:
@@ -173,7 +195,38 @@ class TrainConfig:
         if str(self.bf16).lower() not in ("auto", "on", "off", "true", "false", "1", "0"):
             raise ConfigError(f"bf16: {self.bf16!r} is not one of auto, on, off")
         self._check_network()
+        self._check_noise()
         return self
+
+    @property
+    def trained_with_noise(self) -> bool:
+        """Whether training drew noise (the updates or the initial states)."""
+        return self.noise > 0 or self.init_noise > 0
+
+    @property
+    def final_noise(self) -> float:
+        """The update sigma of the last training step (noise_end when annealed)."""
+        return self.noise * self.noise_factor(self.train_steps) if self.noise > 0 else 0.0
+
+    def noise_factor(self, step: int) -> float:
+        """The factor on every training sigma at optimizer step ``step`` (1-based): 1, or
+        under ``anneal`` linear from 1 at step 1 to noise_end / noise at train_steps."""
+        if self.noise_schedule != "anneal":
+            return 1.0
+        end = self.noise_end / self.noise
+        frac = (step - 1) / max(self.train_steps - 1, 1)
+        return 1.0 + (end - 1.0) * min(max(frac, 0.0), 1.0)
+
+    def _check_noise(self) -> None:
+        """Noise options that would do nothing (or cannot work) are refused by name."""
+        if self.noise_schedule != "fixed" and not self.noise > 0:
+            raise ConfigError(
+                f"noise_schedule: {self.noise_schedule} acts on the update noise: set noise > 0 "
+                "(e.g. noise=0.3)"
+            )
+        if self.noise_schedule != "anneal" and self.noise_end != 0:
+            raise ConfigError("noise_end: acts only with noise_schedule=anneal: set that, or "
+                              "drop noise_end")  # fmt: skip
 
     def _check_network(self) -> None:
         """The network's own rules (RoPE needs attention, heads divide dim, ...), checked on

@@ -43,11 +43,26 @@ def header_rows(trainer, origin: str | None = None) -> list[tuple[str, str]]:
         ("precision", f"bf16 autocast, {trainer.bf16} (bf16={cfg.bf16})" if bf16 else
                       f"float32, bf16 {trainer.bf16} (bf16={cfg.bf16})"),
         ("compile", f"{trainer.compile} (compile={cfg.compile})"),
+        ("noise", noise_text(cfg)),
         ("steps", f"{cfg.train_steps:,} of batch {cfg.batch_size}, {start}; eval every "
                   f"{cfg.eval_every}, checkpoint every {cfg.checkpoint_every}"),
         ("out", str(trainer.out_dir) if trainer.out_dir is not None else "(no files)"),
     ]  # fmt: skip
     return rows
+
+
+def noise_text(cfg) -> str:
+    """How the run draws its noise (and whether it learns a value), in one phrase."""
+    if cfg.trained_with_noise:
+        text = f"sigma {cfg.noise} on {cfg.noise_on}, {cfg.noise_schedule}"
+        if cfg.noise_schedule == "anneal":
+            text += f" to {cfg.noise_end}"
+        if cfg.init_noise:
+            text += f"; initial states sigma {cfg.init_noise} on {cfg.init_on}"
+        text += " (Unroll(draw=True): reparameterised draws)"
+    else:
+        text = "none (the deterministic reasoner)"
+    return text + ("; value head learned" if cfg.value else "")
 
 
 def _n(count: int, noun: str) -> str:

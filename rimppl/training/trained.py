@@ -38,11 +38,15 @@ from rimppl.training.config import ConfigError, TrainConfig, apply_overrides
 from rimppl.training.reasoner import Reasoner
 
 CHECKPOINT_NAME = "checkpoint.safetensors"
-FORMAT = "rimppl-train-3"
-_OLD_FORMATS = ("rimppl-train-1", "rimppl-train-2")
+FORMAT = "rimppl-train-4"
+_OLD_FORMATS = ("rimppl-train-1", "rimppl-train-2", "rimppl-train-3")
+_BEFORE_HOLDOUT = ("rimppl-train-1", "rimppl-train-2")
 # rimppl-train-1 configs held the Sudoku options at the top level; rimppl-train-2 and older
 # predate the held-out rules of generated tasks (their task options gain the task's
-# options_before_holdout, so they keep the stream and split they had).
+# options_before_holdout, so they keep the stream and split they had); rimppl-train-3 and
+# older predate training under noise and the value head (they trained deterministically,
+# without one: noise 0, value false).
+_BEFORE_NOISE = {"noise": 0.0, "init_noise": 0.0, "noise_schedule": "fixed", "value": False}
 _V1_TASK_KEYS = (
     "grid",
     "num_blanks",
@@ -68,6 +72,11 @@ def build_reasoner(config: TrainConfig, meta: TaskMeta | None = None) -> Reasone
         reweighter=config.reweighter,
         alpha=config.alpha,
         k=config.k,
+        noise=config.noise,
+        noise_on=config.noise_on,
+        init_noise=config.init_noise,
+        init_on=config.init_on,
+        learned_scale=config.noise_schedule == "learned",
     )
 
 
@@ -85,7 +94,13 @@ def config_from_checkpoint(state: dict, where: str) -> TrainConfig:
     if fmt == "rimppl-train-1" and isinstance(d, dict):
         d = dict(d)
         d["task_options"] = {k: d.pop(k) for k in _V1_TASK_KEYS if k in d}
-    if fmt in _OLD_FORMATS and isinstance(d, dict) and isinstance(d.get("task_options", {}), dict):
+    if fmt in _OLD_FORMATS and isinstance(d, dict):
+        d = {**_BEFORE_NOISE, **d}
+    if (
+        fmt in _BEFORE_HOLDOUT
+        and isinstance(d, dict)
+        and isinstance(d.get("task_options", {}), dict)
+    ):
         name = d.get("task", TrainConfig.task)
         before = TASKS.get(name).options_before_holdout if name in TASKS else {}
         d = {**d, "task_options": {**before, **d.get("task_options", {})}}

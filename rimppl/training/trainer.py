@@ -31,6 +31,20 @@ Precision and compilation are chosen at start-up and said in the run's header:
 long enough to repay it (:mod:`rimppl.training.compiling`; the first step's time, which
 includes the compile, is in the summary).
 
+Training as a stochastic program (``noise``, ``init_noise`` > 0): the reasoner's updates are
+the Gaussian proposals SMC uses and each step runs under ``Unroll(draw=True)``, so the noise
+is drawn with the reparameterisation and gradients flow through ``mean + sigma * eps``; the
+scale is fixed, annealed over optimizer steps (``noise_schedule=anneal``) or multiplied by a
+learned per-row head (``learned``). Without noise no interpreter is passed: the step is the
+deterministic one, computed exactly as before these options existed.
+
+The value head (``value=true``) learns, per supervision step of a row's trajectory, whether
+the trajectory's final answer (its answer when ACT halts it) is exactly right: the head's
+input y[:, 0] of every step is kept (detached), and when the row halts every kept step is
+trained by BCE against that final correctness (the direct Monte Carlo target, no
+bootstrapping), in the next optimizer step's backward. Its input is detached, so the rest of
+the model trains exactly as without it; ``value_loss`` is logged apart from ``loss``.
+
 Reporting: ``echo`` (the CLI passes stdout) gets a start-of-run header
 (:mod:`rimppl.training.header`) and, off a terminal or with progress off, one plain line per
 log interval and evaluation instead of a bar (:mod:`rimppl.training.logline`). ``elapsed_s``
@@ -59,9 +73,11 @@ from pathlib import Path
 
 import numpy as np
 import torch
+import torch.nn.functional as F
 
 from rimppl.errors import RimError
 from rimppl.evaluation.unroll import evaluate
+from rimppl.interpreters.unroll import Unroll
 from rimppl.models.layers import swiglu_width
 from rimppl.training import distributed as dist
 from rimppl.training.act import ACT, ACTCarry
@@ -162,6 +178,13 @@ class Trainer:
         self.local_batch = self.local_rows.stop - self.local_rows.start
         y0, z0 = self.model.initial_carry(self.local_batch)
         self.carry = self.act.initial_carry(y0, z0, self.meta.seq_len)
+        # Training under noise: the steps run under a drawing Unroll (None: the plain call).
+        self.draw = Unroll(draw=True) if config.trained_with_noise else None
+        if config.value:  # each row's value-head inputs per step, and its last correctness
+            shape = (self.local_batch, config.max_sup_steps, config.dim)
+            self.value_memory = torch.zeros(shape, device=self.device)
+            self.value_correct = torch.zeros(self.local_batch, dtype=torch.bool,
+                                             device=self.device)  # fmt: skip
         self.step = 0
         self.samples = 0  # rows started so far (all ranks)
         self.elapsed_s = 0.0  # wall-clock seconds of the sessions before this one (resume)
@@ -208,10 +231,19 @@ class Trainer:
         gen = _step_generator(cfg.seed, step, 0)
         draw = lambda n: self.stream.draw(n, step, 0)  # noqa: E731
         halted = dist.gather_rows(self.carry.halted, cfg.batch_size, ctx)
+        value_loss = self._value_loss() if cfg.value else None  # rows halted last step
         carry, reset = self.act.refill(self.carry, draw, gen, halted, self.local_rows)
         self.model.train()
+        if cfg.noise_schedule == "anneal":
+            self.model.set_noise_factor(cfg.noise_factor(step))
         with self.autocast():
-            out = self.model(carry.inputs, carry.puzzle_ids, carry.y, carry.z, reset)
+            out = self.model(carry.inputs, carry.puzzle_ids, carry.y, carry.z, reset,
+                             interpreter=self.draw)  # fmt: skip
+        if cfg.value:
+            rows = torch.arange(self.local_batch, device=self.device)
+            memory = self.value_memory.clone()  # the value loss above still reads the old one
+            memory[rows, carry.steps] = out.y[:, 0].float()
+            self.value_memory = memory
         # Each rank's loss is its sum over rows / local batch; averaging the gradients over
         # ranks then gives sum over all rows / global batch (distributed.py's convention).
         q_learning = {}
@@ -219,7 +251,8 @@ class Trainer:
             # HRM's Q-learning target: one more supervision step from the new state, without
             # gradient, with the weights before this update (as the reference does).
             with torch.no_grad(), self.autocast():
-                nxt = self.model(carry.inputs, carry.puzzle_ids, out.y, out.z)
+                nxt = self.model(carry.inputs, carry.puzzle_ids, out.y, out.z,
+                                 interpreter=self.draw)  # fmt: skip
             target = self.act.q_continue_target(carry.steps, nxt.q_halt, nxt.q_continue)
             q_learning = dict(q_continue=out.q_continue, q_continue_target=target)
         res = deep_supervision_loss(
@@ -235,7 +268,9 @@ class Trainer:
             )
         for opt in self.optimizers:
             opt.zero_grad(set_to_none=True)
-        res.loss.backward()
+        (res.loss if value_loss is None else res.loss + value_loss).backward()
+        if cfg.value:
+            self.value_correct = res.correct.clone()
         dist.all_reduce_gradients(self.model.parameters(), ctx)
         self.schedule.step()
         for opt in self.optimizers:
@@ -265,7 +300,26 @@ class Trainer:
         record = {"kind": "train", "step": step, **dict(zip(names, stats.tolist(), strict=False))}
         record["lr"] = self.optimizers[0].param_groups[0]["lr"]
         record["samples"] = self.samples
+        if value_loss is not None:
+            record["value_loss"] = dist.all_reduce_mean(value_loss.detach().double(), ctx).item()
+        if self.draw is not None:
+            record["noise"] = cfg.noise * self.model.noise_factor
+            if self.model.noise_head is not None and self.model.noise_head.last is not None:
+                record["noise_scale"] = self.model.noise_head.last.item()
         return record
+
+    def _value_loss(self) -> torch.Tensor:
+        """BCE of the value head, on every kept step of the rows that halted at the last
+        step, against their final correctness: per row the mean over its steps, summed over
+        rows / local batch (the loss's convention; rows that did not halt add 0)."""
+        c = self.carry
+        kept = torch.arange(self.config.max_sup_steps, device=self.device)[None] < c.steps[:, None]
+        mask = kept & c.halted[:, None]  # (B, S)
+        logits = self.model.trm.value_head(self.value_memory)  # (B, S)
+        target = self.value_correct[:, None].float().expand_as(logits)
+        bce = F.binary_cross_entropy_with_logits(logits, target, reduction="none")
+        per_row = (bce * mask).sum(-1) / c.steps.clamp(min=1)
+        return per_row.sum() / self.local_batch
 
     # ---- evaluation and checkpoints ------------------------------------------------------
 
@@ -311,7 +365,16 @@ class Trainer:
             "stream": {"seed": self.config.seed, "step": self.step},
             "elapsed_s": self.elapsed(),
             "rng": rng_state(),
+            **self._value_state(),
         }
+
+    def _value_state(self) -> dict:
+        """The value head's kept inputs and last correctness, whole batch (value runs only)."""
+        if not self.config.value:
+            return {}
+        gather = lambda t: dist.gather_rows(t, self.config.batch_size, self.ctx).cpu()  # noqa: E731
+        return {"value_memory": gather(self.value_memory),
+                "value_correct": gather(self.value_correct)}  # fmt: skip
 
     def save(self, path: str | Path | None = None) -> Path | None:
         from rimppl.checkpoint import save_checkpoint
@@ -364,6 +427,9 @@ class Trainer:
             self.carry = ACTCarry.from_state_dict(carry).to(self.device)
             self.step, self.samples = int(state["step"]), int(state["samples"])
             self.elapsed_s = float(state.get("elapsed_s", 0.0))  # older checkpoints: none
+            if self.config.value:
+                self.value_memory = state["value_memory"][self.local_rows].to(self.device)
+                self.value_correct = state["value_correct"][self.local_rows].to(self.device)
             set_rng_state(state["rng"])
         except (KeyError, RuntimeError, ValueError, TypeError) as err:
             raise ConfigError(
