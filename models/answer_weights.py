@@ -12,6 +12,9 @@ verifier       the task's verifier: -lambda * V_t, V_t = defects of the decoded 
 qhalt          the learned halting head: log sigmoid(q_halt_t) (verifier off: a
                learned-weight-only mode, so comparisons are not won by the verifier)
 both           the sum of the two
+value          the learned value head: log sigmoid(v_t), its probability that the
+               trajectory's final answer will be exactly right (no verifier; needs a
+               model trained with ``value=true``)
 =============  ========================================================================
 
 ``form="increment"`` (default) weighs each step by the change of the potential, e.g.
@@ -48,7 +51,7 @@ import torch.nn.functional as F
 
 import rimppl as rim
 
-WEIGHTS = ("none", "verifier", "qhalt", "both")
+WEIGHTS = ("none", "verifier", "qhalt", "both", "value")
 FORMS = ("increment", "potential")
 
 
@@ -65,6 +68,7 @@ class AnswerWeight:
         clock: advanced once per call (the episode's supervision step).
         beta: step t (1, 2, ...) -> the target's temperature beta_t (None: 1 throughout;
             needs ``clock``).
+        value_logits: y -> (N,) the value head's logits (for ``weight="value"``).
     """
 
     def __init__(
@@ -78,6 +82,7 @@ class AnswerWeight:
         lam: float = 1.0,
         clock=None,
         beta: Callable[[int], float] | None = None,
+        value_logits: Callable[[torch.Tensor], torch.Tensor] | None = None,
     ):
         if weight not in WEIGHTS:
             raise ValueError(f"unknown answer weight {weight!r}; choose one of {WEIGHTS}")
@@ -85,6 +90,8 @@ class AnswerWeight:
             raise ValueError(f"unknown weight form {form!r}; choose one of {FORMS}")
         if weight in ("verifier", "both") and (task is None or not getattr(task, "verify", None)):
             raise ValueError(f"weight {weight!r} needs a task with a verifier")
+        if weight == "value" and value_logits is None:
+            raise ValueError("weight 'value' needs the value head's logits (value_logits)")
         if not lam > 0:
             raise ValueError(f"the verifier's lambda must be > 0, got {lam}")
         self.logits, self.q_logits, self.task = logits, q_logits, task
@@ -92,6 +99,7 @@ class AnswerWeight:
         if beta is not None and clock is None:
             raise ValueError("a tempered answer weight (beta) needs the episode's clock")
         self.beta = beta
+        self.value_logits = value_logits
 
     def potential(self, y: torch.Tensor, tokens: torch.Tensor) -> torch.Tensor:
         """(N,) log-potential of the answer decoded from y (float32)."""
@@ -101,6 +109,8 @@ class AnswerWeight:
             out = out - self.lam * self.task.verify(tokens, answers).float()
         if self.weight in ("qhalt", "both"):
             out = out + F.logsigmoid(self.q_logits(y)[:, 0].float())
+        if self.weight == "value":
+            out = out + F.logsigmoid(self.value_logits(y).float())
         return out
 
     def __call__(self, y: torch.Tensor, y_previous: torch.Tensor, tokens: torch.Tensor):

@@ -24,6 +24,7 @@ from __future__ import annotations
 
 import argparse
 import json
+import math
 from contextlib import ExitStack
 from dataclasses import fields, replace
 from pathlib import Path
@@ -36,8 +37,9 @@ from rimppl.cli.eval_checks import eval_parser, refuse_ignored_flags
 from rimppl.cli.particle_table import legend_lines, table_lines
 from rimppl.cli.plot import plot_accuracy, plot_particles
 from rimppl.evaluation import memory
+from rimppl.evaluation.alignment import alignment, exact_rows
 from rimppl.evaluation.compare import compare
-from rimppl.evaluation.particles import ParticleConfig
+from rimppl.evaluation.particles import NO_VALUE_HEAD, ParticleConfig
 from rimppl.evaluation.unroll import predict, score_steps
 from rimppl.evaluation.validation import validation_split
 from rimppl.files import FolderLock, atomic_write, check_writable
@@ -208,6 +210,8 @@ def _run(args, held) -> None:
     particles = None
     if args.interpreter == "smc":
         particles = particle_config(args, trained.task, trained.config)
+        if particles.weight == "value" and not trained.config.value:
+            raise UsageError(f"--weight value {NO_VALUE_HEAD}")
     out = _results_folder(args, trained.step, particles, held)
     threads = args.threads if args.threads is not None else config.threads
     if threads:
@@ -277,7 +281,7 @@ def _run_unroll(args, trained, split, kinds, device, out, compute) -> None:
     for kind in kinds:
         model = trained.reasoner(kind, device)
         _compile(args, config, model, kind, device, passes=passes)
-        preds, q_halt = predict(
+        preds, q_halt, value = predict(
             model,
             split,
             sup_steps=sup_steps,
@@ -285,12 +289,15 @@ def _run_unroll(args, trained, split, kinds, device, out, compute) -> None:
             cycles=args.cycles,
             steps=args.latent_steps,
             progress=not args.no_progress,
+            with_value=True,
         )
         results[kind] = score_steps(task, split, preds, q_halt)
+        results[kind]["alignment"] = _alignment(task, split, preds, q_halt, value)
         report_dir = out if len(kinds) == 1 else out / kind
         reports = task.report(split, preds[-1], q_halt[-1], report_dir)
         results[kind]["reports"] = [str(p) for p in reports]
     _print_table(results)
+    _print_alignment(results)
     payload = {
         "checkpoint": str(args.checkpoint),
         "step": trained.step,
@@ -311,6 +318,27 @@ def _run_unroll(args, trained, split, kinds, device, out, compute) -> None:
     if args.plot:
         title = f"{config.program} on {config.task}, step {trained.step}"
         print(plot_accuracy(results, out / "accuracy_per_step.png", title=title))
+
+
+def _alignment(task, split, preds, q_halt, value) -> dict:
+    """AUROC per supervision step of q_halt (and the value head's logit) against whether the
+    row's final answer (the last step's) is exactly right."""
+    correct = exact_rows(split, preds[-1], task.meta.ignore_label)
+    signals = {"q_halt": q_halt} if value is None else {"value": value, "q_halt": q_halt}
+    return {**alignment(signals, correct), "final_exact_rows": int(correct.sum())}
+
+
+def _print_alignment(results: dict) -> None:
+    """The alignment table: AUROC per step against final correctness (n/a: one class)."""
+    for kind, res in results.items():
+        al = res["alignment"]
+        names = [k for k in al if k.endswith("_auroc")]
+        print(f"alignment ({kind}): AUROC at each step against the final answer being exactly "
+              f"right ({al['final_exact_rows']} of {res['n']} rows right)")  # fmt: skip
+        print("sup_step  " + "  ".join(f"{n:>12}" for n in names))
+        for s in range(len(al[names[0]])):
+            cells = ("n/a" if math.isnan(al[n][s]) else f"{al[n][s]:.4f}" for n in names)
+            print(f"{s + 1:8d}  " + "  ".join(f"{c:>12}" for c in cells))
 
 
 def _describe(kind: str, config) -> str:

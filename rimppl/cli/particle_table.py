@@ -26,8 +26,9 @@ decoder: how one answer per problem is picked from its K particles: best = the h
   fewest defects / highest halting logit / most confident over the steps / first to halt;
   over every supervision step's answers: first_verified = the first step's verified answer
   (none verifies: best_weight_any_step); best_weight_any_step = the answer with the highest
-  potential (the weight's exp(-lambda x defects) and/or sigmoid(q_halt)) at any step;
-  vote_all_steps = the vote over every step's answers; unroll: its number of supervision steps
+  potential (the weight's exp(-lambda x defects), sigmoid(q_halt) or sigmoid(value)) at any
+  step; vote_all_steps = the vote over every step's answers; best_value = the answer at the
+  step with the highest learned value (no verifier); unroll: its number of supervision steps
 K: particles per problem; calls: network calls per problem (K x supervision steps x
   recursions x (latent updates + 1)): rows with equal calls cost the same
 some_particle_verified: share of problems where some particle's answer verifies (blank: n/a)

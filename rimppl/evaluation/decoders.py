@@ -14,7 +14,9 @@
   potential under the run's ranking weight over all steps and particles: -lambda x defects,
   log sigmoid(q_halt), or both; ties by the particle's normalised weight at that step, then
   q_halt, then the later step), ``vote_all_steps`` (the weighted vote over all steps'
-  answers, every step's normalised weights summing to 1: independent runs' are uniform).
+  answers, every step's normalised weights summing to 1: independent runs' are uniform),
+  ``best_value`` (with a learned value head, no verifier: the answer whose step had the
+  highest value logit over all steps and particles; ties by the later step, then q_halt).
 
 Every decoder is a batched tensor selection over (problems b, particles K).
 
@@ -34,10 +36,14 @@ from dataclasses import dataclass
 import torch
 
 ALL_STEP_DECODERS = ("first_verified", "best_weight_any_step", "vote_all_steps")
-SMC_DECODERS = ("best", "vote", "verified", *ALL_STEP_DECODERS)
-INDEPENDENT_DECODERS = ("verifier", "qhalt", "vote", "top1", "halt_first", *ALL_STEP_DECODERS)
+VALUE_DECODERS = ("best_value",)  # over every step too, for a model with a value head
+SMC_DECODERS = ("best", "vote", "verified", *ALL_STEP_DECODERS, *VALUE_DECODERS)
+INDEPENDENT_DECODERS = (
+    "verifier", "qhalt", "vote", "top1", "halt_first", *ALL_STEP_DECODERS, *VALUE_DECODERS
+)  # fmt: skip
 DECODERS = tuple(dict.fromkeys(SMC_DECODERS + INDEPENDENT_DECODERS))
 NEEDS_VERIFIER = ("verified", "verifier", "first_verified")
+NEEDS_VALUE = VALUE_DECODERS  # a model trained with a value head
 
 
 @dataclass
@@ -47,7 +53,8 @@ class Steps:
     answers (S, b, K, L); q (S, b, K) halting logits; defects (S, b, K) or None without a
     verifier; weights (S, b, K) the normalised weights after the step's increment (before
     its resampling; uniform for unweighted runs); potential (S, b, K) the log-potential of
-    each answer under the ranking weight.
+    each answer under the ranking weight; value (S, b, K) the value head's logits, or None
+    without one.
     """
 
     answers: torch.Tensor
@@ -55,6 +62,7 @@ class Steps:
     defects: torch.Tensor | None
     weights: torch.Tensor
     potential: torch.Tensor
+    value: torch.Tensor | None = None
 
     def flat(self, t: torch.Tensor) -> torch.Tensor:
         """(S, b, K, ...) -> (b, S * K, ...), step-major within a problem."""
@@ -141,6 +149,9 @@ def decode(decoders, answers, q, lw, defects, record, b, K, *, independent=None,
         elif d in ALL_STEP_DECODERS:
             out[d] = ALL_STEP[d](steps)
             continue
+        elif d == "best_value":
+            out[d] = best_value(steps)
+            continue
         else:  # pragma: no cover - the tuples above list every decoder
             raise ValueError(f"unknown decoder {d!r}")
         out[d] = (pick(answers, idx), pick(q, idx))
@@ -196,6 +207,18 @@ def vote_all_steps(steps: Steps) -> tuple[torch.Tensor, torch.Tensor]:
     return pick(steps.flat(steps.answers), idx), pick(steps.flat(steps.q), idx)
 
 
+def best_value(steps: Steps) -> tuple[torch.Tensor, torch.Tensor]:
+    """The answer at the (step, particle) with the highest value logit over every step: a
+    selector that needs no verifier (ties: the later step, then q_halt)."""
+    if steps.value is None:
+        raise ValueError("best_value needs the value head's logits (a model with value=true)")
+    s = steps.value.shape[0]
+    later = torch.arange(s, device=steps.q.device, dtype=torch.float64)[:, None, None]
+    keys = [steps.value, later.expand_as(steps.q), steps.q]
+    idx = lex_argmax([steps.flat(k) for k in keys])
+    return pick(steps.flat(steps.answers), idx), pick(steps.flat(steps.q), idx)
+
+
 ALL_STEP = {
     "first_verified": first_verified,
     "best_weight_any_step": best_weight_any_step,
@@ -207,8 +230,11 @@ __all__ = [
     "ALL_STEP_DECODERS",
     "DECODERS",
     "INDEPENDENT_DECODERS",
+    "NEEDS_VALUE",
+    "VALUE_DECODERS",
     "NEEDS_VERIFIER",
     "Steps",
+    "best_value",
     "best_weight_any_step",
     "first_verified",
     "lex_argmax",

@@ -48,6 +48,7 @@ from rimppl.errors import RimError
 from rimppl.evaluation.decoders import (
     DECODERS,
     INDEPENDENT_DECODERS,
+    NEEDS_VALUE,
     NEEDS_VERIFIER,
     SMC_DECODERS,
     Steps,
@@ -182,7 +183,7 @@ class ParticleConfig:
                 f"weight {self.weight!r} needs a verifier, and task {task.name!r} has none: "
                 "use weight qhalt (the learned halting head)"
             )
-        self.chosen_decoders(task, independent=False)  # names checked against the task
+        self.chosen_decoders(task, independent=False, value=True)  # names against the task
         self._check_diversity()
         if self.particles > 1 and self.noise == 0 and (self.init_noise or 0) == 0:
             raise ParticleError(
@@ -212,13 +213,18 @@ class ParticleConfig:
         start, span = self.temper_start, max(weighted_steps - 1, 1)
         return lambda t: min(1.0, start + (1.0 - start) * (t - 1) / span)
 
-    def chosen_decoders(self, task, *, independent: bool) -> tuple[str, ...]:
+    def chosen_decoders(self, task, *, independent: bool, value: bool = False) -> tuple[str, ...]:
         """The decoders a run reports (SMC's, or the independent runs'), in table order; a
-        named decoder that is unknown, or needs a verifier the task lacks, is refused."""
+        named decoder that is unknown, or needs a verifier the task lacks (or a value head
+        the model lacks: ``value``), is refused."""
         verifier = getattr(task, "has_verifier", False)
         own = INDEPENDENT_DECODERS if independent else SMC_DECODERS
         if self.decoders == "all":
-            return tuple(d for d in own if verifier or d not in NEEDS_VERIFIER)
+            return tuple(
+                d
+                for d in own
+                if (verifier or d not in NEEDS_VERIFIER) and (value or d not in NEEDS_VALUE)
+            )
         wanted = [d.strip() for d in self.decoders.split(",") if d.strip()]
         for d in wanted:
             if d not in DECODERS:
@@ -230,9 +236,17 @@ class ParticleConfig:
                     f"decoders: {d} needs a verifier, and task {task.name!r} has none: drop "
                     "it (best_weight_any_step and vote_all_steps use every step without one)"
                 )
+            if d in NEEDS_VALUE and not value:
+                raise ParticleError(f"decoders: {d} {NO_VALUE_HEAD}")
         if not wanted:
             raise ParticleError("decoders: empty: name at least one decoder, or all")
         return tuple(d for d in own if d in wanted)
+
+    def check_model(self, reasoner) -> ParticleConfig:
+        """What depends on the model: weight value needs a value head. Returns self."""
+        if self.weight == "value" and not has_value_head(reasoner):
+            raise ParticleError(f"weight value {NO_VALUE_HEAD}")
+        return self
 
     def rank_weight(self, task) -> str:
         """The weight whose potential ranks answers across steps (best_weight_any_step):
@@ -254,6 +268,17 @@ class ParticleConfig:
     @property
     def sigma0(self) -> float:
         return self.noise if self.init_noise is None else self.init_noise
+
+
+NO_VALUE_HEAD = (
+    "needs a value head, and this model was trained without one: train it with "
+    "--set value=true, or use --weight qhalt (the halting head)"
+)
+
+
+def has_value_head(reasoner) -> bool:
+    """Whether the reasoner learned a value (``rimppl train --set value=true``)."""
+    return getattr(reasoner.trm, "value_head", None) is not None
 
 
 @dataclass
@@ -287,6 +312,7 @@ def episode_machine(
         lam=cfg.lam,
         clock=clock,
         beta=cfg.beta(weighted_steps),
+        value_logits=reasoner.trm.value_logits if has_value_head(reasoner) else None,
     )
     if record is not None:
         answer = _Recording(answer, reasoner, record, task if task.has_verifier else None)
@@ -330,6 +356,8 @@ class _Recording:
         if self.verifier is not None:
             self.record.setdefault("defects", []).append(self.verifier.verify(tokens, answers))
         self.record.setdefault("q_halt", []).append(self.reasoner.trm.q_logits(y)[:, 0].float())
+        if has_value_head(self.reasoner):
+            self.record.setdefault("value", []).append(self.reasoner.trm.value_logits(y))
         self.record.setdefault("top1", []).append(probs.max(-1).values.mean(-1))
         return self.inner(y, y_previous, tokens)
 
@@ -367,6 +395,7 @@ def run_particles(
     """
     if not checked:
         cfg.validate(task)
+    cfg.check_model(reasoner)
     if sup_steps < 1:
         raise ParticleError(f"sup_steps must be >= 1, got {sup_steps}")
     independent = cfg.weight == "none" and cfg.resample == "never"
@@ -391,7 +420,7 @@ def run_particles(
         kwargs["move"] = True
     inner = PROGRAMS.build(reasoner.program_name).program
     interp = cfg.interpreter()
-    decoders = cfg.chosen_decoders(task, independent=independent)
+    decoders = cfg.chosen_decoders(task, independent=independent, value=has_value_head(reasoner))
     rank_by = rank_by or cfg.rank_weight(task)
     parts: dict[str, list] = {d: [] for d in decoders}
     q_parts: dict[str, list] = {d: [] for d in decoders}
@@ -486,7 +515,10 @@ def _steps(record: dict, step_weights, b: int, K: int, rank_by: str, lam: float)
         potential = potential - lam * defects.float()
     if rank_by in ("qhalt", "both"):
         potential = potential + F.logsigmoid(q)
-    return Steps(answers, q, defects, weights, potential)
+    value = torch.stack(record["value"]).view(S, b, K) if "value" in record else None
+    if rank_by == "value":
+        potential = potential + F.logsigmoid(value)
+    return Steps(answers, q, defects, weights, potential, value)
 
 
 @contextmanager
@@ -508,6 +540,7 @@ __all__ = [
     "ParticleError",
     "ParticleResult",
     "episode_machine",
+    "has_value_head",
     "network_calls",
     "run_particles",
 ]

@@ -45,8 +45,10 @@ def predict(
     ctx=None,
     autocast=contextlib.nullcontext,
     progress: bool = False,
-) -> tuple[torch.Tensor, torch.Tensor]:
-    """Predicted tokens (S, N, L) and q_halt (S, N) after each of ``sup_steps`` steps."""
+    with_value: bool = False,
+):
+    """Predicted tokens (S, N, L) and q_halt (S, N) after each of ``sup_steps`` steps;
+    ``with_value``: also the value head's logits (S, N) (None for a model without one)."""
     if sup_steps < 1:
         raise ValueError(f"sup_steps must be >= 1, got {sup_steps}")
     device = next(model.parameters()).device
@@ -60,6 +62,8 @@ def predict(
         sup_steps, len(mine), split.inputs.shape[1], dtype=torch.uint8 if small else torch.long
     )
     q_halt = torch.zeros(sup_steps, len(mine))
+    value = torch.zeros(sup_steps, len(mine))
+    has_value = False
     bar = tqdm(total=len(mine), unit="puzzle", desc="eval", disable=not progress, leave=False)
     try:
         for start in range(0, len(mine), batch_size):
@@ -74,12 +78,18 @@ def predict(
                 y, z = out.y, out.z
                 preds[s, rows] = out.logits.argmax(-1).to(preds.dtype).cpu()
                 q_halt[s, rows] = out.q_halt.float().cpu()
+                if out.value is not None:
+                    value[s, rows], has_value = out.value.float().cpu(), True
             bar.update(len(idx))
     finally:
         bar.close()
         model.train(was_training)
     if world > 1:
+        if with_value and has_value:
+            _, value = _gather(preds, value, mine, n, ctx)
         preds, q_halt = _gather(preds, q_halt, mine, n, ctx)
+    if with_value:
+        return preds.long(), q_halt, value if has_value else None
     return preds.long(), q_halt
 
 
