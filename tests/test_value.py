@@ -138,3 +138,37 @@ def test_cli_weight_value_without_a_value_head_is_one_line_and_eval_reports_alig
     assert main(["eval", "--checkpoint", str(plain), "--no-progress", "--out", str(out)]) == 0
     al = json.loads((out / "results.json").read_text())["results"]["ema"]["alignment"]
     assert "value_auroc" not in al and len(al["q_halt_auroc"]) == 3
+
+
+def _tiny_arc(root) -> list[str]:
+    """Two subsets of 1-row puzzles (a training one and a test one, with solutions)."""
+    for sub, colours in (("train", (1, 2, 3)), ("test", (4, 5))):
+        (root / sub).mkdir(parents=True)
+        for c in colours:
+            task = {"train": [{"input": [[c, 0]], "output": [[0, c]]}],
+                    "test": [{"input": [[c, 7]], "output": [[7, c]]}]}  # fmt: skip
+            (root / sub / f"{sub}{c}.json").write_text(json.dumps(task))
+    return [f"task.subsets={root / 'train'},{root / 'test'}", f"task.test_subset={root / 'test'}"]
+
+
+def test_arc_without_a_verifier_runs_value_weighted_smc_into_a_submission(tmp_path, capsys):
+    sets = _tiny_arc(tmp_path / "data")
+    run = tmp_path / "run"
+    assert main(["train", "--preset", "arc-cpu", "--out", str(run), "--set", "train_steps=2",
+                 "eval_every=0", "dim=16", "heads=2", "task.num_aug=2", "task.canvas=4",
+                 "eval_batch_size=64", "threads=1", "progress=false", "value=true",
+                 "noise=0.2", *sets]) == 0  # fmt: skip
+    capsys.readouterr()
+    out = tmp_path / "smc"
+    assert main(["eval", "--checkpoint", str(run), "--no-progress", "--sup-steps", "2",
+                 "--interpreter", "smc", "--weight", "value", "--particles", "3",
+                 "--out", str(out)]) == 0  # fmt: skip
+    text = capsys.readouterr().out
+    assert "noise: the run's own training noise (sigma 0.2" in text
+    payload = json.loads((out / "results.json").read_text())
+    assert payload["particles"]["weight"] == "value" and payload["particles"]["noise"] == 0.2
+    assert payload["reports"]["ema"] == [str(out / "submission.json")]
+    sub = json.loads((out / "submission.json").read_text())
+    assert sorted(sub) == ["test4", "test5"]
+    decoders = {r["decoder"] for r in payload["results"]["ema"]}
+    assert "best_value" in decoders and not decoders & {"verified", "first_verified"}

@@ -1,0 +1,316 @@
+"""Plain vs noise-trained reasoners (issue 15): train sudoku6-cpu with and without training
+noise (both with a value head) at several seeds, then score each checkpoint the same way.
+
+Phases (``--phase``; each keeps what it finished and skips it on a restart, so an interrupted
+run resumes and slices run apart merge):
+
+- ``train``: ``rimppl train --preset sudoku6-cpu --set seed=S train_steps=600 threads=1
+  value=true [noise=0.3 noise_on=both]`` per (variant, seed), one at a time, into
+  ``--runs/<variant>-s<seed>`` (a partial run is resumed from its checkpoint).
+- ``eval``: per checkpoint, on the 24-blank test (``task.num_blanks=24``, ``--test-size``
+  rows): the deterministic unroll, the AUROC per step of the value and of q_halt against
+  the final answer's exactness, one noisy run, best-of-K and SMC (K = ``--particles``) by
+  the verifier, q_halt and the value, every particle method at its own sigma chosen among
+  ``--sigmas`` on a validation split (``--validation`` rows drawn apart from the test),
+  written to ``--results/eval/<variant>-s<seed>.json``.
+- ``speed``: training steps per second with and without noise, both trainers in one
+  process, alternating blocks of steps (``--results/speed.json``).
+- ``report``: the per-seed table and mean +- standard error over seeds
+  (``--results/report.md``).
+
+    nice -n 5 python benchmarks/noise_training.py --phase train
+    nice -n 5 python benchmarks/noise_training.py --phase eval
+    python benchmarks/noise_training.py --phase speed
+    python benchmarks/noise_training.py --phase report
+"""
+
+from __future__ import annotations
+
+import argparse
+import json
+import math
+import time
+from dataclasses import replace
+from pathlib import Path
+
+import torch
+
+from rimppl.evaluation.decoders import NEEDS_VERIFIER
+from rimppl.training.config import apply_overrides
+from rimppl.training.presets import PRESETS
+from rimppl.training.trained import CHECKPOINT_NAME, read_checkpoint
+
+HERE = Path(__file__).parent
+VARIANTS = {
+    "plain": ["value=true"],
+    "noisy": ["value=true", "noise=0.3", "noise_on=both"],
+}
+
+
+def run_config(variant: str, seed: int, steps: int):
+    sets = [f"seed={seed}", f"train_steps={steps}", "threads=1", "progress=false",
+            *VARIANTS[variant]]  # fmt: skip
+    return apply_overrides(PRESETS.build("sudoku6-cpu"), sets).validate()
+
+
+def run_dir(args, variant: str, seed: int) -> Path:
+    return Path(args.runs) / f"{variant}-s{seed}"
+
+
+def checkpoint_step(path: Path) -> int:
+    return read_checkpoint(path).step if path.is_file() else 0
+
+
+def train_phase(args) -> None:
+    from rimppl.training.trainer import train
+
+    for seed in args.seeds:
+        for variant in args.variants:
+            out = run_dir(args, variant, seed)
+            ckpt = out / CHECKPOINT_NAME
+            done = checkpoint_step(ckpt)
+            if done >= args.steps:
+                print(f"{out.name}: trained ({done} steps), skipped", flush=True)
+                continue
+            config = run_config(variant, seed, args.steps)
+            t = time.perf_counter()
+            summary = train(config, out, resume=ckpt if done else None)
+            print(f"{out.name}: {summary['step']} steps in {time.perf_counter() - t:.0f} s, "
+                  f"18-blank exact {summary['eval']['exact'][-1]:.4f}", flush=True)  # fmt: skip
+
+
+# ---- eval ---------------------------------------------------------------------------------
+
+
+def particle_rows(model, task, split, sigma: float, args, sup: int) -> list[dict]:
+    """Every particle method at noise ``sigma`` on ``split``: compare()'s rows with the
+    verifier weight (with the unrolls and the independent runs), SMC weighed by q_halt and
+    by the value, and one noisy run (K = 1)."""
+    from rimppl.evaluation.compare import compare, score_particles
+    from rimppl.evaluation.particles import ParticleConfig, run_particles
+
+    base = ParticleConfig(particles=args.particles, noise=sigma, noise_on="both", seed=11)
+    rows = []
+    for weight, baselines in (("verifier", True), ("qhalt", False), ("value", False)):
+        rows += compare(model, task, split, replace(base, weight=weight), sup_steps=sup,
+                        batch_size=32, baselines=baselines)  # fmt: skip
+    one = replace(base, particles=1, weight="none", resample="never", decoders="vote")
+    res = run_particles(model, task, split, one, sup_steps=sup, batch_size=64)
+    rows.append(
+        dict(
+            method="one noisy run",
+            decoder="-",
+            particles=1,
+            weight="none",
+            calls=res.calls_per_problem,
+            **score_particles(task, split, res)["vote"],
+        )
+    )
+    for row in rows:
+        row.pop("settings", None)
+        row["sigma"] = sigma
+    return rows
+
+
+def row_key(row: dict) -> str:
+    return f"{row['method']} | {row['weight']} | {row['decoder']}"
+
+
+def tuned(val_rows: dict, test_rows: dict, sigmas: list[float], metric: str) -> dict:
+    """{row key: the test row at the sigma whose validation row scored best (ties: the
+    first sigma), with ``val_<metric>`` added}."""
+    out = {}
+    for key in test_rows[sigmas[0]]:
+        best = max(sigmas, key=lambda s: (val_rows[s][key][metric], -sigmas.index(s)))
+        out[key] = {**test_rows[best][key], f"val_{metric}": val_rows[best][key][metric]}
+    return out
+
+
+def eval_one(args, variant: str, seed: int) -> dict:
+    from rimppl.evaluation.alignment import alignment, exact_rows
+    from rimppl.evaluation.unroll import predict
+    from rimppl.evaluation.validation import validation_split
+    from rimppl.training.trained import load_trained
+
+    ckpt = run_dir(args, variant, seed) / CHECKPOINT_NAME
+    sets = [f"task.num_blanks={args.blanks}", f"task.test_size={args.test_size}"]
+    trained = load_trained(ckpt, sets)
+    task, model = trained.task, trained.reasoner("ema")
+    sup = trained.config.test_time()[0]
+    test, val = task.test_split(), validation_split(task, args.validation)
+    preds, q, value = predict(model, test, sup_steps=sup, batch_size=256, with_value=True)
+    correct = exact_rows(test, preds[-1], task.meta.ignore_label)
+    unroll = [task.score(test, preds[s], q[s])["exact"] for s in range(sup)]
+    sigmas = [float(x) for x in args.sigmas.split(",")]
+    by_split = {}
+    for name, split in (("validation", val), ("test", test)):
+        by_split[name] = {
+            s: {row_key(r): r for r in particle_rows(model, task, split, s, args, sup)}
+            for s in sigmas
+        }
+    return {
+        "variant": variant, "seed": seed, "checkpoint": str(ckpt), "step": trained.step,
+        "config": {k: getattr(trained.config, k) for k in ("noise", "noise_on", "value")},
+        "blanks": args.blanks, "test_rows": len(test), "validation_rows": len(val),
+        "sup_steps": sup,
+        "sigmas": sigmas, "particles": args.particles,
+        "unroll_exact_per_step": unroll,
+        "alignment": {**alignment({"value": value, "q_halt": q}, correct),
+                      "final_exact_rows": int(correct.sum())},
+        "tuned": tuned(by_split["validation"], by_split["test"], sigmas, "exact"),
+        "all": {n: {str(s): list(rows.values()) for s, rows in d.items()}
+                for n, d in by_split.items()},
+    }  # fmt: skip
+
+
+def eval_phase(args) -> None:
+    folder = Path(args.results) / "eval"
+    folder.mkdir(parents=True, exist_ok=True)
+    for seed in args.seeds:
+        for variant in args.variants:
+            path = folder / f"{variant}-s{seed}.json"
+            ckpt = run_dir(args, variant, seed) / CHECKPOINT_NAME
+            if path.exists():
+                print(f"{path.name}: evaluated, skipped", flush=True)
+                continue
+            if checkpoint_step(ckpt) < args.steps:
+                print(f"{path.name}: not trained to {args.steps} steps yet, skipped", flush=True)
+                continue
+            t = time.perf_counter()
+            result = eval_one(args, variant, seed)
+            result["eval_s"] = time.perf_counter() - t
+            path.write_text(json.dumps(result, indent=1) + "\n")
+            print(f"{path.name}: unroll {result['unroll_exact_per_step'][-1]:.4f} "
+                  f"({result['eval_s']:.0f} s)", flush=True)  # fmt: skip
+
+
+# ---- speed --------------------------------------------------------------------------------
+
+
+def speed_phase(args, blocks: int = 4, steps: int = 20) -> None:
+    """Steps/s of a plain and a noisy trainer in one process, in alternating blocks (so
+    both see the same machine load), after a few warm-up steps each."""
+    from rimppl.training.trainer import Trainer
+
+    path = Path(args.results) / "speed.json"
+    if path.exists():
+        print(f"{path}: measured, skipped")
+        return
+    trainers = {v: Trainer(run_config(v, args.seeds[0], args.steps)) for v in VARIANTS}
+    for t in trainers.values():
+        for _ in range(5):
+            t.train_step()
+    spent = dict.fromkeys(trainers, 0.0)
+    for _ in range(blocks):
+        for v, t in trainers.items():
+            t0 = time.perf_counter()
+            for _ in range(steps):
+                t.train_step()
+            spent[v] += time.perf_counter() - t0
+    rate = {v: blocks * steps / spent[v] for v in trainers}
+    result = {"steps_per_s": rate, "noisy_over_plain": rate["noisy"] / rate["plain"],
+              "blocks": blocks, "steps_per_block": steps, "threads": 1,
+              "configs": {v: VARIANTS[v] for v in VARIANTS}}  # fmt: skip
+    path.write_text(json.dumps(result, indent=1) + "\n")
+    print(json.dumps(result))
+
+
+# ---- report -------------------------------------------------------------------------------
+
+
+def mean_se(xs: list[float]) -> tuple[float, float]:
+    n = len(xs)
+    m = sum(xs) / n
+    if n < 2:
+        return m, math.nan
+    return m, math.sqrt(sum((x - m) ** 2 for x in xs) / (n - 1) / n)
+
+
+def _fmt(xs: list[float]) -> str:
+    m, se = mean_se([100 * x for x in xs])
+    return f"{m:.1f} ± {se:.1f}" if not math.isnan(se) else f"{m:.1f}"
+
+
+def report_phase(args) -> None:
+    folder = Path(args.results) / "eval"
+    runs = [json.loads(p.read_text()) for p in sorted(folder.glob("*.json"))]
+    by = {(r["variant"], r["seed"]): r for r in runs}
+    variants = [v for v in VARIANTS if any(k[0] == v for k in by)]
+    seeds = sorted({k[1] for k in by})
+    lines = ["# Plain vs noise-trained sudoku6-cpu (issue 15)", "",
+             f"Test: {runs[0]['blanks']} blanks, {runs[0]['test_rows']} puzzles; validation "
+             f"{runs[0]['validation_rows']} puzzles apart from it; K = {runs[0]['particles']}; "
+             f"sigma of every particle method chosen on validation among {runs[0]['sigmas']} "
+             "(noise on both y and z). Exact %, mean ± s.e. over seeds "
+             f"{seeds}; per seed in eval/*.json.", ""]  # fmt: skip
+    keys = list(runs[0]["tuned"])
+    head = "| row | verifier? | calls | " + " | ".join(variants) + " | σ chosen (per seed) |"
+    lines += [head, "|" + "---|" * (len(variants) + 4)]
+    unroll = {v: [by[(v, s)]["unroll_exact_per_step"][-1] for s in seeds if (v, s) in by]
+              for v in variants}  # fmt: skip
+    lines.append("| unroll (deterministic) | no | - | "
+                 + " | ".join(_fmt(unroll[v]) for v in variants)
+                 + " | - |")  # fmt: skip
+    for key in keys:
+        cells, chosen = [], []
+        for v in variants:
+            rows = [by[(v, s)]["tuned"][key] for s in seeds if (v, s) in by]
+            cells.append(_fmt([r["exact"] for r in rows]))
+            chosen.append(f"{v}: " + ",".join(f"{r['sigma']:g}" for r in rows))
+        row = runs[0]["tuned"][key]
+        verifier = row["weight"] in ("verifier", "both") or row["decoder"] in NEEDS_VERIFIER
+        lines.append(f"| {key} | {'yes' if verifier else 'no'} | {row['calls']} | "
+                     + " | ".join(cells) + f" | {'; '.join(chosen)} |")  # fmt: skip
+    lines += ["", "AUROC per supervision step against the final answer's exactness "
+              "(deterministic unroll on the test):", "",
+              "| variant | signal | " + " | ".join(f"step {i + 1}" for i in
+                                                   range(runs[0]["sup_steps"])) + " |",
+              "|" + "---|" * (runs[0]["sup_steps"] + 2)]  # fmt: skip
+    for v in variants:
+        for sig in ("value_auroc", "q_halt_auroc"):
+            per = [[by[(v, s)]["alignment"][sig][i] for s in seeds if (v, s) in by]
+                   for i in range(runs[0]["sup_steps"])]  # fmt: skip
+            cells = [_auroc_cell(x) for x in per]
+            lines.append(f"| {v} | {sig[:-6]} | " + " | ".join(cells) + " |")
+    speed = Path(args.results) / "speed.json"
+    if speed.exists():
+        sp = json.loads(speed.read_text())
+        lines += ["", f"Training speed (one process, alternating blocks, 1 thread): plain "
+                  f"{sp['steps_per_s']['plain']:.2f} steps/s, noisy "
+                  f"{sp['steps_per_s']['noisy']:.2f} steps/s, ratio noisy/plain "
+                  f"{sp['noisy_over_plain']:.3f}."]  # fmt: skip
+    out = Path(args.results) / "report.md"
+    out.write_text("\n".join(lines) + "\n")
+    print("\n".join(lines))
+
+
+def _auroc_cell(xs: list[float]) -> str:
+    xs = [x for x in xs if not math.isnan(x)]
+    if not xs:
+        return "n/a"
+    m, se = mean_se(xs)
+    return f"{m:.3f} ± {se:.3f}" if not math.isnan(se) else f"{m:.3f}"
+
+
+def main(argv=None) -> None:
+    p = argparse.ArgumentParser(description=__doc__.split("\n\n")[0])
+    p.add_argument("--phase", choices=["train", "eval", "speed", "report"], required=True)
+    p.add_argument("--seeds", type=int, nargs="+", default=[7, 8, 9])
+    p.add_argument("--variants", nargs="+", choices=list(VARIANTS), default=list(VARIANTS))
+    p.add_argument("--steps", type=int, default=600)
+    p.add_argument("--runs", default=str(HERE / "results" / "noise_training" / "runs"))
+    p.add_argument("--results", default=str(HERE / "results" / "noise_training"))
+    p.add_argument("--test-size", type=int, default=256)
+    p.add_argument("--blanks", type=int, default=24, help="blanks of the test puzzles")
+    p.add_argument("--validation", type=int, default=128)
+    p.add_argument("--particles", type=int, default=16)
+    p.add_argument("--sigmas", default="0.3,0.6")
+    args = p.parse_args(argv)
+    torch.set_num_threads(1)
+    phases = {"train": train_phase, "eval": eval_phase, "speed": speed_phase,
+              "report": report_phase}  # fmt: skip
+    phases[args.phase](args)
+
+
+if __name__ == "__main__":
+    main()
