@@ -96,7 +96,8 @@ class ParticleConfig:
         "verifier",
         choices=WEIGHTS,
         help="what weighs a particle's answer (qhalt: the learned halting "
-        "head only; none: independent runs)",
+        "head only; value: the learned value head, for runs trained with value=true; none: "
+        "independent runs)",
     )
     form: str = setting(
         "increment",
