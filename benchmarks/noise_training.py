@@ -137,13 +137,17 @@ def eval_one(args, variant: str, seed: int) -> dict:
     trained = load_trained(ckpt, sets)
     task, model = trained.task, trained.reasoner("ema")
     sup = trained.config.test_time()[0]
-    test, val = task.test_split(), validation_split(task, args.validation)
+    test = task.test_split()
+    val = validation_split(task, args.validation) if args.validation else None
     preds, q, value = predict(model, test, sup_steps=sup, batch_size=256, with_value=True)
     correct = exact_rows(test, preds[-1], task.meta.ignore_label)
     unroll = [task.score(test, preds[s], q[s])["exact"] for s in range(sup)]
     sigmas = [float(x) for x in args.sigmas.split(",")]
+    if val is None and len(sigmas) > 1:
+        raise SystemExit("noise_training: --validation 0 runs one sigma: give --sigmas S")
     by_split = {}
-    for name, split in (("validation", val), ("test", test)):
+    splits = (("validation", val), ("test", test)) if val is not None else (("test", test),)
+    for name, split in splits:
         by_split[name] = {
             s: {row_key(r): r for r in particle_rows(model, task, split, s, args, sup)}
             for s in sigmas
@@ -151,13 +155,15 @@ def eval_one(args, variant: str, seed: int) -> dict:
     return {
         "variant": variant, "seed": seed, "checkpoint": str(ckpt), "step": trained.step,
         "config": {k: getattr(trained.config, k) for k in ("noise", "noise_on", "value")},
-        "blanks": args.blanks, "test_rows": len(test), "validation_rows": len(val),
+        "blanks": args.blanks, "test_rows": len(test),
+        "validation_rows": len(val) if val is not None else 0,
         "sup_steps": sup,
         "sigmas": sigmas, "particles": args.particles,
         "unroll_exact_per_step": unroll,
         "alignment": {**alignment({"value": value, "q_halt": q}, correct),
                       "final_exact_rows": int(correct.sum())},
-        "tuned": tuned(by_split["validation"], by_split["test"], sigmas, "exact"),
+        "tuned": tuned(by_split.get("validation", by_split["test"]), by_split["test"], sigmas,
+                       "exact"),
         "all": {n: {str(s): list(rows.values()) for s, rows in d.items()}
                 for n, d in by_split.items()},
     }  # fmt: skip
@@ -187,7 +193,7 @@ def eval_phase(args) -> None:
 # ---- speed --------------------------------------------------------------------------------
 
 
-def speed_phase(args, blocks: int = 4, steps: int = 20) -> None:
+def speed_phase(args) -> None:
     """Steps/s of a plain and a noisy trainer in one process, in alternating blocks (so
     both see the same machine load), after a few warm-up steps each."""
     from rimppl.training.trainer import Trainer
@@ -196,6 +202,7 @@ def speed_phase(args, blocks: int = 4, steps: int = 20) -> None:
     if path.exists():
         print(f"{path}: measured, skipped")
         return
+    blocks, steps = args.speed_blocks, args.speed_steps
     trainers = {v: Trainer(run_config(v, args.seeds[0], args.steps)) for v in VARIANTS}
     for t in trainers.values():
         for _ in range(5):
@@ -231,18 +238,30 @@ def _fmt(xs: list[float]) -> str:
     return f"{m:.1f} ± {se:.1f}" if not math.isnan(se) else f"{m:.1f}"
 
 
+def at_sigma(run: dict, sigma: float) -> dict:
+    """The run's test rows at one sigma, as its "tuned" rows (every method at that sigma)."""
+    rows = run["all"]["test"][str(float(sigma))]
+    return {**run, "tuned": {row_key(r): r for r in rows}, "sigmas": [sigma],
+            "validation_rows": 0}  # fmt: skip
+
+
 def report_phase(args) -> None:
     folder = Path(args.results) / "eval"
     runs = [json.loads(p.read_text()) for p in sorted(folder.glob("*.json"))]
+    if args.fixed_sigma is not None:
+        runs = [at_sigma(r, args.fixed_sigma) for r in runs]
     by = {(r["variant"], r["seed"]): r for r in runs}
     variants = [v for v in VARIANTS if any(k[0] == v for k in by)]
     seeds = sorted({k[1] for k in by})
+    if runs[0]["validation_rows"]:
+        how = (f"validation {runs[0]['validation_rows']} puzzles apart from it; sigma of every "
+               f"particle method chosen on validation among {runs[0]['sigmas']}")  # fmt: skip
+    else:
+        how = f"every particle method at sigma {runs[0]['sigmas'][0]} (not tuned)"
     lines = ["# Plain vs noise-trained sudoku6-cpu (issue 15)", "",
-             f"Test: {runs[0]['blanks']} blanks, {runs[0]['test_rows']} puzzles; validation "
-             f"{runs[0]['validation_rows']} puzzles apart from it; K = {runs[0]['particles']}; "
-             f"sigma of every particle method chosen on validation among {runs[0]['sigmas']} "
-             "(noise on both y and z). Exact %, mean ± s.e. over seeds "
-             f"{seeds}; per seed in eval/*.json.", ""]  # fmt: skip
+             f"Test: {runs[0]['blanks']} blanks, {runs[0]['test_rows']} puzzles; {how}; "
+             f"K = {runs[0]['particles']}; noise on both y and z. Exact %, mean ± s.e. over "
+             f"seeds {seeds} (one seed: no s.e.); per seed in eval/*.json.", ""]  # fmt: skip
     keys = list(runs[0]["tuned"])
     head = "| row | verifier? | calls | " + " | ".join(variants) + " | σ chosen (per seed) |"
     lines += [head, "|" + "---|" * (len(variants) + 4)]
@@ -279,7 +298,8 @@ def report_phase(args) -> None:
                   f"{sp['steps_per_s']['plain']:.2f} steps/s, noisy "
                   f"{sp['steps_per_s']['noisy']:.2f} steps/s, ratio noisy/plain "
                   f"{sp['noisy_over_plain']:.3f}."]  # fmt: skip
-    out = Path(args.results) / "report.md"
+    name = "report.md" if args.fixed_sigma is None else f"report-sigma{args.fixed_sigma:g}.md"
+    out = Path(args.results) / name
     out.write_text("\n".join(lines) + "\n")
     print("\n".join(lines))
 
@@ -302,9 +322,13 @@ def main(argv=None) -> None:
     p.add_argument("--results", default=str(HERE / "results" / "noise_training"))
     p.add_argument("--test-size", type=int, default=256)
     p.add_argument("--blanks", type=int, default=24, help="blanks of the test puzzles")
-    p.add_argument("--validation", type=int, default=128)
+    p.add_argument("--validation", type=int, default=128, help="0: no tuning (one sigma)")
     p.add_argument("--particles", type=int, default=16)
     p.add_argument("--sigmas", default="0.3,0.6")
+    p.add_argument("--speed-blocks", type=int, default=4, help="speed: alternating blocks")
+    p.add_argument("--speed-steps", type=int, default=20, help="speed: steps per block")
+    p.add_argument("--fixed-sigma", type=float, default=None,
+                   help="report: every run's test rows at this sigma (no tuning)")  # fmt: skip
     args = p.parse_args(argv)
     torch.set_num_threads(1)
     phases = {"train": train_phase, "eval": eval_phase, "speed": speed_phase,
