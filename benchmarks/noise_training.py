@@ -278,6 +278,9 @@ def report_phase(args) -> None:
             chosen.append(f"{v}: " + ",".join(f"{r['sigma']:g}" for r in rows))
         row = runs[0]["tuned"][key]
         verifier = row["weight"] in ("verifier", "both") or row["decoder"] in NEEDS_VERIFIER
+        # the independent runs come from the verifier-weighted compare(): they rank
+        # best_weight_any_step by the verifier too
+        verifier |= row["method"] == "independent" and row["decoder"] == "best_weight_any_step"
         lines.append(f"| {key} | {'yes' if verifier else 'no'} | {row['calls']} | "
                      + " | ".join(cells) + f" | {'; '.join(chosen)} |")  # fmt: skip
     lines += ["", "AUROC per supervision step against the final answer's exactness "
