@@ -24,8 +24,9 @@ from __future__ import annotations
 
 import argparse
 import json
+import math
 from contextlib import ExitStack
-from dataclasses import replace
+from dataclasses import fields, replace
 from pathlib import Path
 
 import torch
@@ -36,8 +37,9 @@ from rimppl.cli.eval_checks import eval_parser, refuse_ignored_flags
 from rimppl.cli.particle_table import legend_lines, table_lines
 from rimppl.cli.plot import plot_accuracy, plot_particles
 from rimppl.evaluation import memory
+from rimppl.evaluation.alignment import alignment, exact_rows
 from rimppl.evaluation.compare import compare
-from rimppl.evaluation.particles import ParticleConfig
+from rimppl.evaluation.particles import NO_VALUE_HEAD, ParticleConfig
 from rimppl.evaluation.unroll import predict, score_steps
 from rimppl.evaluation.validation import validation_split
 from rimppl.files import FolderLock, atomic_write, check_writable
@@ -142,7 +144,12 @@ def _particle_flags(g) -> None:
     g.add_argument("--interpreter", choices=["unroll", "smc"], default="unroll",
                    help="unroll: the deterministic reasoner; smc: particles with noisy "
                         "proposals, weighed after each supervision step")  # fmt: skip
-    add_arguments(g, ParticleConfig)
+    own = [f.name for f in fields(ParticleConfig) if f.name not in TRAINED_DEFAULTS]
+    add_arguments(g, ParticleConfig, only=own)
+    add_arguments(g, ParticleConfig, only=TRAINED_DEFAULTS, defaults=False,
+                  extra_help={n: f" (default: the run's training {n} when it trained with "
+                              f"noise, else {getattr(ParticleConfig(), n)})"
+                              for n in TRAINED_DEFAULTS})  # fmt: skip
     g.add_argument("--baselines", action="store_true",
                    help="also the unroll with K x the steps and K independent noisy runs "
                         "(best-of-K, vote, top-1, halt-first) at equal network calls")  # fmt: skip
@@ -200,7 +207,11 @@ def _run(args, held) -> None:
     check_device(args.device)
     trained, split = load_for_eval(args)
     config = trained.config
-    particles = particle_config(args, trained.task) if args.interpreter == "smc" else None
+    particles = None
+    if args.interpreter == "smc":
+        particles = particle_config(args, trained.task, trained.config)
+        if particles.weight == "value" and not trained.config.value:
+            raise UsageError(f"--weight value {NO_VALUE_HEAD}")
     out = _results_folder(args, trained.step, particles, held)
     threads = args.threads if args.threads is not None else config.threads
     if threads:
@@ -270,7 +281,7 @@ def _run_unroll(args, trained, split, kinds, device, out, compute) -> None:
     for kind in kinds:
         model = trained.reasoner(kind, device)
         _compile(args, config, model, kind, device, passes=passes)
-        preds, q_halt = predict(
+        preds, q_halt, value = predict(
             model,
             split,
             sup_steps=sup_steps,
@@ -278,12 +289,15 @@ def _run_unroll(args, trained, split, kinds, device, out, compute) -> None:
             cycles=args.cycles,
             steps=args.latent_steps,
             progress=not args.no_progress,
+            with_value=True,
         )
         results[kind] = score_steps(task, split, preds, q_halt)
+        results[kind]["alignment"] = _alignment(task, split, preds, q_halt, value)
         report_dir = out if len(kinds) == 1 else out / kind
         reports = task.report(split, preds[-1], q_halt[-1], report_dir)
         results[kind]["reports"] = [str(p) for p in reports]
     _print_table(results)
+    _print_alignment(results)
     payload = {
         "checkpoint": str(args.checkpoint),
         "step": trained.step,
@@ -306,6 +320,27 @@ def _run_unroll(args, trained, split, kinds, device, out, compute) -> None:
         print(plot_accuracy(results, out / "accuracy_per_step.png", title=title))
 
 
+def _alignment(task, split, preds, q_halt, value) -> dict:
+    """AUROC per supervision step of q_halt (and the value head's logit) against whether the
+    row's final answer (the last step's) is exactly right."""
+    correct = exact_rows(split, preds[-1], task.meta.ignore_label)
+    signals = {"q_halt": q_halt} if value is None else {"value": value, "q_halt": q_halt}
+    return {**alignment(signals, correct), "final_exact_rows": int(correct.sum())}
+
+
+def _print_alignment(results: dict) -> None:
+    """The alignment table: AUROC per step against final correctness (n/a: one class)."""
+    for kind, res in results.items():
+        al = res["alignment"]
+        names = [k for k in al if k.endswith("_auroc")]
+        print(f"alignment ({kind}): AUROC at each step against the final answer being exactly "
+              f"right ({al['final_exact_rows']} of {res['n']} rows right)")  # fmt: skip
+        print("sup_step  " + "  ".join(f"{n:>12}" for n in names))
+        for s in range(len(al[names[0]])):
+            cells = ("n/a" if math.isnan(al[n][s]) else f"{al[n][s]:.4f}" for n in names)
+            print(f"{s + 1:8d}  " + "  ".join(f"{c:>12}" for c in cells))
+
+
 def _describe(kind: str, config) -> str:
     if kind == "raw":
         return "raw (the trained weights)"
@@ -323,9 +358,33 @@ def _print_table(results: dict) -> None:
         print(f"{s + 1:8d}  " + "  ".join(f"{v:12.4f}" for v in values))
 
 
-def particle_config(args, task):
+# The particle settings that default to what the run was trained with (when it trained with
+# noise): the model then runs under SMC with the proposals it learned under.
+TRAINED_DEFAULTS = ("noise", "noise_on")
+
+
+def trained_defaults(args, config: TrainConfig | None) -> dict[str, str]:
+    """{setting: where its value came from} for the :data:`TRAINED_DEFAULTS` not given on the
+    command line; fills them in ``args`` (the run's, or the field's default)."""
+    noisy = config is not None and config.noise > 0
+    said = {}
+    for name in TRAINED_DEFAULTS:
+        if getattr(args, name, None) is None:
+            if noisy:
+                value = config.final_noise if name == "noise" else getattr(config, name)
+            else:
+                value = getattr(ParticleConfig(), name)
+            setattr(args, name, value)
+            said[name] = "the run's training noise" if noisy else "the default"
+    return said
+
+
+def particle_config(args, task, config: TrainConfig | None = None):
     """The particle settings of the flags (each already in its bounds: the flags are typed
-    from the fields), checked against the task before any work: the one check."""
+    from the fields; ``--noise``/``--noise-on`` not given: the run's training noise when
+    ``config`` trained with noise), checked against the task before any work: the one
+    check."""
+    args.noise_from = trained_defaults(args, config)
     return from_args(ParticleConfig, args).validate(task)
 
 
@@ -336,9 +395,12 @@ def _run_particles(args, trained, split, kinds, sup_steps, device, out, cfg) -> 
 
     print(
         f"  particles: K={cfg.particles}, weight {cfg.weight} ({cfg.form}), noise "
-        f"{cfg.noise} (z0 {cfg.sigma0}), resample {cfg.resample} at ESS < "
+        f"{cfg.noise} on {cfg.noise_on} (z0 {cfg.sigma0}), resample {cfg.resample} at ESS < "
         f"{cfg.ess_threshold} K"
     )
+    line = _noise_line(args, config)
+    if line:
+        print(line)
     payload = {
         "checkpoint": str(args.checkpoint),
         "step": trained.step,
@@ -381,6 +443,20 @@ def _run_particles(args, trained, split, kinds, sup_steps, device, out, cfg) -> 
         payload["reports"][kind] = [str(p) for p in reports]
     print("\n".join(legend_lines(rows)))
     _write_particle_results(args, out, payload)
+
+
+def _noise_line(args, config) -> str:
+    """Where the particles' noise came from, for a run trained with noise ('' otherwise)."""
+    if not config.trained_with_noise:
+        return ""
+    trained = f"sigma {config.final_noise} on {config.noise_on}"
+    if getattr(args, "noise_from", {}).get("noise") == "the run's training noise":
+        text = f"  noise: the run's own training noise ({trained}; --noise overrides)"
+    else:
+        text = f"  noise: as given (the run trained with {trained})"
+    if config.noise_schedule == "learned":
+        text += "; its learned per-row scale multiplies sigma"
+    return text
 
 
 def _write_particle_results(args, out: Path, payload: dict) -> None:
