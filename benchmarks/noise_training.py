@@ -263,11 +263,13 @@ def report_phase(args) -> None:
              f"K = {runs[0]['particles']}; noise on both y and z. Exact %, mean ± s.e. over "
              f"seeds {seeds} (one seed: no s.e.); per seed in eval/*.json.", ""]  # fmt: skip
     keys = list(runs[0]["tuned"])
-    head = "| row | verifier? | calls | " + " | ".join(variants) + " | σ chosen (per seed) |"
-    lines += [head, "|" + "---|" * (len(variants) + 4)]
+    # a row's key is "method | weight | decoder": three columns
+    head = ("| method | weight | decoder | verifier? | calls | " + " | ".join(variants)
+            + " | σ chosen (per seed) |")  # fmt: skip
+    lines += [head, "|" + "---|" * (len(variants) + 6)]
     unroll = {v: [by[(v, s)]["unroll_exact_per_step"][-1] for s in seeds if (v, s) in by]
               for v in variants}  # fmt: skip
-    lines.append("| unroll (deterministic) | no | - | "
+    lines.append("| unroll (deterministic) | - | - | no | - | "
                  + " | ".join(_fmt(unroll[v]) for v in variants)
                  + " | - |")  # fmt: skip
     for key in keys:
