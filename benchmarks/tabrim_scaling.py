@@ -105,6 +105,8 @@ def report(cells: list[dict]) -> str:
     for what in ("total", "cpu", "tabrim"):
         by_rows = [(c["rows"], c[what]) for c in cells if c["features"] == FEATURES_AT]
         by_feat = [(c["features"], c[what]) for c in cells if c["rows"] == ROWS_AT]
+        if len(by_rows) < 2 and len(by_feat) < 2:  # one cell per axis: no growth to fit
+            continue
         lines.append(f"\n{what}: seconds ~ rows^{slope(by_rows):.2f} (at {FEATURES_AT} features), "
                      f"~ features^{slope(by_feat):.2f} (at {ROWS_AT} rows)")  # fmt: skip
     return "\n".join(lines)
