@@ -17,6 +17,8 @@ from pathlib import Path
 from _paired_stats import mean_se, paired, seeds_needed
 from _variant_runs import BASELINE, VARIANTS, table_dir
 
+from rimppl.training.config import TrainConfig
+
 VARIANT_FIELDS = {"program", "reweighter", "alpha", "k", "seed"}
 PAIRED_METRICS = ("exact", "valid_optimal")  # the ones the paired test is run on, if present
 
@@ -31,7 +33,10 @@ def _table_key(record: dict) -> tuple:
 
 
 def _shared(record: dict) -> dict:
-    return {k: v for k, v in record["config"].items() if k not in VARIANT_FIELDS}
+    # read through TrainConfig, so a field added after a record was written compares at its
+    # default (a record made before training under noise existed is a noise-0 run)
+    config = TrainConfig.from_dict(record["config"], where=record.get("_file", "record")).to_dict()
+    return {k: v for k, v in config.items() if k not in VARIANT_FIELDS}
 
 
 def _runs(records: list[dict]) -> dict[tuple[str, int], dict]:

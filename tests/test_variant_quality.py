@@ -194,3 +194,17 @@ def test_the_report_files_are_named_after_the_table(tmp_path):
     report(load_records([tmp_path / "r"]), tmp_path / "out")
     csvs = sorted(p.name for p in (tmp_path / "out").glob("curves-*.csv"))
     assert len(csvs) == 2 and "curves-tiny-12steps.csv" in csvs
+
+
+def test_a_record_from_before_a_config_field_existed_joins_its_table(tmp_path):
+    _store_all(tmp_path / "a", RUNS)
+    older = _record("trm", 3, 0.5)
+    del older["config"]["noise"], older["config"]["value"]  # written before these fields
+    path = tmp_path / "c" / "trm-s3.json"
+    path.parent.mkdir()
+    path.write_text(json.dumps(older))
+    assert "trm" in report(load_records([tmp_path / "a", path]))  # at their defaults: one table
+    older["config"]["noise"] = 0.3  # but a real difference still splits it
+    path.write_text(json.dumps(older))
+    with pytest.raises(RecordError, match=r"configs differ in \['noise'\]"):
+        report(load_records([tmp_path / "a", path]))
