@@ -166,7 +166,7 @@ class MazeTask(Task):
                 max_minutes=o.max_minutes,
             )
             if o.cache:
-                self._write_cache(folder, files, train, test)
+                self._write_cache(folder, {files[1]: test, files[0]: train})
         shared = set(train.layouts()) & set(test.layouts())
         if shared:
             raise TaskError(
@@ -193,11 +193,12 @@ class MazeTask(Task):
         return mazes
 
     @staticmethod
-    def _write_cache(folder: Path, files, train: Mazes, test: Mazes) -> None:
+    def _write_cache(folder: Path, files: dict[Path, Mazes]) -> None:
+        """Write each file of ``files`` (path -> mazes) in order into ``folder``."""
         try:
             folder.mkdir(parents=True, exist_ok=True)
-            write_maze_csv(files[1], test)
-            write_maze_csv(files[0], train)
+            for path, mazes in files.items():
+                write_maze_csv(path, mazes)
         except OSError as err:  # a cache is a convenience: warn, do not fail the run
             warnings.warn(f"could not cache maze data in {folder}: {err}", stacklevel=3)
 
@@ -234,11 +235,7 @@ class MazeTask(Task):
             max_minutes=o.max_minutes,
         )
         if o.cache:
-            try:
-                path.parent.mkdir(parents=True, exist_ok=True)
-                write_maze_csv(path, test)
-            except OSError as err:  # a cache is a convenience: warn, do not fail the run
-                warnings.warn(f"could not cache maze data in {path.parent}: {err}", stacklevel=2)
+            self._write_cache(path.parent, {path: test})
         return test
 
     @cached_property
