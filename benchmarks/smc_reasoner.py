@@ -39,39 +39,87 @@ def load(args):
 
 
 def overhead(args, config, task, split, model) -> None:
-    """Seconds per network call: SMC (independent runs, no weights) vs a plain batched loop."""
-    K, S = args.particles[-1], config.test_time()[0]
+    """Seconds per network call: rimppl SMC against plain batched PyTorch doing the same work.
+
+    Two pairs, each timed side by side: independent runs (no weights) against the bare
+    network loop, and the tuned SMC setting (``--weights``' first, ``--form``, ``--lam``,
+    ``--soft``, adaptive systematic resampling, every decoder's per-step record) against a
+    plain loop that also verifies every step's answers, weighs them in log space and
+    resamples by the same rule, so the ratio is the interpreter's own cost.
+    """
+    K, (S, T, n) = args.particles[-1], config.test_time()
     b = min(len(split), args.problems_per_batch)
     rows = slice(0, b)
     sub = type(split)(split.name, split.inputs[rows], split.labels[rows], split.puzzle_ids[rows])
-    cfg = ParticleConfig(particles=K, weight="none", resample="never", noise=args.noise)
-    calls = K * S * config.cycles * (config.steps + 1) * b
-    inputs = sub.inputs.repeat_interleave(K, 0)
+    calls = K * S * T * (n + 1) * b
+    tokens = sub.inputs.repeat_interleave(K, 0)  # (b K, L)
     ids = sub.puzzle_ids.repeat_interleave(K, 0)
     net = model.trm.net
     gen = model.net_h if model.net_h is not None else net
+    weight = args.weights[0]
+    if weight not in ("none", "verifier"):
+        raise SystemExit(f"--overhead times weight none or verifier, not {weight!r}")
 
     @torch.no_grad()
-    def plain():
-        x = model.trm.embed(inputs, ids)
+    def plain(weighed: bool):
+        x = model.trm.embed(tokens, ids)
         y, z = model.initial_carry(b * K)
         z = z + args.noise * torch.randn_like(z)
+        logw = torch.zeros(b, K)
+        previous = torch.zeros(b, K)
+        answers = []
         for _ in range(S):
-            for _ in range(config.cycles):
-                for _ in range(config.steps):
+            for _ in range(T):
+                for _ in range(n):
                     z = net(z, y + x) + args.noise * torch.randn_like(z)
                 y = gen(y, z) + args.noise * torch.randn_like(y)
-        return model.trm.logits(y).argmax(-1)
+            if not weighed:
+                continue
+            answer = model.trm.logits(y).argmax(-1)  # (b K, L)
+            answers.append(answer)
+            defects = task.verify(tokens, answer).float().view(b, K)
+            potential = -args.lam * defects
+            logw = logw + (potential - previous if args.form == "increment" else potential)
+            previous = potential
+            w = torch.softmax(logw, -1)  # (b, K)
+            ess = 1.0 / (w * w).sum(-1)
+            redo = ess < 0.5 * K  # (b,)
+            if redo.any():
+                q = (1 - args.soft) * w + args.soft / K
+                u = torch.rand(b, 1)
+                idx = torch.searchsorted(q.cumsum(-1), (torch.arange(K) + u) / K).clamp(max=K - 1)
+                keep = torch.arange(K).expand(b, K)
+                idx = torch.where(redo[:, None], idx, keep)  # (b, K) ancestors
+                flat = (idx + K * torch.arange(b)[:, None]).reshape(-1)
+                y, z = y[flat], z[flat]
+                corrected = (w / q).log().gather(1, idx)
+                logw = torch.where(redo[:, None], corrected, logw)
+                previous = previous.gather(1, idx)
+        return model.trm.logits(y).argmax(-1), answers
 
-    def smc():
-        return run_particles(model, task, sub, cfg, sup_steps=S, batch_size=b)
+    def smc(cfg):
+        return run_particles(model, task, sub, cfg, sup_steps=S, cycles=T, steps=n,
+                             batch_size=b, checked=True)  # fmt: skip
 
     assert PROGRAMS.build(config.program).generator in ("shared", "separate")
-    t = median_times({"plain loop": plain, "rimppl SMC": smc}, repeats=args.repeats)
-    print(f"{b} problems x {K} particles x {S} supervision steps = {calls} network calls")
-    for name, sec in t.items():
-        print(f"  {name:>11}: {sec:.3f} s, {1e6 * sec / calls:.1f} us per network call")
-    print(f"  ratio rimppl / plain: {t['rimppl SMC'] / t['plain loop']:.3f}")
+    bare = ParticleConfig(particles=K, weight="none", resample="never", noise=args.noise)
+    pairs = {"independent": (bare, False)}
+    if weight == "verifier":
+        tuned = ParticleConfig(particles=K, weight="verifier", noise=args.noise, lam=args.lam,
+                               form=args.form, soft=args.soft)  # fmt: skip
+        pairs[f"SMC verifier, {args.form}, soft {args.soft}"] = (tuned, True)
+    print(f"{b} problems x {K} particles x {S} supervision steps = {calls} network calls, "
+          f"noise {args.noise}, {torch.get_num_threads()} thread(s)")  # fmt: skip
+    for name, (cfg, weighed) in pairs.items():
+        cfg.validate(task)
+        t = median_times(
+            {"plain": lambda w=weighed: plain(w), "rimppl": lambda c=cfg: smc(c)},
+            repeats=args.repeats,
+        )
+        ratio = t["rimppl"] / t["plain"]
+        us = {k: 1e6 * v / calls for k, v in t.items()}
+        print(f"  {name}: plain {us['plain']:.1f} us, rimppl {us['rimppl']:.1f} us "
+              f"per network call, ratio {ratio:.3f}")  # fmt: skip
 
 
 def main() -> None:
@@ -83,6 +131,7 @@ def main() -> None:
     parser.add_argument("--noise", type=float, default=0.3)
     parser.add_argument("--lam", type=float, default=1.0)
     parser.add_argument("--form", default="increment")
+    parser.add_argument("--soft", type=float, default=0.5, help="soft resampling (--overhead)")
     parser.add_argument("--problems-per-batch", type=int, default=32)
     parser.add_argument("--overhead", action="store_true")
     parser.add_argument("--repeats", type=int, default=3)
