@@ -1,5 +1,7 @@
 """Batched inputs: a run takes a batch of B problems (dim 0 of every tensor input) and gives
 each problem R rows (particles, chains) by repeating the inputs problem-major, row b*R + r.
+Tensors are found inside pytrees and dataclass instances alike
+(:mod:`rimppl.interpreters.containers`).
 
 >>> import torch
 >>> x = torch.tensor([[1.0], [2.0]])
@@ -17,14 +19,14 @@ from __future__ import annotations
 from typing import Any
 
 import torch
-from torch.utils._pytree import tree_flatten, tree_map
 
 from rimppl.errors import SiteShapeError
+from rimppl.interpreters.containers import map_tensors, tensors
 
 
 def batch_size(args: tuple, kwargs: dict, who: str) -> tuple[int, torch.device]:
     """The batch size B (dim 0 shared by every tensor input) and the inputs' device."""
-    leaves = [t for t in tree_flatten((args, kwargs))[0] if isinstance(t, torch.Tensor)]
+    leaves = tensors((args, kwargs))
     batched = [t for t in leaves if t.dim() > 0]
     if not batched:
         raise SiteShapeError(
@@ -43,8 +45,8 @@ def batch_size(args: tuple, kwargs: dict, who: str) -> tuple[int, torch.device]:
 def weight_dtype(args: Any) -> torch.dtype:
     """The dtype of log-weights: the floating inputs' promoted dtype, else the default."""
     dtype = None
-    for t in tree_flatten(args)[0]:
-        if isinstance(t, torch.Tensor) and t.is_floating_point():
+    for t in tensors(args):
+        if t.is_floating_point():
             dtype = t.dtype if dtype is None else torch.promote_types(dtype, t.dtype)
     return dtype or torch.get_default_dtype()
 
@@ -56,20 +58,20 @@ def expand_inputs(args: Any, copies: int) -> Any:
     """
 
     def rep(t: Any) -> Any:
-        if isinstance(t, torch.Tensor) and t.dim() > 0:
+        if t.dim() > 0:
             b, rest = t.shape[0], t.shape[1:]
             return t.unsqueeze(1).expand(b, copies, *rest).reshape(b * copies, *rest)
         return t
 
-    return tree_map(rep, args)
+    return map_tensors(rep, args)
 
 
 def unflatten(value: Any, batch: int, copies: int) -> Any:
     """Reshape every tensor with leading size batch*copies to (batch, copies, ...)."""
 
     def split(t: Any) -> Any:
-        if isinstance(t, torch.Tensor) and t.dim() > 0 and t.shape[0] == batch * copies:
+        if t.dim() > 0 and t.shape[0] == batch * copies:
             return t.reshape(batch, copies, *t.shape[1:])
         return t
 
-    return tree_map(split, value)
+    return map_tensors(split, value)

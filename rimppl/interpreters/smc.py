@@ -9,13 +9,13 @@ site the per-problem ESS is checked and the problems below the threshold are res
 all, every step).
 
 Resampling reaches *all* particle state: every particle-batched tensor that has passed through
-a site, as an argument or an output, alone or inside a tuple, list or dict, is tracked by the
-memory it occupies (:mod:`rimppl.interpreters.memory_tracking`: views and aliases are re-indexed
-once, slices move their whole rows) and re-indexed in place from its ancestors, so inner and
-outer loop state and any history the program keeps all stay on one ancestry. Python values
-computed from sites and kept across a resampling event without passing through a site again
-are not tracked: send state through the primitives. The interpreter keeps no trace: memory is
-flat in the number of steps.
+a site, as an argument or an output, alone or inside a tuple, list, dict or dataclass, is
+tracked by the memory it occupies (:mod:`rimppl.interpreters.memory_tracking`: views and
+aliases are re-indexed once, slices move their whole rows) and re-indexed in place from its
+ancestors, so inner and outer loop state and any history the program keeps all stay on one
+ancestry. Python values computed from sites and kept across a resampling event without
+passing through a site again are not tracked: send state through the primitives. The
+interpreter keeps no trace: memory is flat in the number of steps.
 
 Weights are kept in the inputs' floating dtype (float64 inputs: float64 weights and evidence)
 and normalised per problem exactly, whatever a constant shift (see
@@ -47,11 +47,11 @@ from typing import Any
 
 import torch
 from torch.distributions import Distribution, Normal
-from torch.utils._pytree import tree_flatten
 
 from rimppl.errors import RimError, SiteShapeError
 from rimppl.gaussian import Gaussian
 from rimppl.interpreters.batching import batch_size, expand_inputs, unflatten, weight_dtype
+from rimppl.interpreters.containers import map_tensors, tensors
 from rimppl.interpreters.memory_tracking import ParticleMemory
 from rimppl.interpreters.messenger import Interpreter
 from rimppl.interpreters.options import (
@@ -164,7 +164,8 @@ class SMCMessenger(WeighingMessenger):
 
     # -- values -------------------------------------------------------------------------
     def _own(self, msg: dict, value: Any) -> Any:
-        """Track the particle tensors among a site's arguments and value (any pytree)."""
+        """Track the particle tensors among a site's arguments and value (any pytree, and
+        dataclass instances: :mod:`rimppl.interpreters.containers`)."""
         memory = self.state.memory
         seen = memory.seen
         for a in msg["args"]:
@@ -172,8 +173,8 @@ class SMCMessenger(WeighingMessenger):
                 if id(a) not in seen and not memory.track(a):
                     raise _shared_layout(msg)
             elif not isinstance(a, _SCALARS):
-                for leaf in tree_flatten(a)[0]:
-                    if isinstance(leaf, torch.Tensor) and not memory.track(leaf):
+                for leaf in tensors(a):
+                    if not memory.track(leaf):
                         raise _shared_layout(msg)
         if isinstance(value, torch.Tensor):
             if id(value) not in seen and not memory.track(value):
@@ -182,14 +183,16 @@ class SMCMessenger(WeighingMessenger):
             return value
         if isinstance(value, _SCALARS):
             return value
-        leaves, spec = tree_flatten(value)
-        changed = False
-        for i, leaf in enumerate(leaves):
-            if isinstance(leaf, torch.Tensor) and not memory.track(leaf):
-                leaves[i] = leaf.clone()
-                memory.track(leaves[i])
-                changed = True
-        return spec.unflatten(leaves) if changed else value
+        return map_tensors(self._own_leaf, value)
+
+    def _own_leaf(self, leaf: torch.Tensor) -> torch.Tensor:
+        """A tensor of a site's value, tracked (a copy where its memory cannot be)."""
+        memory = self.state.memory
+        if memory.track(leaf):
+            return leaf
+        leaf = leaf.clone()
+        memory.track(leaf)
+        return leaf
 
     def _pyro_solve(self, msg: dict) -> None:
         value = self._call(msg)
@@ -430,9 +433,8 @@ class SMC(Interpreter):
         args, kwargs = expand_inputs((args, kwargs), k)
         state = _ParticleState(batch, k, device, dtype)
         # Inputs are identical across a problem's particles: resampling cannot change them.
-        for t in tree_flatten((args, kwargs))[0]:
-            if isinstance(t, torch.Tensor):
-                state.memory.constant(t)
+        for t in tensors((args, kwargs)):
+            state.memory.constant(t)
         with torch.set_grad_enabled(self.grad), SMCMessenger(self, state):
             out = execute(*args, **kwargs)
         s = len(state.sum_sq)

@@ -1,0 +1,88 @@
+"""Resampling moves every particle tensor that passed a site, whatever holds it: a tuple, a
+named tuple, a list, a dict or a dataclass instance (frozen or not, nested). Oracle: each
+particle carries its initial index as a tag; after the run every tag equals the ancestor
+SMC reports for that particle, and the tags of one lineage agree with its state."""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+from typing import NamedTuple
+
+import pytest
+import torch
+
+import rimppl as rim
+
+K = 8
+
+
+@dataclass
+class State:
+    z: torch.Tensor
+    tag: torch.Tensor
+
+
+@dataclass(frozen=True)
+class Frozen:
+    z: torch.Tensor
+    tag: torch.Tensor
+
+
+@dataclass
+class Outer:
+    inner: dict
+
+
+class Pair(NamedTuple):
+    z: torch.Tensor
+    tag: torch.Tensor
+
+
+# (make(z, tag) -> container, z of it, tag of it)
+HOLDERS = {
+    "tuple": (lambda z, t: (z, t), lambda s: s[0], lambda s: s[1]),
+    "namedtuple": (Pair, lambda s: s.z, lambda s: s.tag),
+    "list": (lambda z, t: [z, t], lambda s: s[0], lambda s: s[1]),
+    "dict": (lambda z, t: {"z": z, "tag": t}, lambda s: s["z"], lambda s: s["tag"]),
+    "dataclass": (State, lambda s: s.z, lambda s: s.tag),
+    "frozen dataclass": (Frozen, lambda s: s.z, lambda s: s.tag),
+    "dataclass in a dict in a dataclass": (
+        lambda z, t: Outer({"s": State(z, t)}),
+        lambda s: s.inner["s"].z,
+        lambda s: s.inner["s"].tag,
+    ),
+}
+
+
+def _machine(kind: str) -> rim.Machine:
+    make, z_of, tag_of = HOLDERS[kind]
+
+    @rim.program
+    def walk(x):
+        s = rim.solve("init", x)
+        for _ in range(4):
+            z = rim.solve("z", z_of(s))
+            z = rim.reweight("w", z, z_of(s))
+            s = rim.solve("keep", make(z, tag_of(s)))
+        return s
+
+    def init(x):  # the tag is the particle's initial index within its problem
+        tag = (torch.arange(x.shape[0]) % K).float()[:, None]
+        return make(x.clone(), tag)
+
+    return rim.Machine(
+        walk,
+        solve={"init": init, "keep": lambda s: s, "z": lambda z: rim.Gaussian(z + 1.0, 1.0)},
+        reweight={"w": lambda c, p: rim.Weighted(c, -4.0 * (c[:, 0] - 2.0) ** 2)},
+    )
+
+
+@pytest.mark.parametrize("kind", list(HOLDERS))
+def test_resampling_moves_tensors_inside_every_container_with_their_ancestors(kind):
+    torch.manual_seed(0)
+    res = _machine(kind).run(rim.SMC(particles=K, resample="always"), torch.zeros(3, 1))
+    _, z_of, tag_of = HOLDERS[kind]
+    tags = tag_of(res.values)
+    assert tags.shape == (3, K, 1) and z_of(res.values).shape == (3, K, 1)
+    assert (res.ancestors != torch.arange(K)).any()  # resampling did move particles
+    assert torch.equal(tags[..., 0].long(), res.ancestors)
