@@ -42,7 +42,13 @@ def deep_supervision(
 ):
     """``sup_steps`` supervision steps of ``inner(x, y, z, **inner_kwargs) -> (y, z)`` from
     the initial states, each followed by the "answer" reweight site (and, with ``move``,
-    the "move" site); returns the last (y, z)."""
+    the "move" site); returns the last (y, z).
+
+    The first "answer" site weighs the first answer against the *given* y, not the drawn
+    y0: the given one is every particle's, so a weight's increments telescope to the last
+    potential minus one constant per problem, also when y0 is drawn with noise (against
+    the drawn y0 a particle would gain what its own start lost: exp(phi_T - phi(y0_k)))."""
+    previous = y
     y = rim.solve("y0", y)
     z = rim.solve("z0", z)
     if per_recursion:
@@ -50,16 +56,14 @@ def deep_supervision(
             raise ValueError("per_recursion would restart the history of a lookback program")
         cycles = inner_kwargs.pop("cycles")
         for _ in range(sup_steps * cycles):
-            previous = y
             y, z = inner(x, y, z, cycles=1, **inner_kwargs)
-            y = rim.reweight("answer", y, previous, tokens)
+            y = previous = rim.reweight("answer", y, previous, tokens)
             if move:
                 z = rim.solve("move", z, y + x)
         return y, z
     for _ in range(sup_steps):
-        previous = y
         y, z = inner(x, y, z, **inner_kwargs)
-        y = rim.reweight("answer", y, previous, tokens)
+        y = previous = rim.reweight("answer", y, previous, tokens)
         if move:
             z = rim.solve("move", z, y + x)
     return y, z
