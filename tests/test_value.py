@@ -112,6 +112,15 @@ def test_value_weight_and_best_value_need_a_value_head_and_run_with_one():
     )
 
 
+def _strict_json(path):
+    """results.json parsed as strict JSON: NaN or Infinity (not JSON) fail the test."""
+
+    def refuse(constant):
+        raise AssertionError(f"{path} holds {constant}, which is not JSON")
+
+    return json.loads(path.read_text(), parse_constant=refuse)
+
+
 TINY = ["--preset", "tiny", "--set", "train_steps=4", "eval_every=0", "threads=1",
         "progress=false"]  # fmt: skip
 
@@ -132,8 +141,11 @@ def test_cli_weight_value_without_a_value_head_is_one_line_and_eval_reports_alig
     assert main(["eval", "--checkpoint", str(valued), "--no-progress", "--out", str(out)]) == 0
     text = capsys.readouterr().out
     assert "alignment (ema): AUROC at each step" in text and "value_auroc" in text
-    al = json.loads((out / "results.json").read_text())["results"]["ema"]["alignment"]
+    al = _strict_json(out / "results.json")["results"]["ema"]["alignment"]
     assert len(al["value_auroc"]) == len(al["q_halt_auroc"]) == 3  # N_sup of tiny
+    # 4 steps of training: no row is right, so no AUROC exists; said, and null in the JSON
+    assert al["final_exact_rows"] == 0 and al["value_auroc"] == [None, None, None]
+    assert "n/a: no row's final answer is right" in text
     out = tmp_path / "e2"
     assert main(["eval", "--checkpoint", str(plain), "--no-progress", "--out", str(out)]) == 0
     al = json.loads((out / "results.json").read_text())["results"]["ema"]["alignment"]

@@ -322,10 +322,20 @@ def _run_unroll(args, trained, split, kinds, device, out, compute) -> None:
 
 def _alignment(task, split, preds, q_halt, value) -> dict:
     """AUROC per supervision step of q_halt (and the value head's logit) against whether the
-    row's final answer (the last step's) is exactly right."""
+    row's final answer (the last step's) is exactly right; None (JSON null, not NaN) where
+    the rows hold one class only, with ``na`` saying why."""
     correct = exact_rows(split, preds[-1], task.meta.ignore_label)
     signals = {"q_halt": q_halt} if value is None else {"value": value, "q_halt": q_halt}
-    return {**alignment(signals, correct), "final_exact_rows": int(correct.sum())}
+    out = {
+        name: [None if math.isnan(a) else a for a in per_step]
+        for name, per_step in alignment(signals, correct).items()
+    }
+    right = int(correct.sum())
+    out["final_exact_rows"] = right
+    if right in (0, len(correct)):
+        which = "no row's final answer is right" if right == 0 else "every row's is right"
+        out["na"] = f"{which}: an AUROC ranks right rows against wrong ones, and needs both"
+    return out
 
 
 def _print_alignment(results: dict) -> None:
@@ -337,8 +347,10 @@ def _print_alignment(results: dict) -> None:
               f"right ({al['final_exact_rows']} of {res['n']} rows right)")  # fmt: skip
         print("sup_step  " + "  ".join(f"{n:>12}" for n in names))
         for s in range(len(al[names[0]])):
-            cells = ("n/a" if math.isnan(al[n][s]) else f"{al[n][s]:.4f}" for n in names)
+            cells = ("n/a" if al[n][s] is None else f"{al[n][s]:.4f}" for n in names)
             print(f"{s + 1:8d}  " + "  ".join(f"{c:>12}" for c in cells))
+        if "na" in al:
+            print(f"  n/a: {al['na']}")
 
 
 def _describe(kind: str, config) -> str:
