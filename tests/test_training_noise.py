@@ -199,3 +199,28 @@ def test_eval_smc_runs_a_noise_trained_model_with_its_training_noise(tmp_path, c
     plain = _train_cli(tmp_path / "plain")  # trained without noise: the fields' defaults
     cfg = _smc_cli(plain, tmp_path / "c")
     assert (cfg["noise"], cfg["noise_on"]) == (0.3, "both")
+
+
+def test_eval_smc_header_says_where_the_noise_came_from_when_training_drew_no_update_noise(
+    tmp_path, capsys
+):
+    """Trained with initial-state noise only, or with the update noise annealed to 0: the
+    particles run at the field's default, and the header says so (it said 'as given' while
+    nothing was given) and names what the run trained with."""
+    ckpt = _train_cli(tmp_path / "init", "init_noise=0.5")
+    capsys.readouterr()
+    cfg = _smc_cli(ckpt, tmp_path / "a")
+    assert (cfg["noise"], cfg["noise_on"]) == (0.3, "both")
+    out = capsys.readouterr().out
+    assert "as given" not in out
+    assert "noise: the default (sigma 0.3 on both; the run trained with no update noise" in out
+    assert "initial states sigma 0.5 on latent" in out
+    annealed = _train_cli(
+        tmp_path / "anneal", "noise=0.4", "noise_schedule=anneal", "train_steps=2"
+    )
+    capsys.readouterr()
+    cfg = _smc_cli(annealed, tmp_path / "b")  # was: refused, '2 particles without noise'
+    assert cfg["noise"] == 0.3
+    out = capsys.readouterr().out
+    want = "noise: the default (sigma 0.3 on both; the run trained with sigma 0.4 on both annealed"
+    assert want + " to 0.0" in out

@@ -377,8 +377,9 @@ TRAINED_DEFAULTS = ("noise", "noise_on")
 
 def trained_defaults(args, config: TrainConfig | None) -> dict[str, str]:
     """{setting: where its value came from} for the :data:`TRAINED_DEFAULTS` not given on the
-    command line; fills them in ``args`` (the run's, or the field's default)."""
-    noisy = config is not None and config.noise > 0
+    command line; fills them in ``args``: the run's last training sigma and placement when
+    it drew update noise that did not end at 0, else the field's default."""
+    noisy = config is not None and config.noise > 0 and config.final_noise > 0
     said = {}
     for name in TRAINED_DEFAULTS:
         if getattr(args, name, None) is None:
@@ -410,7 +411,7 @@ def _run_particles(args, trained, split, kinds, sup_steps, device, out, cfg) -> 
         f"{cfg.noise} on {cfg.noise_on} (z0 {cfg.sigma0}), resample {cfg.resample} at ESS < "
         f"{cfg.ess_threshold} K"
     )
-    line = _noise_line(args, config)
+    line = _noise_line(args, config, cfg)
     if line:
         print(line)
     payload = {
@@ -457,13 +458,25 @@ def _run_particles(args, trained, split, kinds, sup_steps, device, out, cfg) -> 
     _write_particle_results(args, out, payload)
 
 
-def _noise_line(args, config) -> str:
+def _noise_line(args, config, cfg) -> str:
     """Where the particles' noise came from, for a run trained with noise ('' otherwise)."""
     if not config.trained_with_noise:
         return ""
-    trained = f"sigma {config.final_noise} on {config.noise_on}"
-    if getattr(args, "noise_from", {}).get("noise") == "the run's training noise":
+    if config.noise > 0:
+        trained = f"sigma {config.noise} on {config.noise_on}"
+        if config.noise_schedule == "anneal":
+            trained += f" annealed to {config.final_noise}"
+    else:
+        trained = "no update noise"
+    if config.init_noise > 0:
+        factor = config.noise_factor(config.train_steps) if config.noise > 0 else 1.0
+        trained += f", initial states sigma {config.init_noise * factor} on {config.init_on}"
+    source = getattr(args, "noise_from", {}).get("noise")
+    if source == "the run's training noise":
         text = f"  noise: the run's own training noise ({trained}; --noise overrides)"
+    elif source == "the default":
+        text = (f"  noise: the default (sigma {cfg.noise} on {cfg.noise_on}; the run trained "
+                f"with {trained}; --noise sets it)")  # fmt: skip
     else:
         text = f"  noise: as given (the run trained with {trained})"
     if config.noise_schedule == "learned":
