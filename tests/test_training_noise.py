@@ -19,6 +19,8 @@ from rimppl.training.trained import FORMAT, load_trained
 from rimppl.training.trainer import Trainer
 
 RECORDED = Path(__file__).parent / "recorded" / "tiny_unchanged.json"
+# the config keys rimppl-train-4 added (a rimppl-train-3 checkpoint has none of them)
+_NEW_KEYS = ("noise", "noise_on", "init_noise", "init_on", "noise_schedule", "noise_end", "value")
 
 
 def _tiny(**changes) -> TrainConfig:
@@ -147,8 +149,7 @@ def test_old_checkpoints_load_as_trained_without_noise_or_value(tmp_path):
     state, meta = load_checkpoint(path)
     assert state["format"] == FORMAT == "rimppl-train-4"
     old = json.loads(state["config"])
-    for key in ("noise", "noise_on", "init_noise", "init_on", "noise_schedule", "noise_end",
-                "value"):  # fmt: skip
+    for key in _NEW_KEYS:
         del old[key]
     state = {**state, "format": "rimppl-train-3", "config": json.dumps(old)}
     save_checkpoint(str(path), state, {**meta, "format": "rimppl-train-3"})
@@ -156,6 +157,38 @@ def test_old_checkpoints_load_as_trained_without_noise_or_value(tmp_path):
     assert trained.config.noise == 0 and not trained.config.value
     model = trained.reasoner("ema")
     assert model.trm.value_head is None and model.noise_head is None
+
+
+def test_a_migrated_checkpoint_predicts_what_it_did_and_loading_unpickles_nothing(
+    tmp_path, monkeypatch
+):
+    """The rimppl-train-3 copy of a run predicts the same tokens and q_halt bit for bit, and
+    no load (old or new format) reaches pickle or torch.load: they raise here."""
+    import pickle
+
+    from rimppl.evaluation.unroll import predict
+
+    config = _tiny(train_steps=2, eval_every=0, checkpoint_every=0)
+    Trainer(config, tmp_path).fit()
+    path = tmp_path / "checkpoint.safetensors"
+    trained = load_trained(path)
+    split = trained.task.test_split()
+    want = {k: predict(trained.reasoner(k), split, sup_steps=3) for k in ("ema", "raw")}
+    state, meta = load_checkpoint(path)
+    old = {k: v for k, v in json.loads(state["config"]).items() if k not in _NEW_KEYS}
+    state = {**state, "format": "rimppl-train-3", "config": json.dumps(old)}
+    save_checkpoint(str(path), state, {**meta, "format": "rimppl-train-3"})
+
+    def refuse(*args, **kwargs):
+        raise AssertionError("a checkpoint load reached pickle")
+
+    for module, name in ((pickle, "loads"), (pickle, "load"), (pickle, "Unpickler"),
+                         (torch, "load")):  # fmt: skip
+        monkeypatch.setattr(module, name, refuse)
+    migrated = load_trained(path)
+    for kind, (preds, q) in want.items():
+        got_preds, got_q = predict(migrated.reasoner(kind), split, sup_steps=3)
+        assert torch.equal(got_preds, preds) and torch.equal(got_q, q), kind
 
 
 def test_a_noisy_valued_run_resumed_continues_exactly_as_the_uninterrupted_run(tmp_path):

@@ -184,3 +184,22 @@ def test_arc_without_a_verifier_runs_value_weighted_smc_into_a_submission(tmp_pa
     assert sorted(sub) == ["test4", "test5"]
     decoders = {r["decoder"] for r in payload["results"]["ema"]}
     assert "best_value" in decoders and not decoders & {"verified", "first_verified"}
+
+
+def test_best_value_equals_a_loop_over_steps_and_particles_on_random_recordings():
+    """Oracle: max over (step, particle) of (value, step, q_halt), the first particle on a
+    full tie; K = 1 and one step included, values drawn from few levels so ties happen."""
+    g = torch.Generator().manual_seed(0)
+    for trial in range(40):
+        S, b, K = 1 + trial % 3, 1 + trial % 2, 1 + trial % 4
+        answers = torch.randint(0, 4, (S, b, K, 2), generator=g)
+        value = torch.randint(-1, 2, (S, b, K), generator=g).float()
+        q = torch.randint(-1, 2, (S, b, K), generator=g).float()
+        steps = Steps(answers, q, None, torch.full((S, b, K), 1 / K), torch.zeros(S, b, K), value)
+        chosen, chosen_q = best_value(steps)
+        for p in range(b):
+            cells = [(t, k) for t in range(S) for k in range(K)]
+            key = lambda c: (float(value[c[0], p, c[1]]), c[0], float(q[c[0], p, c[1]]))  # noqa: E731, B023
+            t, k = max(cells, key=lambda c: (key(c), -c[1]))
+            assert chosen[p].tolist() == answers[t, p, k].tolist(), (trial, p)
+            assert float(chosen_q[p]) == float(q[t, p, k])
