@@ -94,6 +94,8 @@ def test_options_that_would_do_nothing_are_refused():
         (dict(temper="linear", weight="none"), "temper"),
         (dict(soft=0.3, resample="never"), "soft"),
         (dict(soft=1.0), "soft"),
+        (dict(particles=1, noise=0.0, noise_on="latent"), "noise_on"),
+        (dict(noise=0.3, init_noise=0.0, init_on="solution"), "init_on"),
     ]:
         with pytest.raises(P.ParticleError, match=match):
             P.ParticleConfig(**bad).validate(TASK)

@@ -135,6 +135,9 @@ def test_annealed_noise_goes_linearly_from_noise_to_noise_end():
         (["noise=0.3", "noise_end=0.1"], "noise_end"),
         (["noise=-1"], "noise"),
         (["noise_on=everywhere"], "noise_on"),
+        (["noise_on=latent"], "noise_on"),  # no noise to place
+        (["init_on=solution"], "init_on"),  # no init_noise to place
+        (["noise=0.3", "init_on=both"], "init_on"),
     ],
 )
 def test_noise_settings_that_cannot_act_are_refused_by_name(sets, word):

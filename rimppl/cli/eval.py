@@ -383,12 +383,14 @@ def trained_defaults(args, config: TrainConfig | None) -> dict[str, str]:
     said = {}
     for name in TRAINED_DEFAULTS:
         if getattr(args, name, None) is None:
-            if noisy:
+            # a given --noise 0 has no noise to place: the placement's default then
+            run = noisy and not (name == "noise_on" and args.noise == 0)
+            if run:
                 value = config.final_noise if name == "noise" else getattr(config, name)
             else:
                 value = getattr(ParticleConfig(), name)
             setattr(args, name, value)
-            said[name] = "the run's training noise" if noisy else "the default"
+            said[name] = "the run's training noise" if run else "the default"
     return said
 
 

@@ -199,6 +199,12 @@ class ParticleConfig:
             raise ParticleError("temper_start: acts only with temper linear: set temper linear")
         if self.temper != "none" and self.weight == "none":
             raise ParticleError("temper: weight none weighs nothing to temper: drop --temper")
+        if self.noise_on != "both" and self.noise == 0:
+            raise ParticleError(f"noise_on: {self.noise_on} places the update noise, and noise "
+                                "is 0: set noise > 0 (e.g. 0.3), or drop --noise-on")  # fmt: skip
+        if self.init_on != "latent" and self.sigma0 == 0:
+            raise ParticleError(f"init_on: {self.init_on} places init_noise, which is 0: set "
+                                "init_noise > 0 (e.g. 0.3), or drop --init-on")  # fmt: skip
         if self.soft > 0 and self.resample == "never":
             raise ParticleError("soft: resample never draws nothing: drop --soft")
         if self.move_steps and (self.resample == "never" or self.noise == 0):

@@ -224,6 +224,12 @@ class TrainConfig:
                 f"noise_schedule: {self.noise_schedule} acts on the update noise: set noise > 0 "
                 "(e.g. noise=0.3)"
             )
+        if self.noise_on != "both" and not self.noise > 0:
+            raise ConfigError(f"noise_on: {self.noise_on} places the update noise, and noise is "
+                              "0: set noise > 0 (e.g. noise=0.3), or drop noise_on")  # fmt: skip
+        if self.init_on != "latent" and not self.init_noise > 0:
+            raise ConfigError(f"init_on: {self.init_on} places init_noise, which is 0: set "
+                              "init_noise > 0 (e.g. init_noise=0.3), or drop init_on")  # fmt: skip
         if self.noise_schedule != "anneal" and self.noise_end != 0:
             raise ConfigError("noise_end: acts only with noise_schedule=anneal: set that, or "
                               "drop noise_end")  # fmt: skip
