@@ -137,6 +137,12 @@ def test_cli_weight_value_without_a_value_head_is_one_line_and_eval_reports_alig
     err = capsys.readouterr().err.strip()
     assert "\n" not in err and err.startswith("rimppl eval: error: --weight value needs a value")
     assert "--set value=true" in err
+    # the decoder that needs the head is refused as early: before any header or work
+    flags = ["--weight", "qhalt", "--decoders", "best,best_value", "--out", str(tmp_path / "e0")]
+    assert main(["eval", "--checkpoint", str(plain), "--interpreter", "smc", *flags]) == 2
+    said = capsys.readouterr()
+    assert said.out == "" and said.err.count("\n") == 1
+    assert said.err.startswith("rimppl eval: error: decoders: best_value needs a value head")
     out = tmp_path / "e1"
     assert main(["eval", "--checkpoint", str(valued), "--no-progress", "--out", str(out)]) == 0
     text = capsys.readouterr().out

@@ -212,6 +212,8 @@ def _run(args, held) -> None:
         particles = particle_config(args, trained.task, trained.config)
         if particles.weight == "value" and not trained.config.value:
             raise UsageError(f"--weight value {NO_VALUE_HEAD}")
+        # a decoder that needs the value head is refused here too, before any work
+        particles.chosen_decoders(trained.task, independent=False, value=trained.config.value)
     out = _results_folder(args, trained.step, particles, held)
     threads = args.threads if args.threads is not None else config.threads
     if threads:
