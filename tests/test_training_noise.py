@@ -10,6 +10,7 @@ from pathlib import Path
 
 import pytest
 import torch
+import torch.nn.functional as F
 
 import rimppl as rim
 from rimppl.checkpoint import load_checkpoint, save_checkpoint
@@ -260,3 +261,36 @@ def test_eval_smc_header_says_where_the_noise_came_from_when_training_drew_no_up
     out = capsys.readouterr().out
     want = "noise: the default (sigma 0.3 on both; the run trained with sigma 0.4 on both annealed"
     assert want + " to 0.0" in out
+
+
+def test_the_value_memory_holds_each_rows_own_trajectory_when_rows_halt_at_different_steps():
+    """Oracle: the y[:, 0] of every supervision step, captured at the model's output and
+    grouped per row by the resets the trainer passed; rows halt at 1, 2 or 3 steps here
+    (the halting head starts eager, exploration holds some rows longer). The loss is then the
+    per-row mean BCE over its own steps, written as a loop."""
+    trainer = Trainer(_tiny(value=True, exploration_prob=0.5))
+    with torch.no_grad():
+        trainer.model.trm.q_head.bias[0] = 5.0  # q_halt > 0: halt as soon as allowed
+    seen = []
+    trainer.model.register_forward_hook(lambda m, args, out: seen.append((args[4], out.y[:, 0])))
+    trajectory = [[] for _ in range(trainer.local_batch)]
+    lengths = set()
+    for _ in range(8):
+        trainer.train_step()
+        reset, y = seen[-1]
+        for r in range(trainer.local_batch):
+            trajectory[r] = ([] if reset[r] else trajectory[r]) + [y[r].float()]
+        c = trainer.carry
+        for r in torch.nonzero(c.halted).flatten().tolist():
+            n = int(c.steps[r])
+            lengths.add(n)
+            assert n == len(trajectory[r])
+            assert torch.equal(trainer.value_memory[r, :n], torch.stack(trajectory[r]))
+        head = trainer.model.trm.value_head
+        want = 0.0
+        for r in torch.nonzero(c.halted).flatten().tolist():
+            logits = torch.stack(trajectory[r]) @ head.weight + head.bias
+            target = torch.full_like(logits, float(trainer.value_correct[r]))
+            want += F.binary_cross_entropy_with_logits(logits, target).item()
+        assert trainer._value_loss().item() == pytest.approx(want / trainer.local_batch, abs=1e-6)
+    assert len(lengths) > 1  # rows did halt at different steps
