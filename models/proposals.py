@@ -150,7 +150,8 @@ class CopyMove:
     """Resample-move: ``moves`` noisy latent updates ``f(z, injection) + sigma eps`` on the
     particle rows that are copies of an earlier row of their problem (what a resampling
     made), so copies part again; every other row keeps its z. All rows are computed (one
-    batched call per move, counted as network calls), the copies take the result.
+    batched call per move, counted as network calls), the copies take the result. ``scale``:
+    a learned per-row scale (:class:`LearnedScale`), as on the updates.
 
     >>> net = lambda h, injection: h
     >>> move = CopyMove(net, sigma=1.0, moves=1, particles=3)
@@ -168,8 +169,9 @@ class CopyMove:
         particles: int,
         decay: float = 1.0,
         clock: StepClock | None = None,
+        scale: Callable[[torch.Tensor], torch.Tensor] | None = None,
     ):
-        self.update = NoisyUpdate(net, sigma, decay, clock)
+        self.update = NoisyUpdate(net, sigma, decay, clock, scale)
         self.moves, self.particles = int(moves), int(particles)
 
     def copies(self, z: torch.Tensor) -> torch.Tensor:

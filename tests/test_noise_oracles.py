@@ -154,3 +154,27 @@ def test_the_anneal_factor_is_linear_from_noise_to_noise_end(steps, end):
         assert r.noisy["z"].sigma == pytest.approx(want) and r.noisy["y"].sigma == 0.0
         assert r.init_noise * r.noise_factor == pytest.approx(0.2 * want / 0.5)
     assert config.final_noise == pytest.approx(end)
+
+
+def test_resample_move_draws_with_the_learned_scale_like_every_other_update():
+    """A learned-scale run's particles: the move after a resampling is the same proposal as
+    the updates, f(z, y + x) + sigma x scale(out) x eps on the copies (oracle by hand)."""
+    from rimppl.evaluation.particles import ParticleConfig, episode_machine
+    from rimppl.tasks import TASKS
+
+    r = _reasoner(noise=0.3, learned_scale=True)
+    with torch.no_grad():
+        r.noise_head.bias.fill_(-1.0)  # w = 0: every row's scale is exp(3 tanh(-1 / 3))
+    task = TASKS.build("sudoku", grid="4x4", num_blanks=6, test_size=2)
+    cfg = ParticleConfig(particles=2, weight="qhalt", noise=0.3, move_steps=1)
+    move = episode_machine(r, task, cfg).handler("solve", "move")
+    z = torch.randn(1, L + 1, 16).repeat(2, 1, 1)  # one problem, particle 1 copies 0
+    injection = torch.randn(2, L + 1, 16)
+    torch.manual_seed(3)
+    with torch.no_grad():
+        got = move(z, injection)
+        out = r.trm.net(z, injection)
+        torch.manual_seed(3)
+        want = out + 0.3 * math.exp(3 * math.tanh(-1 / 3)) * torch.randn(out.shape)
+    assert torch.equal(got[0], z[0])  # the original keeps its state
+    assert torch.allclose(got[1], want[1], atol=1e-6)

@@ -337,8 +337,9 @@ def episode_machine(
     }
     if cfg.move_steps:
         solve["move"] = CopyMove(
-            reasoner.trm.net, cfg.noise, cfg.move_steps, cfg.particles, cfg.noise_decay, clock
-        )
+            reasoner.trm.net, cfg.noise, cfg.move_steps, cfg.particles, cfg.noise_decay, clock,
+            scale,
+        )  # fmt: skip
     return rim.Machine(
         deep_supervision,
         solve=solve,
