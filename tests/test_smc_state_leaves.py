@@ -1,7 +1,7 @@
 """Resampling moves every particle tensor that passed a site, whatever holds it: a tuple, a
-named tuple, a list, a dict or a dataclass instance (frozen or not, nested). Oracle: each
-particle carries its initial index as a tag; after the run every tag equals the ancestor
-SMC reports for that particle, and the tags of one lineage agree with its state."""
+named tuple, a list, a dict or a dataclass instance (frozen or not, nested). SMC oracle: each
+particle carries its initial index as a tag; after the run every tag equals the ancestor SMC
+reports for that particle. Gibbs oracle: the same sweeps with the state in a plain tuple."""
 
 from __future__ import annotations
 
@@ -86,3 +86,41 @@ def test_resampling_moves_tensors_inside_every_container_with_their_ancestors(ki
     assert tags.shape == (3, K, 1) and z_of(res.values).shape == (3, K, 1)
     assert (res.ancestors != torch.arange(K)).any()  # resampling did move particles
     assert torch.equal(tags[..., 0].long(), res.ancestors)
+
+
+def _gibbs_machine(kind: str) -> rim.Machine:
+    make, z_of, tag_of = HOLDERS[kind]
+
+    @rim.program
+    def sweep(s, x):
+        z = z_of(s)
+        z.copy_(rim.solve("z", z))  # an in-place sweep of the chain's own memory
+        rim.reweight("w", z, z, x)
+        rim.generate("z", z)
+        return make(z, tag_of(s))
+
+    return rim.Machine(
+        sweep,
+        solve={"z": lambda z: rim.Gaussian(0.5 * z + 1.0, 1.0)},
+        reweight={"w": lambda c, p, x: rim.Weighted(c, -4.0 * (c[:, 0] - 2.0) ** 2)},
+        generate={"z": lambda z: z},
+    )
+
+
+@pytest.mark.parametrize("kind", list(HOLDERS))
+def test_gibbs_chains_in_any_container_run_as_the_tuple_state_does(kind):
+    """Oracle: the same sweeps with the state in a plain tuple, seed for seed; resampling
+    moves the tag with its chain (tag = the chain's index at the start)."""
+    make, z_of, tag_of = HOLDERS[kind]
+    x = torch.zeros(3, 1)
+    tag = torch.zeros(3, 1)
+    runs = {}
+    for holder in ("tuple", kind):
+        torch.manual_seed(0)
+        state = HOLDERS[holder][0](torch.zeros(3, 1), tag)
+        gibbs = rim.Gibbs(chains=K, burn_in=1, samples=4, resample="always")
+        runs[holder] = _gibbs_machine(holder).run(gibbs, state, x)
+    plain, held = runs["tuple"], runs[kind]
+    assert torch.equal(plain.samples["z"], held.samples["z"])
+    assert torch.equal(HOLDERS["tuple"][1](plain.state), z_of(held.state))
+    assert tag_of(held.state).shape == (3, K, 1)

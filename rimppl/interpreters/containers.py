@@ -44,6 +44,27 @@ def tensors(obj: Any) -> list[torch.Tensor]:
     return out
 
 
+def leaves(obj: Any) -> list:
+    """Every leaf inside ``obj``, tensors and other values, in a fixed order.
+
+    >>> leaves((1, {"a": torch.zeros(1)}))
+    [1, tensor([0.])]
+    """
+    if isinstance(obj, torch.Tensor):
+        return [obj]
+    if _is_dataclass_instance(obj):
+        out: list = []
+        for f in dataclasses.fields(obj):
+            value = getattr(obj, f.name, _MISSING)
+            if value is not _MISSING:
+                out += leaves(value)
+        return out
+    flat = tree_flatten(obj)[0]
+    if len(flat) == 1 and flat[0] is obj:  # a leaf that is no container
+        return [obj]
+    return [leaf for item in flat for leaf in leaves(item)]
+
+
 def map_tensors(fn: Callable[[torch.Tensor], torch.Tensor], obj: Any) -> Any:
     """``obj`` with every tensor inside it replaced by ``fn(tensor)``. A container none of
     whose tensors changed (``fn`` returned the same object) is returned as it is; a changed
@@ -75,4 +96,4 @@ def map_tensors(fn: Callable[[torch.Tensor], torch.Tensor], obj: Any) -> Any:
     return spec.unflatten(new)
 
 
-__all__ = ["map_tensors", "tensors"]
+__all__ = ["leaves", "map_tensors", "tensors"]

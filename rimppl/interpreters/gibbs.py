@@ -1,14 +1,14 @@
 """Gibbs: a program is one sweep of a Markov chain; the interpreter runs many chains of it.
 
 A Gibbs program takes the chain state as its first argument and returns the new state (any
-pytree of tensors of one structure); it may update the state in place (the interpreter hands
-it memory of its own and copies what it keeps). Each tensor input is repeated ``chains`` times
-along dim 0 (problem-major: row b*C + c). In a sweep, solve sites *sample* the full
-conditionals their handlers return; reweight sites give importance log-weights of the sweep's
-state (summed within a sweep, not accumulated across sweeps); generate sites give the
-estimand, a distribution contributing its mean (e.g. the predictive probabilities of a
-Bernoulli or OneHotCategorical). The last value of each generate site in each kept sweep is
-copied into ``samples``.
+pytree of tensors, or dataclass instances holding them, of one structure); it may update the
+state in place (the interpreter hands it memory of its own and copies what it keeps). Each
+tensor input is repeated ``chains`` times along dim 0 (problem-major: row b*C + c). In a sweep,
+solve sites *sample* the full conditionals their handlers return; reweight sites give
+importance log-weights of the sweep's state (summed within a sweep, not accumulated across
+sweeps); generate sites give the estimand, a distribution contributing its mean (e.g. the
+predictive probabilities of a Bernoulli or OneHotCategorical). The last value of each generate
+site in each kept sweep is copied into ``samples``.
 
 This is TabRIM's semantics: chains over P(X), each kept state reweighted by w(x) = P(e | x),
 and the self-normalised estimate of E[g(X) | e]. Folding the emission into the conditionals
@@ -64,11 +64,11 @@ from typing import Any
 
 import torch
 from torch.distributions import Distribution
-from torch.utils._pytree import tree_flatten, tree_map
 
 from rimppl.errors import RimError, SiteShapeError
 from rimppl.gaussian import Gaussian
 from rimppl.interpreters.batching import batch_size, expand_inputs, unflatten, weight_dtype
+from rimppl.interpreters.containers import leaves, map_tensors
 from rimppl.interpreters.messenger import Interpreter
 from rimppl.interpreters.options import (
     bool_option,
@@ -207,9 +207,7 @@ class GibbsMessenger(WeighingMessenger):
     def _pyro_post_generate(self, msg: dict) -> None:
         if self.keep:  # a copy: the program may update the value in place later
             value = msg["value"]
-            self.generated[msg["name"]] = tree_map(
-                lambda t: t.clone() if isinstance(t, torch.Tensor) else t, value
-            )
+            self.generated[msg["name"]] = map_tensors(torch.clone, value)
 
     def _pyro_reweight(self, msg: dict) -> None:
         msg["value"] = self._split(msg, self._call(msg))
@@ -272,7 +270,7 @@ class Gibbs(Interpreter):
         dtype = weight_dtype((state, args, kwargs))
         state, args, kwargs = expand_inputs((state, args, kwargs), c)
         # The chain state is the program's to update: give it memory of its own.
-        state = tree_map(lambda t: t.clone() if isinstance(t, torch.Tensor) else t, state)
+        state = map_tensors(torch.clone, state)
         spec = _structure(state)
         chain = _Chains(self, batch, device, dtype)
         kept: dict[str, list[torch.Tensor]] = {}
@@ -394,7 +392,7 @@ class _Chains:
 
 
 def _structure(state: Any) -> list:
-    return [tuple(t.shape) if isinstance(t, torch.Tensor) else t for t in tree_flatten(state)[0]]
+    return [tuple(t.shape) if isinstance(t, torch.Tensor) else t for t in leaves(state)]
 
 
 def _reindex(state: Any, rows: torch.Tensor, n: int) -> Any:
@@ -405,4 +403,4 @@ def _reindex(state: Any, rows: torch.Tensor, n: int) -> Any:
             return t.index_select(0, rows.to(t.device))
         return t
 
-    return tree_map(take, state)
+    return map_tensors(take, state)
