@@ -294,3 +294,15 @@ def test_the_value_memory_holds_each_rows_own_trajectory_when_rows_halt_at_diffe
             want += F.binary_cross_entropy_with_logits(logits, target).item()
         assert trainer._value_loss().item() == pytest.approx(want / trainer.local_batch, abs=1e-6)
     assert len(lengths) > 1  # rows did halt at different steps
+
+
+def test_the_run_header_names_only_the_noise_the_run_draws():
+    from rimppl.training.header import noise_text
+
+    init_only = noise_text(_tiny(init_noise=0.5))
+    assert "sigma 0.0" not in init_only and "fixed" not in init_only  # there is no update noise
+    assert init_only.startswith("no update noise; initial states sigma 0.5 on latent")
+    both = noise_text(_tiny(noise=0.3, noise_on="latent", init_noise=0.2, value=True))
+    assert both.startswith("sigma 0.3 on latent, fixed; initial states sigma 0.2 on latent")
+    assert both.endswith("; value head learned")
+    assert noise_text(_tiny()) == "none (the deterministic reasoner)"

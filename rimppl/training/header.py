@@ -54,7 +54,9 @@ def header_rows(trainer, origin: str | None = None) -> list[tuple[str, str]]:
 def noise_text(cfg) -> str:
     """How the run draws its noise (and whether it learns a value), in one phrase."""
     if cfg.trained_with_noise:
-        text = f"sigma {cfg.noise} on {cfg.noise_on}, {cfg.noise_schedule}"
+        text = "no update noise"  # init_noise alone (noise 0 has no schedule or place)
+        if cfg.noise > 0:
+            text = f"sigma {cfg.noise} on {cfg.noise_on}, {cfg.noise_schedule}"
         if cfg.noise_schedule == "anneal":
             text += f" to {cfg.noise_end}"
         if cfg.init_noise:
