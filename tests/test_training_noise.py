@@ -306,3 +306,16 @@ def test_the_run_header_names_only_the_noise_the_run_draws():
     assert both.startswith("sigma 0.3 on latent, fixed; initial states sigma 0.2 on latent")
     assert both.endswith("; value head learned")
     assert noise_text(_tiny()) == "none (the deterministic reasoner)"
+
+
+def test_a_value_head_leaves_a_noisy_runs_draws_and_training_bit_identical():
+    # one trainer at a time: the draws come from torch's global generator, which a trainer
+    # seeds when it is built
+    plain = Trainer(_tiny(noise=0.3))
+    a = _steps(plain, 5)
+    valued = Trainer(_tiny(noise=0.3, value=True))
+    b = _steps(valued, 5)
+    assert [r["loss"] for r in a] == [r["loss"] for r in b]
+    assert _digest(plain.model.state_dict()) == _digest(
+        valued.model.state_dict(), skip=("value_head",)
+    )
