@@ -319,3 +319,22 @@ def test_a_value_head_leaves_a_noisy_runs_draws_and_training_bit_identical():
     assert _digest(plain.model.state_dict()) == _digest(
         valued.model.state_dict(), skip=("value_head",)
     )
+
+
+@pytest.mark.parametrize(
+    "argv, said",
+    [
+        (["train", "--preset", "tiny", "--set", "noise=nan"], "noise: must be a finite number"),
+        (["train", "--preset", "tiny", "--set", "noise=-0.1"], "noise: must be a finite number"),
+        (["train", "--preset", "tiny", "--set", "noise_schedule=cosine"], "'cosine' is not one"),
+        (["train", "--preset", "tiny", "--set", "init_on=both"], "init_on: both places"),
+        (["eval", "--checkpoint", "x", "--interpreter", "smc", "--noise", "nan"], "--noise: must"),
+        (["eval", "--checkpoint", "x", "--interpreter", "smc", "--noise-on", "z"], "'z' is not"),
+    ],
+)
+def test_bad_noise_input_is_one_line_with_exit_status_2(tmp_path, capsys, argv, said):
+    from rimppl.cli import main
+
+    assert main([*argv, "--out", str(tmp_path / "out")]) == 2
+    err = capsys.readouterr().err
+    assert err.count("\n") == 1 and err.startswith(f"rimppl {argv[0]}: error: ") and said in err
