@@ -9,6 +9,7 @@ import pytest
 import torch
 import torch.nn.functional as F
 
+import rimppl as rim
 from rimppl.evaluation.particles import ParticleConfig, episode_machine
 from rimppl.models.trm import TRMConfig
 from rimppl.programs import PROGRAMS
@@ -59,3 +60,33 @@ def test_increments_telescope_to_the_final_value_potential(init_on):
 def test_potential_form_weights_are_the_sum_of_every_steps_potential(init_on):
     res, _, per_step = _run("potential", init_on, 0.4)
     assert torch.allclose(res.log_weights, per_step.sum(0).log_softmax(1), atol=1e-5)
+
+
+def test_after_resampling_each_particles_state_is_its_ancestors():
+    """Oracle: the last step's recording (before its resampling) indexed by that step's
+    ancestors equals the value head read off the final y of every particle."""
+    torch.manual_seed(0)
+    task = TASKS.build("sudoku", grid="4x4", num_blanks=6, test_size=3)
+    meta = task.meta
+    net = TRMConfig(vocab_size=meta.vocab_size, seq_len=meta.seq_len, dim=16, layers=1,
+                    puzzle_emb_len=1, value_head=True)  # fmt: skip
+    r = Reasoner("trm", net, cycles=1, steps=1).eval()
+    with torch.no_grad():
+        r.trm.value_head.weight.normal_()
+    cfg = ParticleConfig(particles=K, weight="value", resample="always", noise=0.4)
+    record: dict = {}
+    machine = episode_machine(r, task, cfg, record=record, weighted_steps=S)
+    smc = rim.SMC(particles=K, resample="always", record_ancestry=True)
+    split = task.test_split()
+    b = len(split)
+    with torch.no_grad():
+        x = r.trm.embed(split.inputs, split.puzzle_ids)
+        y0, z0 = r.initial_carry(b)
+        res = machine.run(smc, x, y0, z0, split.inputs, inner=PROGRAMS.build("trm").program,
+                          sup_steps=S, cycles=1, steps=1)  # fmt: skip
+        y_last = res.values[0].reshape(b * K, *res.values[0].shape[2:])
+        final = r.trm.value_logits(y_last).view(b, K)
+    last = torch.stack(record["value"])[-1].view(b, K)  # before the last resampling
+    anc = res.ancestry[-1]  # (b, K)
+    assert (anc != torch.arange(K)).any()
+    assert torch.allclose(final, last.gather(1, anc), atol=1e-5, rtol=0)  # misaligned: ~1
