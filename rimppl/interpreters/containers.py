@@ -34,14 +34,13 @@ _MISSING = object()
 
 
 def _is_dataclass_instance(obj: Any) -> bool:
-    return dataclasses.is_dataclass(obj) and not isinstance(obj, type)
+    # what dataclasses.is_dataclass checks, for instances only (a class's type is ``type``)
+    return hasattr(type(obj), "__dataclass_fields__")
 
 
 def tensors(obj: Any) -> list[torch.Tensor]:
     """Every tensor inside ``obj`` (``obj`` itself if it is one), in a fixed order."""
-    out: list[torch.Tensor] = []
-    map_tensors(lambda t: out.append(t) or t, obj)
-    return out
+    return [leaf for leaf in leaves(obj) if isinstance(leaf, torch.Tensor)]
 
 
 def leaves(obj: Any) -> list:
@@ -62,6 +61,8 @@ def leaves(obj: Any) -> list:
     flat = tree_flatten(obj)[0]
     if len(flat) == 1 and flat[0] is obj:  # a leaf that is no container
         return [obj]
+    if not any(_is_dataclass_instance(leaf) for leaf in flat):
+        return flat  # the common case: torch's pytree reached every leaf
     return [leaf for item in flat for leaf in leaves(item)]
 
 
@@ -90,7 +91,14 @@ def map_tensors(fn: Callable[[torch.Tensor], torch.Tensor], obj: Any) -> Any:
     leaves, spec = tree_flatten(obj)
     if len(leaves) == 1 and leaves[0] is obj:  # a leaf that is no container
         return obj
-    new = [map_tensors(fn, leaf) for leaf in leaves]
+    new = [
+        fn(leaf)
+        if isinstance(leaf, torch.Tensor)
+        else map_tensors(fn, leaf)
+        if _is_dataclass_instance(leaf)
+        else leaf
+        for leaf in leaves
+    ]
     if all(a is b for a, b in zip(new, leaves, strict=True)):
         return obj
     return spec.unflatten(new)
