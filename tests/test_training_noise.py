@@ -251,7 +251,7 @@ def test_eval_smc_header_says_where_the_noise_came_from_when_training_drew_no_up
     out = capsys.readouterr().out
     assert "as given" not in out
     assert "noise: the default (sigma 0.3 on both; the run trained with no update noise" in out
-    assert "initial states sigma 0.5 on latent" in out
+    assert "the run drew its initial states at sigma 0.5 on latent" in out
     annealed = _train_cli(
         tmp_path / "anneal", "noise=0.4", "noise_schedule=anneal", "train_steps=2"
     )
@@ -261,6 +261,15 @@ def test_eval_smc_header_says_where_the_noise_came_from_when_training_drew_no_up
     out = capsys.readouterr().out
     want = "noise: the default (sigma 0.3 on both; the run trained with sigma 0.4 on both annealed"
     assert want + " to 0.0" in out
+    # the run's initial-state noise is not the particles' (no default follows it): said so
+    both = _train_cli(tmp_path / "both", "noise=0.3", "init_noise=0.2", "init_on=both")
+    capsys.readouterr()
+    cfg = _smc_cli(both, tmp_path / "c")
+    assert (cfg["noise"], cfg["init_noise"], cfg["init_on"]) == (0.3, None, "latent")
+    out = capsys.readouterr().out
+    assert "noise: the run's own training noise (sigma 0.3 on both; --noise overrides)" in out
+    init = "the run drew its initial states at sigma 0.2 on both, these particles at sigma 0.3"
+    assert init + " on latent (--init-noise, --init-on)" in out
 
 
 def test_the_value_memory_holds_each_rows_own_trajectory_when_rows_halt_at_different_steps():

@@ -463,7 +463,9 @@ def _run_particles(args, trained, split, kinds, sup_steps, device, out, cfg) -> 
 
 
 def _noise_line(args, config, cfg) -> str:
-    """Where the particles' noise came from, for a run trained with noise ('' otherwise)."""
+    """Where the particles' noise came from, for a run trained with noise ('' otherwise):
+    the update noise (the run's, the default or as given), and the run's initial-state noise
+    beside the particles' own (no default follows it)."""
     if not config.trained_with_noise:
         return ""
     if config.noise > 0:
@@ -472,9 +474,6 @@ def _noise_line(args, config, cfg) -> str:
             trained += f" annealed to {config.final_noise}"
     else:
         trained = "no update noise"
-    if config.init_noise > 0:
-        factor = config.noise_factor(config.train_steps) if config.noise > 0 else 1.0
-        trained += f", initial states sigma {config.init_noise * factor} on {config.init_on}"
     source = getattr(args, "noise_from", {}).get("noise")
     if source == "the run's training noise":
         text = f"  noise: the run's own training noise ({trained}; --noise overrides)"
@@ -485,6 +484,11 @@ def _noise_line(args, config, cfg) -> str:
         text = f"  noise: as given (the run trained with {trained})"
     if config.noise_schedule == "learned":
         text += "; its learned per-row scale multiplies sigma"
+    if config.init_noise > 0:
+        factor = config.noise_factor(config.train_steps) if config.noise > 0 else 1.0
+        text += (f"; the run drew its initial states at sigma {config.init_noise * factor} on "
+                 f"{config.init_on}, these particles at sigma {cfg.sigma0} on {cfg.init_on} "
+                 "(--init-noise, --init-on)")  # fmt: skip
     return text
 
 
