@@ -10,6 +10,7 @@ from pathlib import Path
 
 import pytest
 import torch
+import torch.nn.functional as F
 
 import rimppl as rim
 from rimppl.checkpoint import load_checkpoint, save_checkpoint
@@ -19,6 +20,8 @@ from rimppl.training.trained import FORMAT, load_trained
 from rimppl.training.trainer import Trainer
 
 RECORDED = Path(__file__).parent / "recorded" / "tiny_unchanged.json"
+# the config keys rimppl-train-4 added (a rimppl-train-3 checkpoint has none of them)
+_NEW_KEYS = ("noise", "noise_on", "init_noise", "init_on", "noise_schedule", "noise_end", "value")
 
 
 def _tiny(**changes) -> TrainConfig:
@@ -133,6 +136,9 @@ def test_annealed_noise_goes_linearly_from_noise_to_noise_end():
         (["noise=0.3", "noise_end=0.1"], "noise_end"),
         (["noise=-1"], "noise"),
         (["noise_on=everywhere"], "noise_on"),
+        (["noise_on=latent"], "noise_on"),  # no noise to place
+        (["init_on=solution"], "init_on"),  # no init_noise to place
+        (["noise=0.3", "init_on=both"], "init_on"),
     ],
 )
 def test_noise_settings_that_cannot_act_are_refused_by_name(sets, word):
@@ -147,8 +153,7 @@ def test_old_checkpoints_load_as_trained_without_noise_or_value(tmp_path):
     state, meta = load_checkpoint(path)
     assert state["format"] == FORMAT == "rimppl-train-4"
     old = json.loads(state["config"])
-    for key in ("noise", "noise_on", "init_noise", "init_on", "noise_schedule", "noise_end",
-                "value"):  # fmt: skip
+    for key in _NEW_KEYS:
         del old[key]
     state = {**state, "format": "rimppl-train-3", "config": json.dumps(old)}
     save_checkpoint(str(path), state, {**meta, "format": "rimppl-train-3"})
@@ -156,6 +161,38 @@ def test_old_checkpoints_load_as_trained_without_noise_or_value(tmp_path):
     assert trained.config.noise == 0 and not trained.config.value
     model = trained.reasoner("ema")
     assert model.trm.value_head is None and model.noise_head is None
+
+
+def test_a_migrated_checkpoint_predicts_what_it_did_and_loading_unpickles_nothing(
+    tmp_path, monkeypatch
+):
+    """The rimppl-train-3 copy of a run predicts the same tokens and q_halt bit for bit, and
+    no load (old or new format) reaches pickle or torch.load: they raise here."""
+    import pickle
+
+    from rimppl.evaluation.unroll import predict
+
+    config = _tiny(train_steps=2, eval_every=0, checkpoint_every=0)
+    Trainer(config, tmp_path).fit()
+    path = tmp_path / "checkpoint.safetensors"
+    trained = load_trained(path)
+    split = trained.task.test_split()
+    want = {k: predict(trained.reasoner(k), split, sup_steps=3) for k in ("ema", "raw")}
+    state, meta = load_checkpoint(path)
+    old = {k: v for k, v in json.loads(state["config"]).items() if k not in _NEW_KEYS}
+    state = {**state, "format": "rimppl-train-3", "config": json.dumps(old)}
+    save_checkpoint(str(path), state, {**meta, "format": "rimppl-train-3"})
+
+    def refuse(*args, **kwargs):
+        raise AssertionError("a checkpoint load reached pickle")
+
+    for module, name in ((pickle, "loads"), (pickle, "load"), (pickle, "Unpickler"),
+                         (torch, "load")):  # fmt: skip
+        monkeypatch.setattr(module, name, refuse)
+    migrated = load_trained(path)
+    for kind, (preds, q) in want.items():
+        got_preds, got_q = predict(migrated.reasoner(kind), split, sup_steps=3)
+        assert torch.equal(got_preds, preds) and torch.equal(got_q, q), kind
 
 
 def test_a_noisy_valued_run_resumed_continues_exactly_as_the_uninterrupted_run(tmp_path):
@@ -199,3 +236,114 @@ def test_eval_smc_runs_a_noise_trained_model_with_its_training_noise(tmp_path, c
     plain = _train_cli(tmp_path / "plain")  # trained without noise: the fields' defaults
     cfg = _smc_cli(plain, tmp_path / "c")
     assert (cfg["noise"], cfg["noise_on"]) == (0.3, "both")
+
+
+def test_eval_smc_header_says_where_the_noise_came_from_when_training_drew_no_update_noise(
+    tmp_path, capsys
+):
+    """Trained with initial-state noise only, or with the update noise annealed to 0: the
+    particles run at the field's default, and the header says so (it said 'as given' while
+    nothing was given) and names what the run trained with."""
+    ckpt = _train_cli(tmp_path / "init", "init_noise=0.5")
+    capsys.readouterr()
+    cfg = _smc_cli(ckpt, tmp_path / "a")
+    assert (cfg["noise"], cfg["noise_on"]) == (0.3, "both")
+    out = capsys.readouterr().out
+    assert "as given" not in out
+    assert "noise: the default (sigma 0.3 on both; the run trained with no update noise" in out
+    assert "the run drew its initial states at sigma 0.5 on latent" in out
+    annealed = _train_cli(
+        tmp_path / "anneal", "noise=0.4", "noise_schedule=anneal", "train_steps=2"
+    )
+    capsys.readouterr()
+    cfg = _smc_cli(annealed, tmp_path / "b")  # was: refused, '2 particles without noise'
+    assert cfg["noise"] == 0.3
+    out = capsys.readouterr().out
+    want = "noise: the default (sigma 0.3 on both; the run trained with sigma 0.4 on both annealed"
+    assert want + " to 0.0" in out
+    # the run's initial-state noise is not the particles' (no default follows it): said so
+    both = _train_cli(tmp_path / "both", "noise=0.3", "init_noise=0.2", "init_on=both")
+    capsys.readouterr()
+    cfg = _smc_cli(both, tmp_path / "c")
+    assert (cfg["noise"], cfg["init_noise"], cfg["init_on"]) == (0.3, None, "latent")
+    out = capsys.readouterr().out
+    assert "noise: the run's own training noise (sigma 0.3 on both; --noise overrides)" in out
+    init = "the run drew its initial states at sigma 0.2 on both, these particles at sigma 0.3"
+    assert init + " on latent (--init-noise, --init-on)" in out
+
+
+def test_the_value_memory_holds_each_rows_own_trajectory_when_rows_halt_at_different_steps():
+    """Oracle: the y[:, 0] of every supervision step, captured at the model's output and
+    grouped per row by the resets the trainer passed; rows halt at 1, 2 or 3 steps here
+    (the halting head starts eager, exploration holds some rows longer). The loss is then the
+    per-row mean BCE over its own steps, written as a loop."""
+    trainer = Trainer(_tiny(value=True, exploration_prob=0.5))
+    with torch.no_grad():
+        trainer.model.trm.q_head.bias[0] = 5.0  # q_halt > 0: halt as soon as allowed
+    seen = []
+    trainer.model.register_forward_hook(lambda m, args, out: seen.append((args[4], out.y[:, 0])))
+    trajectory = [[] for _ in range(trainer.local_batch)]
+    lengths = set()
+    for _ in range(8):
+        trainer.train_step()
+        reset, y = seen[-1]
+        for r in range(trainer.local_batch):
+            trajectory[r] = ([] if reset[r] else trajectory[r]) + [y[r].float()]
+        c = trainer.carry
+        for r in torch.nonzero(c.halted).flatten().tolist():
+            n = int(c.steps[r])
+            lengths.add(n)
+            assert n == len(trajectory[r])
+            assert torch.equal(trainer.value_memory[r, :n], torch.stack(trajectory[r]))
+        head = trainer.model.trm.value_head
+        want = 0.0
+        for r in torch.nonzero(c.halted).flatten().tolist():
+            logits = torch.stack(trajectory[r]) @ head.weight + head.bias
+            target = torch.full_like(logits, float(trainer.value_correct[r]))
+            want += F.binary_cross_entropy_with_logits(logits, target).item()
+        assert trainer._value_loss().item() == pytest.approx(want / trainer.local_batch, abs=1e-6)
+    assert len(lengths) > 1  # rows did halt at different steps
+
+
+def test_the_run_header_names_only_the_noise_the_run_draws():
+    from rimppl.training.header import noise_text
+
+    init_only = noise_text(_tiny(init_noise=0.5))
+    assert "sigma 0.0" not in init_only and "fixed" not in init_only  # there is no update noise
+    assert init_only.startswith("no update noise; initial states sigma 0.5 on latent")
+    both = noise_text(_tiny(noise=0.3, noise_on="latent", init_noise=0.2, value=True))
+    assert both.startswith("sigma 0.3 on latent, fixed; initial states sigma 0.2 on latent")
+    assert both.endswith("; value head learned")
+    assert noise_text(_tiny()) == "none (the deterministic reasoner)"
+
+
+def test_a_value_head_leaves_a_noisy_runs_draws_and_training_bit_identical():
+    # one trainer at a time: the draws come from torch's global generator, which a trainer
+    # seeds when it is built
+    plain = Trainer(_tiny(noise=0.3))
+    a = _steps(plain, 5)
+    valued = Trainer(_tiny(noise=0.3, value=True))
+    b = _steps(valued, 5)
+    assert [r["loss"] for r in a] == [r["loss"] for r in b]
+    assert _digest(plain.model.state_dict()) == _digest(
+        valued.model.state_dict(), skip=("value_head",)
+    )
+
+
+@pytest.mark.parametrize(
+    "argv, said",
+    [
+        (["train", "--preset", "tiny", "--set", "noise=nan"], "noise: must be a finite number"),
+        (["train", "--preset", "tiny", "--set", "noise=-0.1"], "noise: must be a finite number"),
+        (["train", "--preset", "tiny", "--set", "noise_schedule=cosine"], "'cosine' is not one"),
+        (["train", "--preset", "tiny", "--set", "init_on=both"], "init_on: both places"),
+        (["eval", "--checkpoint", "x", "--interpreter", "smc", "--noise", "nan"], "--noise: must"),
+        (["eval", "--checkpoint", "x", "--interpreter", "smc", "--noise-on", "z"], "'z' is not"),
+    ],
+)
+def test_bad_noise_input_is_one_line_with_exit_status_2(tmp_path, capsys, argv, said):
+    from rimppl.cli import main
+
+    assert main([*argv, "--out", str(tmp_path / "out")]) == 2
+    err = capsys.readouterr().err
+    assert err.count("\n") == 1 and err.startswith(f"rimppl {argv[0]}: error: ") and said in err

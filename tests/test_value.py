@@ -112,6 +112,15 @@ def test_value_weight_and_best_value_need_a_value_head_and_run_with_one():
     )
 
 
+def _strict_json(path):
+    """results.json parsed as strict JSON: NaN or Infinity (not JSON) fail the test."""
+
+    def refuse(constant):
+        raise AssertionError(f"{path} holds {constant}, which is not JSON")
+
+    return json.loads(path.read_text(), parse_constant=refuse)
+
+
 TINY = ["--preset", "tiny", "--set", "train_steps=4", "eval_every=0", "threads=1",
         "progress=false"]  # fmt: skip
 
@@ -128,12 +137,21 @@ def test_cli_weight_value_without_a_value_head_is_one_line_and_eval_reports_alig
     err = capsys.readouterr().err.strip()
     assert "\n" not in err and err.startswith("rimppl eval: error: --weight value needs a value")
     assert "--set value=true" in err
+    # the decoder that needs the head is refused as early: before any header or work
+    flags = ["--weight", "qhalt", "--decoders", "best,best_value", "--out", str(tmp_path / "e0")]
+    assert main(["eval", "--checkpoint", str(plain), "--interpreter", "smc", *flags]) == 2
+    said = capsys.readouterr()
+    assert said.out == "" and said.err.count("\n") == 1
+    assert said.err.startswith("rimppl eval: error: decoders: best_value needs a value head")
     out = tmp_path / "e1"
     assert main(["eval", "--checkpoint", str(valued), "--no-progress", "--out", str(out)]) == 0
     text = capsys.readouterr().out
     assert "alignment (ema): AUROC at each step" in text and "value_auroc" in text
-    al = json.loads((out / "results.json").read_text())["results"]["ema"]["alignment"]
+    al = _strict_json(out / "results.json")["results"]["ema"]["alignment"]
     assert len(al["value_auroc"]) == len(al["q_halt_auroc"]) == 3  # N_sup of tiny
+    # 4 steps of training: no row is right, so no AUROC exists; said, and null in the JSON
+    assert al["final_exact_rows"] == 0 and al["value_auroc"] == [None, None, None]
+    assert "n/a: no row's final answer is right" in text
     out = tmp_path / "e2"
     assert main(["eval", "--checkpoint", str(plain), "--no-progress", "--out", str(out)]) == 0
     al = json.loads((out / "results.json").read_text())["results"]["ema"]["alignment"]
@@ -172,3 +190,22 @@ def test_arc_without_a_verifier_runs_value_weighted_smc_into_a_submission(tmp_pa
     assert sorted(sub) == ["test4", "test5"]
     decoders = {r["decoder"] for r in payload["results"]["ema"]}
     assert "best_value" in decoders and not decoders & {"verified", "first_verified"}
+
+
+def test_best_value_equals_a_loop_over_steps_and_particles_on_random_recordings():
+    """Oracle: max over (step, particle) of (value, step, q_halt), the first particle on a
+    full tie; K = 1 and one step included, values drawn from few levels so ties happen."""
+    g = torch.Generator().manual_seed(0)
+    for trial in range(40):
+        S, b, K = 1 + trial % 3, 1 + trial % 2, 1 + trial % 4
+        answers = torch.randint(0, 4, (S, b, K, 2), generator=g)
+        value = torch.randint(-1, 2, (S, b, K), generator=g).float()
+        q = torch.randint(-1, 2, (S, b, K), generator=g).float()
+        steps = Steps(answers, q, None, torch.full((S, b, K), 1 / K), torch.zeros(S, b, K), value)
+        chosen, chosen_q = best_value(steps)
+        for p in range(b):
+            cells = [(t, k) for t in range(S) for k in range(K)]
+            key = lambda c: (float(value[c[0], p, c[1]]), c[0], float(q[c[0], p, c[1]]))  # noqa: E731, B023
+            t, k = max(cells, key=lambda c: (key(c), -c[1]))
+            assert chosen[p].tolist() == answers[t, p, k].tolist(), (trial, p)
+            assert float(chosen_q[p]) == float(q[t, p, k])

@@ -212,6 +212,8 @@ def _run(args, held) -> None:
         particles = particle_config(args, trained.task, trained.config)
         if particles.weight == "value" and not trained.config.value:
             raise UsageError(f"--weight value {NO_VALUE_HEAD}")
+        # a decoder that needs the value head is refused here too, before any work
+        particles.chosen_decoders(trained.task, independent=False, value=trained.config.value)
     out = _results_folder(args, trained.step, particles, held)
     threads = args.threads if args.threads is not None else config.threads
     if threads:
@@ -322,10 +324,20 @@ def _run_unroll(args, trained, split, kinds, device, out, compute) -> None:
 
 def _alignment(task, split, preds, q_halt, value) -> dict:
     """AUROC per supervision step of q_halt (and the value head's logit) against whether the
-    row's final answer (the last step's) is exactly right."""
+    row's final answer (the last step's) is exactly right; None (JSON null, not NaN) where
+    the rows hold one class only, with ``na`` saying why."""
     correct = exact_rows(split, preds[-1], task.meta.ignore_label)
     signals = {"q_halt": q_halt} if value is None else {"value": value, "q_halt": q_halt}
-    return {**alignment(signals, correct), "final_exact_rows": int(correct.sum())}
+    out = {
+        name: [None if math.isnan(a) else a for a in per_step]
+        for name, per_step in alignment(signals, correct).items()
+    }
+    right = int(correct.sum())
+    out["final_exact_rows"] = right
+    if right in (0, len(correct)):
+        which = "no row's final answer is right" if right == 0 else "every row's is right"
+        out["na"] = f"{which}: an AUROC ranks right rows against wrong ones, and needs both"
+    return out
 
 
 def _print_alignment(results: dict) -> None:
@@ -337,8 +349,10 @@ def _print_alignment(results: dict) -> None:
               f"right ({al['final_exact_rows']} of {res['n']} rows right)")  # fmt: skip
         print("sup_step  " + "  ".join(f"{n:>12}" for n in names))
         for s in range(len(al[names[0]])):
-            cells = ("n/a" if math.isnan(al[n][s]) else f"{al[n][s]:.4f}" for n in names)
+            cells = ("n/a" if al[n][s] is None else f"{al[n][s]:.4f}" for n in names)
             print(f"{s + 1:8d}  " + "  ".join(f"{c:>12}" for c in cells))
+        if "na" in al:
+            print(f"  n/a: {al['na']}")
 
 
 def _describe(kind: str, config) -> str:
@@ -365,17 +379,20 @@ TRAINED_DEFAULTS = ("noise", "noise_on")
 
 def trained_defaults(args, config: TrainConfig | None) -> dict[str, str]:
     """{setting: where its value came from} for the :data:`TRAINED_DEFAULTS` not given on the
-    command line; fills them in ``args`` (the run's, or the field's default)."""
-    noisy = config is not None and config.noise > 0
+    command line; fills them in ``args``: the run's last training sigma and placement when
+    it drew update noise that did not end at 0, else the field's default."""
+    noisy = config is not None and config.noise > 0 and config.final_noise > 0
     said = {}
     for name in TRAINED_DEFAULTS:
         if getattr(args, name, None) is None:
-            if noisy:
+            # a given --noise 0 has no noise to place: the placement's default then
+            run = noisy and not (name == "noise_on" and args.noise == 0)
+            if run:
                 value = config.final_noise if name == "noise" else getattr(config, name)
             else:
                 value = getattr(ParticleConfig(), name)
             setattr(args, name, value)
-            said[name] = "the run's training noise" if noisy else "the default"
+            said[name] = "the run's training noise" if run else "the default"
     return said
 
 
@@ -398,7 +415,7 @@ def _run_particles(args, trained, split, kinds, sup_steps, device, out, cfg) -> 
         f"{cfg.noise} on {cfg.noise_on} (z0 {cfg.sigma0}), resample {cfg.resample} at ESS < "
         f"{cfg.ess_threshold} K"
     )
-    line = _noise_line(args, config)
+    line = _noise_line(args, config, cfg)
     if line:
         print(line)
     payload = {
@@ -445,17 +462,33 @@ def _run_particles(args, trained, split, kinds, sup_steps, device, out, cfg) -> 
     _write_particle_results(args, out, payload)
 
 
-def _noise_line(args, config) -> str:
-    """Where the particles' noise came from, for a run trained with noise ('' otherwise)."""
+def _noise_line(args, config, cfg) -> str:
+    """Where the particles' noise came from, for a run trained with noise ('' otherwise):
+    the update noise (the run's, the default or as given), and the run's initial-state noise
+    beside the particles' own (no default follows it)."""
     if not config.trained_with_noise:
         return ""
-    trained = f"sigma {config.final_noise} on {config.noise_on}"
-    if getattr(args, "noise_from", {}).get("noise") == "the run's training noise":
+    if config.noise > 0:
+        trained = f"sigma {config.noise} on {config.noise_on}"
+        if config.noise_schedule == "anneal":
+            trained += f" annealed to {config.final_noise}"
+    else:
+        trained = "no update noise"
+    source = getattr(args, "noise_from", {}).get("noise")
+    if source == "the run's training noise":
         text = f"  noise: the run's own training noise ({trained}; --noise overrides)"
+    elif source == "the default":
+        text = (f"  noise: the default (sigma {cfg.noise} on {cfg.noise_on}; the run trained "
+                f"with {trained}; --noise sets it)")  # fmt: skip
     else:
         text = f"  noise: as given (the run trained with {trained})"
     if config.noise_schedule == "learned":
         text += "; its learned per-row scale multiplies sigma"
+    if config.init_noise > 0:
+        factor = config.noise_factor(config.train_steps) if config.noise > 0 else 1.0
+        text += (f"; the run drew its initial states at sigma {config.init_noise * factor} on "
+                 f"{config.init_on}, these particles at sigma {cfg.sigma0} on {cfg.init_on} "
+                 "(--init-noise, --init-on)")  # fmt: skip
     return text
 
 
