@@ -158,6 +158,16 @@ def dest_of(flag: str) -> str:
     return flag.lstrip("-").replace("-", "_")
 
 
+class _NotGiven:
+    """The default of a flag built with ``defaults=False``: a value no flag parses to."""
+
+    def __repr__(self) -> str:
+        return "NOT_GIVEN"
+
+
+NOT_GIVEN = _NotGiven()
+
+
 def add_arguments(
     parser,
     cls,
@@ -166,18 +176,20 @@ def add_arguments(
     defaults: bool = True,
     flags: dict[str, str] | None = None,
     extra_help: dict[str, str] | None = None,
+    not_given: Any = None,
 ) -> None:
     """One flag per described field of ``cls`` (``only``: these fields, in this order), typed to
-    refuse what :func:`validate` refuses. ``defaults=False``: flags default to None (the
-    caller tells "not given" from a value). ``flags``: a field's flag when it is not
-    ``--field-name``. ``extra_help``: text appended per field."""
+    refuse what :func:`validate` refuses. ``defaults=False``: flags default to ``not_given``
+    (None; :data:`NOT_GIVEN` where None is a value a flag can parse to), so the caller tells
+    "not given" from a value. ``flags``: a field's flag when it is not ``--field-name``.
+    ``extra_help``: text appended per field."""
     table = specs(cls)
     defaults_of = {f.name: f.default for f in dataclasses.fields(cls)}
     for name in only if only is not None else list(table):
         spec, kind = table[name]
-        default = defaults_of[name] if defaults else None
+        default = defaults_of[name] if defaults else not_given
         help_text = spec.help + (extra_help or {}).get(name, "")
-        if default is not None and default is not dataclasses.MISSING:
+        if defaults and default is not None and default is not dataclasses.MISSING:
             help_text += f" (default: {default})"
         base, _ = _unwrap(kind)
         flag = flag_of(name, spec, flags)

@@ -74,7 +74,8 @@ def test_every_flag_of_a_config_field_takes_exactly_the_fields_values(command, c
         spec, kind = settings.specs(cls)[name]
         action = actions[flag]
         assert action.dest == settings.dest_of(flag)
-        if action.default is not None:  # flags defaulting to None mean "the config's own"
+        # flags defaulting to None or NOT_GIVEN mean "the config's (or the run's) own"
+        if action.default is not None and action.default is not settings.NOT_GIVEN:
             assert action.default == fields[name].default, flag
         if spec.choices is not None:
             for choice in spec.options():  # every choice of the field parses

@@ -242,34 +242,41 @@ def test_eval_smc_header_says_where_the_noise_came_from_when_training_drew_no_up
     tmp_path, capsys
 ):
     """Trained with initial-state noise only, or with the update noise annealed to 0: the
-    particles run at the field's default, and the header says so (it said 'as given' while
-    nothing was given) and names what the run trained with."""
+    update noise is the field's default, and the header says so (it said 'as given' while
+    nothing was given) and names what the run trained with; the initial-state noise follows
+    the run's unless given (it once stayed at the default while the run drew another)."""
     ckpt = _train_cli(tmp_path / "init", "init_noise=0.5")
     capsys.readouterr()
     cfg = _smc_cli(ckpt, tmp_path / "a")
     assert (cfg["noise"], cfg["noise_on"]) == (0.3, "both")
+    assert (cfg["init_noise"], cfg["init_on"]) == (0.5, "latent")
     out = capsys.readouterr().out
     assert "as given" not in out
     assert "noise: the default (sigma 0.3 on both; the run trained with no update noise" in out
-    assert "the run drew its initial states at sigma 0.5 on latent" in out
+    assert "initial states: the run's (sigma 0.5 on latent; --init-noise overrides)" in out
     annealed = _train_cli(
         tmp_path / "anneal", "noise=0.4", "noise_schedule=anneal", "train_steps=2"
     )
     capsys.readouterr()
     cfg = _smc_cli(annealed, tmp_path / "b")  # was: refused, '2 particles without noise'
-    assert cfg["noise"] == 0.3
+    assert cfg["noise"] == 0.3 and cfg["init_noise"] is None  # no initial noise: z0 as noise
     out = capsys.readouterr().out
     want = "noise: the default (sigma 0.3 on both; the run trained with sigma 0.4 on both annealed"
     assert want + " to 0.0" in out
-    # the run's initial-state noise is not the particles' (no default follows it): said so
     both = _train_cli(tmp_path / "both", "noise=0.3", "init_noise=0.2", "init_on=both")
     capsys.readouterr()
     cfg = _smc_cli(both, tmp_path / "c")
-    assert (cfg["noise"], cfg["init_noise"], cfg["init_on"]) == (0.3, None, "latent")
+    assert (cfg["noise"], cfg["init_noise"], cfg["init_on"]) == (0.3, 0.2, "both")
     out = capsys.readouterr().out
     assert "noise: the run's own training noise (sigma 0.3 on both; --noise overrides)" in out
-    init = "the run drew its initial states at sigma 0.2 on both, these particles at sigma 0.3"
-    assert init + " on latent (--init-noise, --init-on)" in out
+    assert "initial states: the run's (sigma 0.2 on both; --init-noise overrides)" in out
+    # given flags win, each on its own: --init-noise none (z0 at the update sigma) is a value
+    cfg = _smc_cli(both, tmp_path / "d", "--init-noise", "none")
+    assert (cfg["init_noise"], cfg["init_on"]) == (None, "both")
+    out = capsys.readouterr().out
+    assert "initial states at sigma 0.3 on both (the run drew sigma 0.2 on both)" in out
+    cfg = _smc_cli(both, tmp_path / "e", "--init-on", "latent")
+    assert (cfg["init_noise"], cfg["init_on"]) == (0.2, "latent")
 
 
 def test_the_value_memory_holds_each_rows_own_trajectory_when_rows_halt_at_different_steps():

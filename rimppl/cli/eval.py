@@ -44,7 +44,7 @@ from rimppl.evaluation.unroll import predict, score_steps
 from rimppl.evaluation.validation import validation_split
 from rimppl.files import FolderLock, atomic_write, check_writable
 from rimppl.folderkind import claim
-from rimppl.settings import add_arguments, from_args
+from rimppl.settings import NOT_GIVEN, add_arguments, from_args
 from rimppl.training.compiling import compile_for_eval
 from rimppl.training.config import TrainConfig, resolve_device
 from rimppl.training.trained import load_trained, resolve_checkpoint
@@ -146,7 +146,7 @@ def _particle_flags(g) -> None:
                         "proposals, weighed after each supervision step")  # fmt: skip
     own = [f.name for f in fields(ParticleConfig) if f.name not in TRAINED_DEFAULTS]
     add_arguments(g, ParticleConfig, only=own)
-    add_arguments(g, ParticleConfig, only=TRAINED_DEFAULTS, defaults=False,
+    add_arguments(g, ParticleConfig, only=TRAINED_DEFAULTS, defaults=False, not_given=NOT_GIVEN,
                   extra_help={n: f" (default: the run's training {n} when it trained with "
                               f"noise, else {getattr(ParticleConfig(), n)})"
                               for n in TRAINED_DEFAULTS})  # fmt: skip
@@ -374,26 +374,41 @@ def _print_table(results: dict) -> None:
 
 # The particle settings that default to what the run was trained with (when it trained with
 # noise): the model then runs under SMC with the proposals it learned under.
-TRAINED_DEFAULTS = ("noise", "noise_on")
+TRAINED_DEFAULTS = ("noise", "noise_on", "init_noise", "init_on")
+_UPDATE, _INITIAL = ("noise", "noise_on"), ("init_noise", "init_on")
 
 
 def trained_defaults(args, config: TrainConfig | None) -> dict[str, str]:
     """{setting: where its value came from} for the :data:`TRAINED_DEFAULTS` not given on the
-    command line; fills them in ``args``: the run's last training sigma and placement when
-    it drew update noise that did not end at 0, else the field's default."""
+    command line; fills them in ``args``. The update noise: the run's last training sigma and
+    placement when it drew update noise that did not end at 0. The initial-state noise: the
+    run's last initial sigma and placement when it drew one. Else the field's default."""
     noisy = config is not None and config.noise > 0 and config.final_noise > 0
+    init = config is not None and config.init_noise > 0
     said = {}
     for name in TRAINED_DEFAULTS:
-        if getattr(args, name, None) is None:
-            # a given --noise 0 has no noise to place: the placement's default then
-            run = noisy and not (name == "noise_on" and args.noise == 0)
-            if run:
-                value = config.final_noise if name == "noise" else getattr(config, name)
+        if getattr(args, name, NOT_GIVEN) is NOT_GIVEN:
+            # a given sigma of 0 has no noise to place: the placement's default then
+            if name in _UPDATE:
+                run = noisy and not (name == "noise_on" and args.noise == 0)
+            else:
+                run = init and not (name == "init_on" and args.init_noise == 0)
+            if run and name == "noise":
+                value = config.final_noise
+            elif run and name == "init_noise":
+                value = config.init_noise * _factor(config)
+            elif run:  # a placement
+                value = getattr(config, name)
             else:
                 value = getattr(ParticleConfig(), name)
             setattr(args, name, value)
             said[name] = "the run's training noise" if run else "the default"
     return said
+
+
+def _factor(config: TrainConfig) -> float:
+    """The factor on the run's sigmas at its last step (anneal scales the initial one too)."""
+    return config.noise_factor(config.train_steps) if config.noise > 0 else 1.0
 
 
 def particle_config(args, task, config: TrainConfig | None = None):
@@ -464,8 +479,8 @@ def _run_particles(args, trained, split, kinds, sup_steps, device, out, cfg) -> 
 
 def _noise_line(args, config, cfg) -> str:
     """Where the particles' noise came from, for a run trained with noise ('' otherwise):
-    the update noise (the run's, the default or as given), and the run's initial-state noise
-    beside the particles' own (no default follows it)."""
+    the update noise (the run's, the default or as given), and the initial-state noise (the
+    run's, or the particles' own beside the run's)."""
     if not config.trained_with_noise:
         return ""
     if config.noise > 0:
@@ -485,10 +500,12 @@ def _noise_line(args, config, cfg) -> str:
     if config.noise_schedule == "learned":
         text += "; its learned per-row scale multiplies sigma"
     if config.init_noise > 0:
-        factor = config.noise_factor(config.train_steps) if config.noise > 0 else 1.0
-        text += (f"; the run drew its initial states at sigma {config.init_noise * factor} on "
-                 f"{config.init_on}, these particles at sigma {cfg.sigma0} on {cfg.init_on} "
-                 "(--init-noise, --init-on)")  # fmt: skip
+        run = f"sigma {config.init_noise * _factor(config)} on {config.init_on}"
+        if getattr(args, "noise_from", {}).get("init_noise") == "the run's training noise":
+            text += f"; initial states: the run's ({run}; --init-noise overrides)"
+        else:
+            text += (f"; initial states at sigma {cfg.sigma0} on {cfg.init_on} (the run drew "
+                     f"{run})")  # fmt: skip
     return text
 
 
