@@ -17,7 +17,14 @@ import rimppl as rim
 from rimppl.models.tabular.emission import Emission
 from rimppl.programs import tabrim
 from rimppl.tabrim.data.table import Table, corrupt, stratified_split
-from rimppl.tabrim.machine import direct_predict, estimate_rate, tabrim_machine, tabrim_predict
+from rimppl.tabrim.machine import (
+    EvidenceError,
+    direct_predict,
+    estimate_rate,
+    tabrim_machine,
+    tabrim_predict,
+    tabrim_states,
+)
 
 # X1 -> X2, (X1, X2) -> X3, Y | (X2, X3); X3 has three values so the channel's V matters.
 P_X1 = torch.tensor([0.7, 0.3])
@@ -260,3 +267,36 @@ def test_weighted_runs_below_min_ess_are_refused_and_min_ess_zero_accepts():
     tabrim_predict(fitted, EMISSION, EVIDENCE, min_ess=ess - 1e-3, **opts)  # same seed: passes
     # the folded form has no weights to collapse: min_ess does not apply
     tabrim_predict(fitted, EMISSION, EVIDENCE, fill=torch.zeros(3), chains=2, min_ess=1e9)
+
+
+def test_kept_states_are_the_draws_whose_mean_p_y_is_tabrims_estimate():
+    fitted = NetworkConditionals(True)
+    opts = dict(fill=torch.zeros(3), chains=3, burn_in=2, samples=4)
+    states = tabrim_states(fitted, EMISSION, EVIDENCE, seed=5, **opts)
+    assert states.shape == (4, len(EVIDENCE), 3, 3)  # (kept sweeps, rows, chains, features)
+    assert ((states >= 0) & (states < torch.tensor(CARD))).all() and not states.isnan().any()
+    per_draw = [fitted.target_probs(states[s, :, c]) for s in range(4) for c in range(3)]
+    probs, _ = tabrim_predict(fitted, EMISSION, EVIDENCE, seed=5, **opts)
+    torch.testing.assert_close(torch.stack(per_draw).mean(0), probs)
+    again, other = (tabrim_states(fitted, EMISSION, EVIDENCE, seed=k, **opts) for k in (5, 6))
+    assert torch.equal(again, states) and not torch.equal(other, states)
+
+
+def test_kept_states_are_distributed_as_the_enumerated_posterior():
+    fitted = NetworkConditionals(True)
+    e = EVIDENCE[:3]
+    states = tabrim_states(fitted, EMISSION, e, fill=torch.zeros(3), chains=6000, burn_in=3,
+                           samples=1, seed=0)[0]  # fmt: skip
+    code = (states.long() * torch.tensor([6, 3, 1])).sum(-1)  # (B, C) index into STATES
+    freq = torch.stack([torch.bincount(c, minlength=len(STATES)) for c in code]).float() / 6000
+    x = STATES[None].expand(len(e), -1, -1).float()
+    lw = log_p_x(x) + EMISSION.log_likelihood(
+        x.reshape(-1, 3), e.repeat_interleave(len(STATES), 0)
+    ).reshape(len(e), -1)
+    # y is in the chain: its x-marginal is P(X | e) all the same
+    torch.testing.assert_close(freq, torch.softmax(lw, -1), atol=0.025, rtol=0)
+
+
+def test_kept_states_refuse_rows_of_the_wrong_width():
+    with pytest.raises(EvidenceError, match=r"evidence must be \(N, 3\) noisy rows, got shape"):
+        tabrim_states(NetworkConditionals(True), EMISSION, torch.zeros(2, 4), fill=torch.zeros(3))

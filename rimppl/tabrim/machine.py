@@ -48,10 +48,13 @@ def tabrim_machine(
     emission: Emission,
     form: str = "folded",
     on_sweep: Callable[[], None] | None = None,
+    value: Callable[[Tensor], Tensor] | None = None,
 ) -> rim.Machine:
     """The TabRIM Machine: the ``tabrim`` program with the backend's and emission's handlers.
 
     ``on_sweep`` is called after each sweep (the program's generate site ends every sweep).
+    ``value(x)`` is what the generate site gives of each state x (N, F): by default the
+    estimand P(Y | x, D_train), ``fitted.target_probs``; :func:`tabrim_states` keeps x itself.
     """
     if form not in FORMS:
         raise TaskError(f"tabrim_machine(form={form!r}): choose one of {FORMS}")
@@ -70,7 +73,7 @@ def tabrim_machine(
         return conditional
 
     def generate(x: Tensor) -> Tensor:
-        probs = fitted.target_probs(x)
+        probs = fitted.target_probs(x) if value is None else value(x)
         if on_sweep is not None:
             on_sweep()
         return probs
@@ -219,6 +222,35 @@ def tabrim_predict(
             "min_ess=0 (--min-ess 0)"
         )
     return res.estimate("y"), res
+
+
+def tabrim_states(
+    fitted: FittedConditionals,
+    emission: Emission,
+    e: Tensor | np.ndarray,
+    *,
+    fill: Table | np.ndarray | Tensor,
+    chains: int = 4,
+    burn_in: int = 5,
+    samples: int = 10,
+    seed: int | None = None,
+) -> Tensor:
+    """(S, B, C, F) the kept states of the folded chain: S kept sweeps of C chains per row.
+
+    The chain's draws from P(X | e), for whatever reads draws rather than P(Y | x) (a target
+    model fitted on denoised rows, posterior-mean features: benchmarks/tabrim_gap.py). The
+    generate site draws no random numbers, so with the same ``seed`` these are the states
+    whose P(Y | x) :func:`tabrim_predict` averages: its estimate is the plain mean of
+    ``fitted.target_probs`` over them. Folded form only (every kept state counts fully; the
+    weighted form's states would need their weights).
+    """
+    f = len(fitted.kinds)
+    e = as_evidence(e, fitted)
+    machine = tabrim_machine(fitted, emission, "folded", value=lambda x: x.clone())
+    gibbs = rim.Gibbs(chains=chains, burn_in=burn_in, samples=samples)
+    with _seeded(seed, e.device):
+        res = machine.run(gibbs, initial_state(e, fill_vector(fill, f)), e)
+    return res.samples["y"]
 
 
 def direct_predict(
