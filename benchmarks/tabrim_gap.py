@@ -1,0 +1,223 @@
+"""How much of the noise gap TabRIM could recover: its draws read other ways, and the ceiling.
+
+    python benchmarks/tabrim_gap.py --seeds 20                      # Cleveland, resumable
+    python benchmarks/tabrim_gap.py --source suite:pima --seeds 5
+    python benchmarks/tabrim_gap.py --from-results                  # print what is done
+
+The protocol of ``rimppl tabular`` (25% noise, sklearn backend, folded form, the same split,
+noise and chain seeds, so ``tabrim`` here is the protocol's TabRIM row to the last digit), and
+per seed every variant on the same noisy test rows:
+
+- ``tabrim``: the default, P(Y | x) averaged over the 4 chains x 10 kept sweeps per row;
+- ``tabrim-x8``: 8 times the draws (16 chains x 20 kept sweeps, 10 burn-in): the Monte-Carlo
+  limit of the same estimate;
+- ``aware-in`` / ``aware-oof``: a noise-aware target model: ``--copies`` noisy copies of the
+  training rows (the protocol's channel), denoised by the chains (of the conditionals fitted
+  on all training rows / out of fold, 5 folds), a logistic regression fitted on their kept
+  states (each row's draws weighted to one row), averaged over the test rows' draws;
+- ``soft``: the target model on each test row's posterior-mean design (probability-weighted
+  one-hot codes) instead of averaging over draws;
+- ``told-all`` / ``told-numeric`` / ``told-categorical``: the chains *told the noise mask*
+  (replaced cells become missing) of all cells / numeric cells / categorical cells: no
+  deployable method knows the mask, so ``told-all`` bounds what denoising with these
+  conditionals can recover, and the two halves say which kind's cells cost most;
+- ``logreg-aug`` and ``impute-mask``: the protocol's baselines, for reference.
+
+Nothing reads a test label except the scores. Gap recovered = (method - direct) /
+(clean - direct), with the backend's own clean and direct rows. Each finished seed is one JSON
+file in ``<out>/<name>/``; a rerun skips it. Requires the sklearn backend's linear target (the
+design of a state is its encoder's).
+"""
+
+from __future__ import annotations
+
+import argparse
+import json
+import sys
+import time
+from pathlib import Path
+
+import numpy as np
+import threadpoolctl
+import torch
+from sklearn.linear_model import LogisticRegression
+from sklearn.model_selection import StratifiedKFold
+
+from rimppl.models.tabular.conditionals import get_backend
+from rimppl.models.tabular.emission import Emission
+from rimppl.tabrim import baselines
+from rimppl.tabrim.data.sources import FieldError, Source, load
+from rimppl.tabrim.data.table import CATEGORICAL, corrupt
+from rimppl.tabrim.machine import direct_predict, tabrim_states
+from rimppl.tabrim.protocol.seed import scores, split, stream, torch_seed
+
+LEVEL = 0.25
+VARIANTS = ("clean", "direct", "tabrim", "tabrim-x8", "aware-in", "aware-oof", "soft", "told-all",
+            "told-numeric", "told-categorical", "logreg-aug", "impute-mask")  # fmt: skip
+X8 = dict(chains=16, burn_in=10, samples=20)
+
+
+def design(fitted, states: torch.Tensor) -> torch.Tensor:
+    """(..., K) the target model's design of states (..., F)."""
+    cols = fitted.target_head.cols
+    flat = fitted.encoder(states.reshape(-1, states.shape[-1]), None)[:, cols]
+    return flat.reshape(*states.shape[:-1], len(cols))
+
+
+def mean_p1(model, z: torch.Tensor) -> np.ndarray:
+    """(B,) P(class 1) of a fitted model averaged over the draws of z (S, B, C, K)."""
+    s, b, c, k = z.shape
+    p = model.predict_proba(z.reshape(-1, k).double().numpy())[:, 1]
+    return p.reshape(s, b, c).mean((0, 2))
+
+
+def aware_target(fitted, states: torch.Tensor, y: np.ndarray) -> LogisticRegression:
+    """The target model fitted on the kept states (S, N, C, F) of noisy training rows with
+    labels y (N,); each row's S x C draws weigh one row together (the clean fit's C)."""
+    s, n, c, _ = states.shape
+    z = design(fitted, states).permute(1, 0, 2, 3).reshape(n * s * c, -1)
+    w = np.full(n * s * c, 1.0 / (s * c))
+    model = LogisticRegression(C=fitted.target_head.est.C, max_iter=2000)
+    return model.fit(z.double().numpy(), np.repeat(y, s * c), sample_weight=w)
+
+
+def one_seed(table, seed: int, copies: int, wanted: set[str]) -> dict[str, float]:
+    """The AUC-ROC of each wanted variant (clean, direct and tabrim always) on one seed."""
+    backend = get_backend("sklearn")
+    train, test, _ = split(table, seed)
+    fitted = backend.fit(train)
+    domain = train.domain()
+    noisy, mask = corrupt(test, LEVEL, rng=np.random.default_rng(stream(seed, LEVEL, 0)),
+                          domain=domain)  # fmt: skip
+    emission = Emission.from_table(train, LEVEL)
+    chain_seed = torch_seed(stream(seed, LEVEL, 1))
+
+    def states(fit, em, e, fill, seed_=chain_seed, **kw):
+        return tabrim_states(fit, em, e, fill=fill, seed=seed_, **kw)
+
+    def averaged(s: torch.Tensor) -> np.ndarray:  # P(class 1) averaged over the draws
+        p1 = fitted.target_probs(s.reshape(-1, s.shape[-1]))[:, 1]
+        return p1.reshape(s.shape[:3]).mean((0, 2))
+
+    out = {
+        name: scores(test.y, direct_predict(fitted, rows, fill=train)[:, 1])[0]
+        for name, rows in (("clean", test.x), ("direct", noisy))
+    }
+    drawn = states(fitted, emission, noisy, train)
+    out["tabrim"] = scores(test.y, averaged(drawn))[0]
+    if "tabrim-x8" in wanted:
+        x8 = states(fitted, emission, noisy, train, **X8)
+        out["tabrim-x8"] = scores(test.y, averaged(x8))[0]
+    if {"aware-in", "aware-oof"} & wanted:  # noisy copies of the training rows, denoised
+        z_test = design(fitted, drawn)
+        for name, s in _denoised_copies(backend, fitted, train, domain, seed, copies, wanted):
+            out[name] = scores(test.y, mean_p1(aware_target(fitted, s, np.tile(train.y, copies)),
+                                               z_test))[0]  # fmt: skip
+    if "soft" in wanted:  # the posterior-mean design per row, through the clean target model
+        z_mean = design(fitted, drawn).mean((0, 2)).double().numpy()
+        out["soft"] = scores(test.y, fitted.target_head.est.predict_proba(z_mean)[:, 1])[0]
+    numeric = np.array([k != CATEGORICAL for k in train.kinds])
+    for name, told in (("told-all", mask), ("told-numeric", mask & numeric),
+                       ("told-categorical", mask & ~numeric)):  # fmt: skip
+        if name in wanted:
+            s = states(fitted, emission, np.where(told, np.nan, noisy), train)
+            out[name] = scores(test.y, averaged(s))[0]
+    if "logreg-aug" in wanted:
+        aug_rng = np.random.default_rng(stream(seed, LEVEL, 2))
+        aug = baselines.logreg_augmented(train, noisy, LEVEL, aug_rng)
+        out["logreg-aug"] = scores(test.y, aug)[0]
+    if "impute-mask" in wanted:
+        out["impute-mask"] = scores(test.y, baselines.impute_mask(train, noisy, mask, seed))[0]
+    return out
+
+
+def _denoised_copies(backend, fitted, train, domain, seed: int, copies: int, wanted: set[str]):
+    """(name, kept states (S, copies x N, C, F)) of ``copies`` noisy copies of the training
+    rows, denoised by the chains of the conditionals fitted on all training rows (aware-in)
+    and of those fitted out of fold (aware-oof, 5 folds)."""
+    stacked = np.concatenate([train.x] * copies)
+    noisy, _ = corrupt(stacked, LEVEL, rng=np.random.default_rng(stream(seed, LEVEL, 6)),
+                       domain=domain)  # fmt: skip
+    chain_seed = torch_seed(stream(seed, LEVEL, 7))
+    emission = Emission.from_table(train, LEVEL)
+    if "aware-in" in wanted:
+        yield "aware-in", tabrim_states(fitted, emission, noisy, fill=train, seed=chain_seed)
+    if "aware-oof" in wanted:
+        row = np.tile(np.arange(len(train)), copies)
+        parts = []
+        folds = StratifiedKFold(5, shuffle=True, random_state=seed).split(train.x, train.y)
+        for k, (tr, va) in enumerate(folds):  # folds, not rows
+            inner, pick = train.take(tr), np.flatnonzero(np.isin(row, va))
+            s = tabrim_states(backend.fit(inner), Emission.from_table(inner, LEVEL), noisy[pick],
+                              fill=inner, seed=chain_seed + 1 + k)  # fmt: skip
+            parts.append((pick, s))
+        oof = torch.empty(parts[0][1].shape[0], len(row), *parts[0][1].shape[2:])
+        for pick, s in parts:  # five folds
+            oof[:, torch.as_tensor(pick)] = s
+        yield "aware-oof", oof
+
+
+def table_md(name: str, runs: dict[int, dict]) -> str:
+    seeds = sorted(runs)
+    present = [v for v in VARIANTS if all(v in runs[s] for s in seeds)]
+    get = {v: np.array([runs[s][v] for s in seeds]) for v in present}
+    gap = get["clean"].mean() - get["direct"].mean()
+    lines = [f"### {name}: noise {LEVEL:.0%}, sklearn backend, folded TabRIM, {len(seeds)} seeds; "
+             "AUC-ROC", "", "| variant | AUC-ROC mean | gap recovered | − tabrim, paired ± SE |",
+             "|---|---|---|---|"]  # fmt: skip
+    for v in present:
+        d = get[v] - get["tabrim"]
+        se = d.std(ddof=1) / np.sqrt(d.size) if d.size > 1 else float("nan")
+        rec = "-" if v == "clean" else f"{(get[v].mean() - get['direct'].mean()) / gap:+.0%}"
+        lines.append(f"| {v} | {get[v].mean():.4f} | {rec} | {d.mean():+.4f} ± {se:.4f} |")
+    return "\n".join(lines) + "\n"
+
+
+def main(argv: list[str] | None = None) -> None:
+    p = argparse.ArgumentParser(description=__doc__.splitlines()[0])
+    p.add_argument("--source", default="cleveland", help="cleveland, ljubljana or suite:<name>")
+    p.add_argument("--data", default="../shared/data", help="the UCI presets' folder")
+    p.add_argument("--seeds", type=int, default=20)
+    p.add_argument("--copies", type=int, default=2, help="noisy copies of the training rows")
+    p.add_argument("--variants", default=",".join(VARIANTS),
+                   help="variants to run (CSV; clean, direct and tabrim always)")  # fmt: skip
+    p.add_argument("--out", default="benchmarks/results/tabrim-gap")
+    p.add_argument("--from-results", action="store_true", help="only print what is done")
+    args = p.parse_args(argv)
+    wanted = {v for v in args.variants.split(",") if v} | {"clean", "direct", "tabrim"}
+    if wanted - set(VARIANTS):
+        p.error(f"unknown variant(s) {sorted(wanted - set(VARIANTS))}; choose from "
+                f"{', '.join(VARIANTS)}")  # fmt: skip
+    torch.set_num_threads(1)  # the cores are shared
+    suite = args.source.startswith("suite:")
+    try:
+        source = Source(dataset=args.source, data=None if suite else args.data)
+    except FieldError as err:
+        p.error(str(err))
+    name = args.source.replace("suite:", "")
+    folder = Path(args.out) / name
+    folder.mkdir(parents=True, exist_ok=True)
+    if not args.from_results:
+        table, *_ = load(source)
+        for seed in range(args.seeds):  # seeds, each its own file
+            path = folder / f"seed-{seed:03d}.json"
+            done = json.loads(path.read_text()) if path.exists() else {}
+            todo = wanted - set(done)
+            if not todo:
+                continue
+            t0 = time.perf_counter()
+            with threadpoolctl.threadpool_limits(1):
+                res = one_seed(table, seed, args.copies, todo | {"clean", "direct", "tabrim"})
+            res["seconds"] = done.get("seconds", 0.0) + time.perf_counter() - t0
+            path.write_text(json.dumps(done | res, indent=1) + "\n")
+            print(f"seed {seed}: tabrim {res['tabrim']:.3f} ({res['seconds']:.0f} s)",
+                  file=sys.stderr, flush=True)  # fmt: skip
+    runs = {int(f.stem[5:]): json.loads(f.read_text()) for f in sorted(folder.glob("seed-*.json"))}
+    if runs:
+        text = table_md(name, runs)
+        (Path(args.out) / f"TABLE-{name}.md").write_text(text)
+        print(text)
+
+
+if __name__ == "__main__":
+    main()
