@@ -8,9 +8,11 @@ The protocol of ``rimppl tabular`` (25% noise, sklearn backend, folded form, the
 noise and chain seeds, so ``tabrim`` here is the protocol's TabRIM row to the last digit), and
 per seed every variant on the same noisy test rows:
 
-- ``tabrim``: the default, P(Y | x) averaged over the 4 chains x 10 kept sweeps per row;
-- ``tabrim-x8``: 8 times the draws (16 chains x 20 kept sweeps, 10 burn-in): the Monte-Carlo
-  limit of the same estimate;
+- ``tabrim``: the default, P(Y | x) averaged over the 4 chains x 10 kept sweeps per row, after
+  5 burn-in sweeps (``tabrim_predict``, as the protocol calls it);
+- ``tabrim-x8``: 8 times the draws (16 chains x 20 kept sweeps, 10 burn-in);
+- ``tabrim-b45``: the default's draws after 45 burn-in sweeps instead of 5 (whether the chains
+  had converged);
 - ``aware-in`` / ``aware-oof``: a noise-aware target model: ``--copies`` noisy copies of the
   training rows (the protocol's channel), denoised by the chains (of the conditionals fitted
   on all training rows / out of fold, 5 folds), a logistic regression fitted on their kept
@@ -22,6 +24,11 @@ per seed every variant on the same noisy test rows:
   deployable method knows the mask, so ``told-all`` bounds what denoising with these
   conditionals can recover, and the two halves say which kind's cells cost most;
 - ``logreg-aug`` and ``impute-mask``: the protocol's baselines, for reference.
+
+``--suite-verdict VARIANT`` prints the suite table of ``benchmarks/tabrim_suite.py`` (its
+``fixed`` runs, ``--suite``) with TabRIM's AUC-ROC replaced seed by seed by the variant's: the
+same splits and noise, so the baselines need no rerun; a seed whose ``tabrim`` here differs
+from the suite's TabRIM row is refused (not the same protocol).
 
 Nothing reads a test label except the scores. Gap recovered = (method - direct) /
 (clean - direct), with the backend's own clean and direct rows. Each finished seed is one JSON
@@ -48,13 +55,16 @@ from rimppl.models.tabular.emission import Emission
 from rimppl.tabrim import baselines
 from rimppl.tabrim.data.sources import FieldError, Source, load
 from rimppl.tabrim.data.table import CATEGORICAL, corrupt
-from rimppl.tabrim.machine import direct_predict, tabrim_states
+from rimppl.tabrim.machine import direct_predict, tabrim_predict, tabrim_states
 from rimppl.tabrim.protocol.seed import scores, split, stream, torch_seed
 
 LEVEL = 0.25
-VARIANTS = ("clean", "direct", "tabrim", "tabrim-x8", "aware-in", "aware-oof", "soft", "told-all",
-            "told-numeric", "told-categorical", "logreg-aug", "impute-mask")  # fmt: skip
-X8 = dict(chains=16, burn_in=10, samples=20)
+VARIANTS = ("clean", "direct", "tabrim", "tabrim-x8", "tabrim-b45", "aware-in", "aware-oof",
+            "soft", "told-all", "told-numeric", "told-categorical", "logreg-aug",
+            "impute-mask")  # fmt: skip
+# the Gibbs settings of the tabrim-* variants (the default: 4 chains, 5 burn-in, 10 kept)
+GIBBS = {"tabrim": {}, "tabrim-x8": dict(chains=16, burn_in=10, samples=20),
+         "tabrim-b45": dict(burn_in=45)}  # fmt: skip
 
 
 def design(fitted, states: torch.Tensor) -> torch.Tensor:
@@ -95,19 +105,22 @@ def one_seed(table, seed: int, copies: int, wanted: set[str]) -> dict[str, float
     def states(fit, em, e, fill, seed_=chain_seed, **kw):
         return tabrim_states(fit, em, e, fill=fill, seed=seed_, **kw)
 
-    def averaged(s: torch.Tensor) -> np.ndarray:  # P(class 1) averaged over the draws
-        p1 = fitted.target_probs(s.reshape(-1, s.shape[-1]))[:, 1]
-        return p1.reshape(s.shape[:3]).mean((0, 2))
+    def predicted(e, **gibbs) -> float:  # AUC-ROC of TabRIM's estimate, as the protocol's
+        p, _ = tabrim_predict(fitted, emission, e, fill=train, seed=chain_seed, **gibbs)
+        return scores(test.y, p[:, 1])[0]
 
     out = {
         name: scores(test.y, direct_predict(fitted, rows, fill=train)[:, 1])[0]
         for name, rows in (("clean", test.x), ("direct", noisy))
     }
-    drawn = states(fitted, emission, noisy, train)
-    out["tabrim"] = scores(test.y, averaged(drawn))[0]
-    if "tabrim-x8" in wanted:
-        x8 = states(fitted, emission, noisy, train, **X8)
-        out["tabrim-x8"] = scores(test.y, averaged(x8))[0]
+    for name, gibbs in GIBBS.items():
+        if name in wanted:
+            out[name] = predicted(noisy, **gibbs)
+    drawn = (
+        states(fitted, emission, noisy, train)
+        if {"aware-in", "aware-oof", "soft"} & wanted
+        else None
+    )
     if {"aware-in", "aware-oof"} & wanted:  # noisy copies of the training rows, denoised
         z_test = design(fitted, drawn)
         for name, s in _denoised_copies(backend, fitted, train, domain, seed, copies, wanted):
@@ -120,8 +133,7 @@ def one_seed(table, seed: int, copies: int, wanted: set[str]) -> dict[str, float
     for name, told in (("told-all", mask), ("told-numeric", mask & numeric),
                        ("told-categorical", mask & ~numeric)):  # fmt: skip
         if name in wanted:
-            s = states(fitted, emission, np.where(told, np.nan, noisy), train)
-            out[name] = scores(test.y, averaged(s))[0]
+            out[name] = predicted(np.where(told, np.nan, noisy))
     if "logreg-aug" in wanted:
         aug_rng = np.random.default_rng(stream(seed, LEVEL, 2))
         aug = baselines.logreg_augmented(train, noisy, LEVEL, aug_rng)
@@ -173,6 +185,35 @@ def table_md(name: str, runs: dict[int, dict]) -> str:
     return "\n".join(lines) + "\n"
 
 
+def suite_verdict(out: Path, suite: Path, variant: str) -> str:
+    """The suite's fixed table with TabRIM's AUC-ROC replaced by ``variant`` (module doc)."""
+    sys.path.insert(0, str(Path(__file__).parent))
+    import tabrim_suite  # noqa: PLC0415  (a sibling script, not a package)
+
+    found = {}
+    for name in tabrim_suite.SUITE:  # tables, not rows
+        runs = {int(f.stem[5:]): json.loads(f.read_text()) for f in (out / name).glob("seed-*")}
+        rows = tabrim_suite._rows(suite / f"{name}_fixed")
+        runs = {k: r for k, r in runs.items() if variant in r}
+        if not runs or not rows:
+            continue
+        mine = []
+        for r in rows:  # one seed's rows at a time
+            if r["method"] == "tabrim" and r["seed"] in runs:
+                if not np.isclose(r["auc_roc"], runs[r["seed"]]["tabrim"], rtol=0, atol=1e-12):
+                    raise ValueError(f"{name} seed {r['seed']}: tabrim here "
+                                     f"{runs[r['seed']]['tabrim']} is not the suite's "
+                                     f"{r['auc_roc']}: not the same protocol")  # fmt: skip
+                r = r | {"auc_roc": runs[r["seed"]][variant]}
+            if r["seed"] in runs:
+                mine.append(r)
+        found[name] = mine
+    if not found:
+        raise ValueError(f"no suite table has both {out}/<table> seeds with {variant!r} and "
+                         f"{suite}/<table>_fixed rows")  # fmt: skip
+    return tabrim_suite.table(found, f"fixed, TabRIM = {variant}")
+
+
 def main(argv: list[str] | None = None) -> None:
     p = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     p.add_argument("--source", default="cleveland", help="cleveland, ljubljana or suite:<name>")
@@ -183,7 +224,16 @@ def main(argv: list[str] | None = None) -> None:
                    help="variants to run (CSV; clean, direct and tabrim always)")  # fmt: skip
     p.add_argument("--out", default="benchmarks/results/tabrim-gap")
     p.add_argument("--from-results", action="store_true", help="only print what is done")
+    p.add_argument("--suite-verdict", metavar="VARIANT", help="the suite table with TabRIM "
+                   "replaced by VARIANT (runs nothing)")  # fmt: skip
+    p.add_argument("--suite", default="benchmarks/results/tabrim-suite")
     args = p.parse_args(argv)
+    if args.suite_verdict:
+        try:
+            print(suite_verdict(Path(args.out), Path(args.suite), args.suite_verdict))
+        except ValueError as err:
+            p.error(str(err))
+        return
     wanted = {v for v in args.variants.split(",") if v} | {"clean", "direct", "tabrim"}
     if wanted - set(VARIANTS):
         p.error(f"unknown variant(s) {sorted(wanted - set(VARIANTS))}; choose from "
