@@ -11,6 +11,8 @@ per seed every variant on the same noisy test rows:
 - ``tabrim``: the default, P(Y | x) averaged over the 4 chains x 10 kept sweeps per row, after
   5 burn-in sweeps (``tabrim_predict``, as the protocol calls it);
 - ``tabrim-x8``: 8 times the draws (16 chains x 20 kept sweeps, 10 burn-in);
+- ``tabrim-x4`` / ``tabrim-x2``: 8 / 4 chains x 20 kept sweeps, 10 burn-in (4x / 2x the
+  sweeps of the default);
 - ``tabrim-b45``: the default's draws after 45 burn-in sweeps instead of 5 (whether the chains
   had converged);
 - ``aware-in`` / ``aware-oof``: a noise-aware target model: ``--copies`` noisy copies of the
@@ -59,12 +61,31 @@ from rimppl.tabrim.machine import direct_predict, tabrim_predict, tabrim_states
 from rimppl.tabrim.protocol.seed import scores, split, stream, torch_seed
 
 LEVEL = 0.25
-VARIANTS = ("clean", "direct", "tabrim", "tabrim-x8", "tabrim-b45", "aware-in", "aware-oof",
-            "soft", "told-all", "told-numeric", "told-categorical", "logreg-aug",
-            "impute-mask")  # fmt: skip
-# the Gibbs settings of the tabrim-* variants (the default: 4 chains, 5 burn-in, 10 kept)
-GIBBS = {"tabrim": {}, "tabrim-x8": dict(chains=16, burn_in=10, samples=20),
-         "tabrim-b45": dict(burn_in=45)}  # fmt: skip
+VARIANTS = (
+    "clean",
+    "direct",
+    "tabrim",
+    "tabrim-x8",
+    "tabrim-x4",
+    "tabrim-x2",
+    "tabrim-b45",
+    "aware-in",
+    "aware-oof",
+    "soft",
+    "told-all",
+    "told-numeric",
+    "told-categorical",
+    "logreg-aug",
+    "impute-mask",
+)  # the Gibbs settings of the tabrim-* variants (the default: 4 chains, 5 burn-in, 10 kept)
+GIBBS = {
+    "tabrim": {},
+    "tabrim-x8": dict(chains=16, burn_in=10, samples=20),
+    "tabrim-x4": dict(chains=8, burn_in=10, samples=20),
+    "tabrim-x2": dict(chains=4, burn_in=10, samples=20),
+    "tabrim-b45": dict(burn_in=45),
+}
+# fmt: skip
 
 
 def design(fitted, states: torch.Tensor) -> torch.Tensor:
