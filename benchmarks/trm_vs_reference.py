@@ -24,8 +24,11 @@ Contenders, on the SAME batch (one fixed batch refills every halted row on both 
 
 Before timing, the reference networks are given our initial weights (a name-by-name map whose
 shapes must agree) and one step of each is compared: the loss, every gradient and every
-updated weight. Then the four contenders alternate (``_timing.median_times``) and the medians
-and ratios (reference / ours: above 1 means ours is faster) are printed.
+updated weight. Then the four contenders alternate (``_timing.median_wall_and_cpu``) and the
+medians and ratios (reference / ours: above 1 means ours is faster) are printed, in wall-clock
+and in CPU time (which leaves out what other processes on a shared machine took), and the
+line the issue's target reads: ours as the preset runs it (its ``compile=auto`` decided on its
+``train_steps``: compiled for sudoku6-cpu and sudoku-paper) against each reference step.
 
     python benchmarks/trm_vs_reference.py --reference /path/to/TinyRecursiveModels
     python benchmarks/trm_vs_reference.py --reference DIR --preset sudoku-paper --batch 8
@@ -46,9 +49,10 @@ from pathlib import Path
 import torch
 
 sys.path.insert(0, str(Path(__file__).parent))
-from _timing import median_times, parse_with_threads  # noqa: E402
+from _timing import median_wall_and_cpu, parse_with_threads  # noqa: E402
 
 from rimppl.tasks.base import Batch  # noqa: E402
+from rimppl.training.compiling import decide_compile  # noqa: E402
 from rimppl.training.presets import PRESETS  # noqa: E402
 from rimppl.training.trainer import Trainer  # noqa: E402
 
@@ -242,15 +246,29 @@ def main() -> None:
         ours[key].train_step()
         refs[key]()
     print(f"first rounds (compiling): {time.perf_counter() - t0:.1f} s")
-    times = median_times(contenders, args.repeats, warmup=args.warmup)
-    print(f"medians over {args.repeats} alternating repeats (s/step); ratio = reference / ours")
-    print(f"{'':>9} {'ours':>9} {'reference':>10} {'ratio':>7}")
+    wall, cpu = median_wall_and_cpu(contenders, args.repeats, warmup=args.warmup)
+    print(
+        f"medians over {args.repeats} alternating repeats, s/step wall-clock | CPU time "
+        "(process_time: without the time other processes took); ratio = reference / ours"
+    )
+    print(f"{'':>9} {'ours':>9} {'reference':>10} {'ratio':>7} | {'ours':>7} {'reference':>9} "
+          f"{'ratio':>6}")  # fmt: skip
     for key in ours:
-        a, b = times[f"ours {key}"], times[f"reference {key}"]
-        print(f"{key:>9} {a:9.4f} {b:10.4f} {b / a:6.2f}x")
+        a, b = f"ours {key}", f"reference {key}"
+        print(f"{key:>9} {wall[a]:9.4f} {wall[b]:10.4f} {wall[b] / wall[a]:6.2f}x | "
+              f"{cpu[a]:7.4f} {cpu[b]:9.4f} {cpu[b] / cpu[a]:5.2f}x")  # fmt: skip
+    # The issue's target is our step as a user runs the preset: its own compile choice
+    # (auto decides on the preset's train_steps), against each reference step.
+    preset = PRESETS.build(args.preset)
+    decision = decide_compile(preset.compile, steps=preset.train_steps, device=torch.device("cpu"))
+    key = "compiled" if decision.enabled else "eager"
+    if key in ours:
+        for ref_key in refs:
+            r = f"reference {ref_key}"
+            print(f"ours as the preset runs it ({key}: compile={decision}) vs {r}: "
+                  f"{wall[r] / wall[f'ours {key}']:.2f}x wall, "
+                  f"{cpu[r] / cpu[f'ours {key}']:.2f}x CPU")  # fmt: skip
     if "compiled" in ours:
-        speedup = times["reference eager"] / times["ours compiled"]
-        print(f"ours compiled vs reference eager: {speedup:.2f}x")
         print(f"graphs compiled by ours: {ours['compiled'].compiled_graphs()}")
 
 
