@@ -86,6 +86,9 @@ def test_inductor_step_agrees_with_eager_to_float_tolerance():
     # the smallest program that reaches every kind of target (f, a Reweighter, both heads)
     eager, compiled = [replace_steps(m) for m in _pair("rima", "gated_z")]
     count = compile_reasoner(compiled)  # inductor: generated C++ kernels
+    # on a CPU the wrapper around them is C++ too (the numbers below are checked under it)
+    assert count.options == {"cpp_wrapper": True}
+    assert compile_reasoner(_pair("trm", None)[0], backend="aot_eager").options == {}
     tokens = torch.randint(1, 5, (2, 4), generator=torch.Generator().manual_seed(2))
     ids = torch.zeros(2, dtype=torch.long)
     y, z = eager.initial_carry(2)

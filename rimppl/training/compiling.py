@@ -108,6 +108,7 @@ class GraphCount:
     modules: list[str] = field(default_factory=list)
     graphs: int = 0
     seconds: float = 0.0  # time spent in the backend (graph lowering and code generation)
+    options: dict[str, Any] = field(default_factory=dict)  # inductor options compiled with
 
 
 class _Counting:
@@ -115,7 +116,7 @@ class _Counting:
 
     def __init__(self, backend: str, mode: str | None, dynamic: bool | None, count: GraphCount):
         if backend == "inductor":
-            self.inner = torch._TorchCompileInductorWrapper(mode, None, dynamic)
+            self.inner = torch._TorchCompileInductorWrapper(mode, count.options or None, dynamic)
         else:
             if mode is not None:
                 raise ValueError(f"mode={mode!r} applies to the inductor backend only")
@@ -162,8 +163,17 @@ def compile_reasoner(
     ``fullgraph=True`` makes a graph break an error rather than a silent slow path. A
     ``copy.deepcopy`` of a compiled module is eager again (torch drops the compiled call), so
     compile an EMA copy on its own.
+
+    On a CPU inductor writes each graph's wrapper (the code that allocates the buffers and
+    calls the kernels and matmuls) in C++ rather than Python (``cpp_wrapper``): a RIM calls
+    its small networks many times a step, and the Python wrapper's per-call work (buffer
+    views, size checks) was about 3% of a sudoku6-cpu step (one thread, CPU time per step:
+    0.383 -> 0.371 s side by side in one process; benchmarks/trm_vs_reference.py). Compile
+    time is unchanged (47 s cold for tests/test_compiling.py's inductor test either way).
     """
     count = GraphCount()
+    if backend == "inductor" and _on_cpu(model):
+        count.options["cpp_wrapper"] = True
     counting = _Counting(backend, mode, dynamic, count)
     for name, module in compile_targets(model).items():
         module.compile(backend=counting, fullgraph=fullgraph, dynamic=dynamic)
@@ -175,6 +185,11 @@ def compile_reasoner(
     key = "recompile_limit" if hasattr(config, "recompile_limit") else "cache_size_limit"
     setattr(config, key, max(getattr(config, key), 64))
     return count
+
+
+def _on_cpu(model: nn.Module) -> bool:
+    first = next(model.parameters(), None)
+    return first is None or first.device.type == "cpu"
 
 
 def compile_for_eval(model: nn.Module, choice: Any, *, passes: int, device) -> Decision:
