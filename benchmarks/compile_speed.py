@@ -26,7 +26,7 @@ from pathlib import Path
 
 sys.path.insert(0, str(Path(__file__).parent))
 import torch  # noqa: E402
-from _timing import median_times, parse_with_threads  # noqa: E402
+from _timing import median_wall_and_cpu, parse_with_threads  # noqa: E402
 
 from rimppl.evaluation.particles import ParticleConfig, run_particles  # noqa: E402
 from rimppl.training import trainer as trainer_module  # noqa: E402
@@ -90,12 +90,15 @@ def smc_row(name: str, args) -> None:
     t0 = time.perf_counter()
     runs["compiled"]()
     first = time.perf_counter() - t0
-    t = median_times(runs, repeats=args.repeats, warmup=1)
+    # CPU time beside wall: on shared cores the wall ratio moves with the neighbours' load
+    t, cpu = median_wall_and_cpu(runs, repeats=args.repeats, warmup=1)
     print(f"SMC {name}: {b} rows x K={args.particles} x {S} sup steps = {calls} network calls")
     for c, sec in t.items():
-        print(f"  {c:>8}: {sec:.3f} s, {1e6 * sec / calls:.1f} us per network call")
-    print(f"  ratio eager / compiled: {t['eager'] / t['compiled']:.2f}x; compile "
-          f"{first - t['compiled']:.1f} s")  # fmt: skip
+        print(f"  {c:>8}: {sec:.3f} s wall, {1e6 * sec / calls:.1f} us per network call; "
+              f"{cpu[c]:.3f} s CPU")  # fmt: skip
+    wall = t["eager"] / t["compiled"]
+    print(f"  ratio eager / compiled: {cpu['eager'] / cpu['compiled']:.2f}x CPU time "
+          f"({wall:.2f}x wall); compile {first - t['compiled']:.1f} s")  # fmt: skip
 
 
 def main() -> None:
