@@ -32,7 +32,8 @@ from typing import Any
 import networkx as nx
 import torch
 from pyro.poutine.messenger import Messenger
-from torch.utils._pytree import tree_flatten
+
+from rimppl.interpreters.containers import tensors
 
 TRACED = ("solve", "generate", "reweight", "sample")
 _COLOURS = {"solve": "#d9f2d9", "generate": "#ffe9cc", "reweight": "#f8d7d7", "sample": "#e0e0f8"}
@@ -96,13 +97,12 @@ class trace(Messenger):  # noqa: N801 - lower-case like Pyro's handlers
                 occurrence=s.occurrence,
                 shape=tuple(s.value.shape) if isinstance(s.value, torch.Tensor) else None,
             )
-            for a in tree_flatten(s.args)[0]:
-                src = producer.get(id(a)) if isinstance(a, torch.Tensor) else None
+            for a in tensors(s.args):  # inside tuples, dicts and dataclasses alike
+                src = producer.get(id(a))
                 if src is not None and src != s.address:
                     g.add_edge(src, s.address)
-            for v in tree_flatten(s.value)[0]:
-                if isinstance(v, torch.Tensor):
-                    producer[id(v)] = s.address
+            for v in tensors(s.value):
+                producer[id(v)] = s.address
         return g
 
     def to_dot(self) -> str:

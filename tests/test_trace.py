@@ -2,6 +2,8 @@
 
 from __future__ import annotations
 
+from dataclasses import dataclass
+
 import networkx as nx
 import pytest
 import torch
@@ -60,3 +62,31 @@ def test_trace_under_smc_sees_particle_batched_values():
         M.run(rim.SMC(particles=5), *ARGS)
     assert tr["solve:z#0"].value.shape == (10, 3)
     assert tr["reweight:y#0"].log_weight.shape == (10,)
+
+
+@dataclass(frozen=True)
+class _State:
+    z: torch.Tensor
+    step: int
+
+
+@rim.program
+def dataclass_loop(x, state):
+    for _ in range(2):
+        state = rim.solve("s", x, state)
+    return rim.generate("y", state)
+
+
+def test_data_flow_graph_follows_tensors_held_in_dataclasses():
+    """A site that returns a dataclass state feeds the next site that reads it (torch's
+    pytree sees a dataclass as one opaque leaf, so these edges were missing)."""
+    machine = rim.Machine(
+        dataclass_loop,
+        solve=lambda x, s: _State(x + s.z, s.step + 1),
+        generate=lambda s: s.z * 2,
+    )
+    with rim.trace() as tr:
+        machine(torch.ones(2, 3), _State(torch.zeros(2, 3), 0))
+    g = tr.graph()
+    assert set(g.predecessors("solve:s#1")) == {"solve:s#0"}
+    assert set(g.predecessors("generate:y#0")) == {"solve:s#1"}
