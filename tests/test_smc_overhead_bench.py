@@ -5,28 +5,18 @@ the tuned SMC does: with the verifier weight, both pairs are timed and printed."
 from __future__ import annotations
 
 import argparse
-import importlib.util
-from pathlib import Path
 from types import SimpleNamespace
 
 import torch
+from benchmark_modules import load
 
 from rimppl.models.trm import TRMConfig
 from rimppl.tasks import TASKS
 from rimppl.training.reasoner import Reasoner
 
-BENCH = Path(__file__).resolve().parents[1] / "benchmarks"
-
-
-def _load(name: str):
-    spec = importlib.util.spec_from_file_location(name, BENCH / f"{name}.py")
-    mod = importlib.util.module_from_spec(spec)
-    spec.loader.exec_module(mod)
-    return mod
-
 
 def test_overhead_times_both_pairs_on_a_tiny_reasoner(capsys):
-    bench = _load("smc_reasoner")
+    bench = load("smc_reasoner")
     task = TASKS.build("sudoku", grid="4x4", num_blanks=6, test_size=4)
     torch.manual_seed(0)
     meta = task.meta

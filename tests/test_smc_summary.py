@@ -3,23 +3,12 @@ union and per-weight tuning."""
 
 from __future__ import annotations
 
-import importlib.util
 import math
-from pathlib import Path
 
 import pytest
+from benchmark_modules import load
 
-BENCH = Path(__file__).resolve().parents[1] / "benchmarks"
-
-
-def _load(name: str):
-    spec = importlib.util.spec_from_file_location(name, BENCH / f"{name}.py")
-    mod = importlib.util.module_from_spec(spec)
-    spec.loader.exec_module(mod)
-    return mod
-
-
-summ = _load("smc_summary")
+summ = load("smc_summary")
 
 
 def test_mean_and_standard_error_by_hand():
@@ -72,7 +61,7 @@ def test_the_baseline_is_chosen_on_validation_not_on_test():
     assert "+0.0 / +0.0" in post_hoc
 
 
-tune = _load("smc_tune")
+tune = load("smc_tune")
 
 
 def test_grids_joined_by_plus_are_unioned_without_repeats():
