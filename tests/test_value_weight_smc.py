@@ -19,15 +19,22 @@ from rimppl.training.reasoner import Reasoner
 S, K = 3, 6
 
 
-def _run(form: str, init_on: str, init_noise: float):
+def _value_reasoner():
+    """(task, reasoner): a 4x4 Sudoku and a tiny TRM whose value head reads y (it starts
+    at w = 0, a constant; here its weights are drawn)."""
     torch.manual_seed(0)
     task = TASKS.build("sudoku", grid="4x4", num_blanks=6, test_size=3)
     meta = task.meta
     net = TRMConfig(vocab_size=meta.vocab_size, seq_len=meta.seq_len, dim=16, layers=1,
                     puzzle_emb_len=1, value_head=True)  # fmt: skip
     r = Reasoner("trm", net, cycles=1, steps=1).eval()
-    with torch.no_grad():  # a value head that reads y (it starts at w = 0: constant)
+    with torch.no_grad():
         r.trm.value_head.weight.normal_()
+    return task, r
+
+
+def _run(form: str, init_on: str, init_noise: float):
+    task, r = _value_reasoner()
     cfg = ParticleConfig(particles=K, weight="value", form=form, resample="never",
                          noise=0.4, init_on=init_on, init_noise=init_noise)  # fmt: skip
     cfg.validate(task)
@@ -65,14 +72,7 @@ def test_potential_form_weights_are_the_sum_of_every_steps_potential(init_on):
 def test_after_resampling_each_particles_state_is_its_ancestors():
     """Oracle: the last step's recording (before its resampling) indexed by that step's
     ancestors equals the value head read off the final y of every particle."""
-    torch.manual_seed(0)
-    task = TASKS.build("sudoku", grid="4x4", num_blanks=6, test_size=3)
-    meta = task.meta
-    net = TRMConfig(vocab_size=meta.vocab_size, seq_len=meta.seq_len, dim=16, layers=1,
-                    puzzle_emb_len=1, value_head=True)  # fmt: skip
-    r = Reasoner("trm", net, cycles=1, steps=1).eval()
-    with torch.no_grad():
-        r.trm.value_head.weight.normal_()
+    task, r = _value_reasoner()
     cfg = ParticleConfig(particles=K, weight="value", resample="always", noise=0.4)
     record: dict = {}
     machine = episode_machine(r, task, cfg, record=record, weighted_steps=S)
