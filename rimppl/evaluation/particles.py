@@ -34,7 +34,6 @@ updates + 1), the same count an Unroll of K x as many supervision steps costs.
 
 from __future__ import annotations
 
-from contextlib import contextmanager
 from dataclasses import asdict, dataclass
 from typing import Any
 
@@ -60,6 +59,7 @@ from rimppl.models.answer_weights import FORMS, WEIGHTS, AnswerWeight
 from rimppl.models.proposals import NOISE_PLACES, CopyMove, NoisyInit, NoisyUpdate, StepClock
 from rimppl.programs import PROGRAMS
 from rimppl.programs.episode import deep_supervision
+from rimppl.seeding import seeded
 from rimppl.settings import setting
 
 
@@ -439,7 +439,7 @@ def run_particles(
     bar = tqdm(
         total=n, unit="puzzle", desc=f"smc K={cfg.particles}", disable=not progress, leave=False
     )
-    with _seeded(cfg.seed, device):
+    with seeded(cfg.seed, device):
         try:
             for start in range(0, n, batch_size):
                 rows = slice(start, min(start + batch_size, n))
@@ -527,18 +527,6 @@ def _steps(record: dict, step_weights, b: int, K: int, rank_by: str, lam: float)
     if rank_by == "value":
         potential = potential + F.logsigmoid(value)
     return Steps(answers, q, defects, weights, potential, value)
-
-
-@contextmanager
-def _seeded(seed: int | None, device: torch.device):
-    """Torch's generator seeded for the block and restored after it (None: left as it is),
-    so a run is reproducible without disturbing the caller's random state."""
-    with torch.random.fork_rng(
-        devices=[device] if device.type == "cuda" else [], enabled=seed is not None
-    ):
-        if seed is not None:
-            torch.manual_seed(seed)
-        yield
 
 
 __all__ = [

@@ -22,7 +22,6 @@ P(Y | e) = E[P(Y | x, D_train) | e].
 
 from __future__ import annotations
 
-import contextlib
 from collections.abc import Callable
 
 import numpy as np
@@ -34,6 +33,7 @@ import rimppl as rim
 from rimppl.models.tabular.conditionals.base import FittedConditionals, column_fill
 from rimppl.models.tabular.emission import Emission
 from rimppl.programs.tabrim import tabrim
+from rimppl.seeding import seeded
 from rimppl.tabrim.data.table import CATEGORICAL, Table
 from rimppl.tasks.base import TaskError
 
@@ -154,17 +154,6 @@ def as_evidence(e: Tensor | np.ndarray, fitted: FittedConditionals) -> Tensor:
     return e
 
 
-def _seeded(seed: int | None, device: torch.device):
-    """A context in which torch's global RNG is seeded, restored afterwards (None: no-op)."""
-    if seed is None:
-        return contextlib.nullcontext()
-    devices = [device] if device.type == "cuda" else []
-    stack = contextlib.ExitStack()
-    stack.enter_context(torch.random.fork_rng(devices=devices))
-    torch.manual_seed(seed)
-    return stack
-
-
 def tabrim_predict(
     fitted: FittedConditionals,
     emission: Emission,
@@ -211,7 +200,7 @@ def tabrim_predict(
         resample=resample if form == "weighted" else "never",
         ess_threshold=ess_threshold,
     )
-    with _seeded(seed, e.device):
+    with seeded(seed, e.device):
         res = machine.run(gibbs, initial_state(e, fill_vector(fill, f)), e)
     if form == "weighted" and len(e) and float(res.ess.median()) < min_ess:
         kept = chains * samples
@@ -248,7 +237,7 @@ def tabrim_states(
     e = as_evidence(e, fitted)
     machine = tabrim_machine(fitted, emission, "folded", value=lambda x: x.clone())
     gibbs = rim.Gibbs(chains=chains, burn_in=burn_in, samples=samples)
-    with _seeded(seed, e.device):
+    with seeded(seed, e.device):
         res = machine.run(gibbs, initial_state(e, fill_vector(fill, f)), e)
     return res.samples["y"]
 

@@ -35,8 +35,11 @@ Training as a stochastic program (``noise``, ``init_noise`` > 0): the reasoner's
 the Gaussian proposals SMC uses and each step runs under ``Unroll(draw=True)``, so the noise
 is drawn with the reparameterisation and gradients flow through ``mean + sigma * eps``; the
 scale is fixed, annealed over optimizer steps (``noise_schedule=anneal``) or multiplied by a
-learned per-row head (``learned``). Without noise no interpreter is passed: the step is the
-deterministic one, computed exactly as before these options existed.
+learned per-row head (``learned``). The noise comes from its own stream per (seed, step,
+rank) (:func:`noise_seed`; torch's global generator is forked for the step and left as it
+was), so each rank draws its own noise for its rows and a resume does not depend on the
+saved RNG state. Without noise no interpreter is passed: the step is the deterministic one,
+computed exactly as before these options existed.
 
 The value head (``value=true``) learns, per supervision step of a row's trajectory, whether
 the trajectory's final answer (its answer when ACT halts it) is exactly right: the head's
@@ -79,6 +82,7 @@ from rimppl.errors import RimError
 from rimppl.evaluation.unroll import evaluate
 from rimppl.interpreters.unroll import Unroll
 from rimppl.models.layers import swiglu_width
+from rimppl.seeding import seeded, stream_seed
 from rimppl.training import distributed as dist
 from rimppl.training.act import ACT, ACTCarry
 from rimppl.training.compiling import compile_reasoner, decide_compile
@@ -110,6 +114,21 @@ def _step_generator(seed: int, step: int, stream: int) -> torch.Generator:
     """The random stream ``stream`` of optimizer step ``step`` (0: refills, 1: exploration)."""
     key = np.random.SeedSequence([seed, step, stream, 0xAC7]).generate_state(1)[0]
     return torch.Generator().manual_seed(int(key))
+
+
+NOISE_STREAM = 2  # after 0 (refills) and 1 (exploration) of _step_generator
+
+
+def noise_seed(seed: int, step: int, rank: int, call: int = 0) -> int:
+    """The seed of the noise rank ``rank`` draws in forward ``call`` of optimizer step ``step``
+    when training under noise (call 1: HRM's Q-learning target): one stream per (seed, step,
+    rank, call), so ranks draw independent noise for their rows and a resumed run draws what
+    the uninterrupted one would have, whatever the global generator's state.
+
+    >>> noise_seed(0, 1, 0) == noise_seed(0, 1, 0) != noise_seed(0, 1, 1)
+    True
+    """
+    return stream_seed(seed, step, NOISE_STREAM, rank, call, 0xAC7)
 
 
 class Trainer:
@@ -224,6 +243,14 @@ class Trainer:
         ignore = self.meta.ignore_label
         return labels if ignore is None else labels.masked_fill(labels == ignore, IGNORE_INDEX)
 
+    def noise_rng(self, step: int, call: int = 0):
+        """The block in which step ``step``'s ``call``-th forward draws its noise: torch's
+        generator seeded by :func:`noise_seed` (restored after), so the noise depends on
+        (seed, step, rank, call) only. No noise: an empty block (the generator untouched)."""
+        if self.draw is None:
+            return seeded(None)
+        return seeded(noise_seed(self.config.seed, step, self.ctx.rank, call), self.device)
+
     def train_step(self) -> dict:
         step, cfg, ctx = self.step + 1, self.config, self.ctx
         # Every rank draws the whole batch's replacements from one stream and keeps its own
@@ -236,7 +263,7 @@ class Trainer:
         self.model.train()
         if cfg.noise_schedule == "anneal":
             self.model.set_noise_factor(cfg.noise_factor(step))
-        with self.autocast():
+        with self.noise_rng(step), self.autocast():
             out = self.model(carry.inputs, carry.puzzle_ids, carry.y, carry.z, reset,
                              interpreter=self.draw)  # fmt: skip
         if cfg.value:
@@ -250,7 +277,7 @@ class Trainer:
         if self.q_learning:
             # HRM's Q-learning target: one more supervision step from the new state, without
             # gradient, with the weights before this update (as the reference does).
-            with torch.no_grad(), self.autocast():
+            with torch.no_grad(), self.noise_rng(step, 1), self.autocast():
                 nxt = self.model(carry.inputs, carry.puzzle_ids, out.y, out.z,
                                  interpreter=self.draw)  # fmt: skip
             target = self.act.q_continue_target(carry.steps, nxt.q_halt, nxt.q_continue)
