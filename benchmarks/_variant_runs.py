@@ -17,6 +17,7 @@ import hashlib
 import json
 import os
 import platform
+import shutil
 import tempfile
 import time
 from dataclasses import replace
@@ -113,9 +114,18 @@ def step_seconds(records: list[dict]) -> float:
     return last["samples"] / last["samples_per_s"]
 
 
-def run_one(key: dict, runs_root: str | None) -> dict:
-    """Train one (variant, seed) of ``key`` and return its record (not yet stored)."""
+def run_one(key: dict, runs_root: str | None, keep: Path | None = None) -> dict:
+    """Train one (variant, seed) of ``key`` and return its record (not yet stored).
+
+    ``keep``: move the run folder (checkpoint, metrics, eval.csv) to ``keep/<variant>-s<seed>``
+    afterwards, e.g. to evaluate the trained reasoners under SMC later; a folder already there
+    is refused before training (never overwritten or mixed).
+    """
     import torch
+
+    kept = None if keep is None else Path(keep) / f"{key['variant']}-s{key['seed']}"
+    if kept is not None and kept.exists():
+        raise FileExistsError(f"{kept} exists: keep runs in a new --keep folder")
 
     torch.set_num_threads(1)
     base = base_config(key["preset"], key["steps"], key["set"])
@@ -127,6 +137,9 @@ def run_one(key: dict, runs_root: str | None) -> dict:
         summary = train(cfg, run_dir)
         wall = time.perf_counter() - t
         logged = read_records(run_dir / "metrics.jsonl")
+        if kept is not None:
+            kept.parent.mkdir(parents=True, exist_ok=True)
+            shutil.move(str(run_dir), str(kept))
     ev, points = summary["eval"], curve(logged)
     return {
         "key": key,

@@ -68,6 +68,8 @@ def _parser() -> argparse.ArgumentParser:
     p.add_argument("--results", type=Path, default=RESULTS, help="the run records' folder")
     p.add_argument("--runs", default=None, help="where run folders live while training "
                    "(default: the system's temporary folder; deleted after each run)")  # fmt: skip
+    p.add_argument("--keep", type=Path, default=None,
+                   help="keep run folders (checkpoints) as KEEP/<variant>-s<seed>")  # fmt: skip
     p.add_argument("--report", type=Path, default=None,
                    help="write the table (.md), curves (.csv) and plots (.png) here")  # fmt: skip
     p.add_argument("--merge", nargs="*", type=Path, default=None,
@@ -118,10 +120,10 @@ def _finish(args, record: dict) -> None:
 def run_all(args, keys: list[dict]) -> None:
     if args.jobs <= 1:
         for key in keys:
-            _finish(args, run_one(key, args.runs))
+            _finish(args, run_one(key, args.runs, args.keep))
         return
     with ProcessPoolExecutor(args.jobs, mp_context=get_context("spawn")) as pool:
-        futures = [pool.submit(run_one, key, args.runs) for key in keys]  # seed-major
+        futures = [pool.submit(run_one, key, args.runs, args.keep) for key in keys]  # seed-major
         try:
             for future in as_completed(futures):  # stored as each finishes: none is lost
                 _finish(args, future.result())
@@ -143,10 +145,15 @@ def main() -> None:
             print(report(load_records(args.merge), args.report))
             return
         steps = base_config(args.preset, args.steps, args.set).train_steps
-        run_all(args, pending(args, steps))
+        keys = pending(args, steps)
+        for key in keys if args.keep else []:  # refused before any run starts
+            if (args.keep / f"{key['variant']}-s{key['seed']}").exists():
+                raise FileExistsError(f"--keep {args.keep}: {key['variant']}-s{key['seed']} "
+                                      "exists there: keep runs in a new folder")  # fmt: skip
+        run_all(args, keys)
         folder = table_dir(args.results, args.preset, steps, sorted(args.set))
         print(report(load_records([folder]), args.report or folder))
-    except (RecordError, FileNotFoundError, ConfigError) as err:
+    except (RecordError, FileNotFoundError, FileExistsError, ConfigError) as err:
         parser.error(str(err))
 
 

@@ -23,8 +23,11 @@ from _variant_runs import (  # noqa: E402
     load_records,
     record_path,
     resolve,
+    run_one,
     store,
 )
+
+from rimppl.training.trained import load_trained
 
 stats = pytest.importorskip("scipy.stats")
 
@@ -147,13 +150,14 @@ def test_a_variant_that_is_another_on_this_preset_runs_once(tmp_path, capsys):
 def test_run_all_stores_each_run_and_a_rerun_does_nothing(tmp_path, monkeypatch):
     trained = []
 
-    def fake_run(key, runs_root):
+    def fake_run(key, runs_root, keep=None):
         trained.append((key["variant"], key["seed"]))
         return _record(key["variant"], key["seed"], 0.5)
 
     monkeypatch.setattr(vq, "run_one", fake_run)
     args = argparse.Namespace(variants=["trm", "rima"], group="q13", seeds=[0, 1], jobs=1,
-                              preset="tiny", set=[], results=tmp_path, runs=None)  # fmt: skip
+                              preset="tiny", set=[], results=tmp_path, runs=None,
+                              keep=None)  # fmt: skip
     vq.run_all(args, vq.pending(args, 12))
     assert trained == [("trm", 0), ("rima", 0), ("trm", 1), ("rima", 1)]
     assert vq.pending(args, 12) == []
@@ -208,3 +212,16 @@ def test_a_record_from_before_a_config_field_existed_joins_its_table(tmp_path):
     path.write_text(json.dumps(older))
     with pytest.raises(RecordError, match=r"configs differ in \['noise'\]"):
         report(load_records([tmp_path / "a", path]))
+
+
+def test_keep_moves_each_trained_run_folder_out_and_never_over_another(tmp_path):
+    key = dict(preset="tiny", variant="trm", seed=3, steps=2, set=[])
+    (tmp_path / "tmp").mkdir()
+    record = run_one(key, str(tmp_path / "tmp"), keep=tmp_path / "kept")
+    kept = tmp_path / "kept" / "trm-s3"
+    assert (kept / "checkpoint.safetensors").is_file() and (kept / "metrics.jsonl").is_file()
+    assert not any((tmp_path / "tmp").iterdir())  # the temporary folder is gone
+    trained = load_trained(kept / "checkpoint.safetensors")
+    assert trained.config.seed == 3 and record["config"]["seed"] == 3
+    with pytest.raises(FileExistsError, match="trm-s3"):
+        run_one(key, str(tmp_path / "tmp"), keep=tmp_path / "kept")
