@@ -62,6 +62,7 @@ from .base import (  # noqa: E402
     require_fitted_table,
     smoothed_categorical,
 )
+from .cv import C_GRID, check_grid, choose_C  # noqa: E402
 from .ridge import LinearFit, out_of_fold_scale, ridge  # noqa: E402
 
 MODELS = ("logistic", "boosting")
@@ -78,7 +79,13 @@ class SklearnBackend:
     Args:
         model: "logistic" (logistic regression + ridge, the default: calibrated and stable on
             a few hundred rows) or "boosting" (histogram gradient boosting).
-        C: inverse L2 strength of the logistic models; alpha: ridge strength.
+        C: inverse L2 strength of the feature conditionals' logistic models; alpha: ridge
+            strength.
+        target_C: the target model's C: None (the default) is ``C``; a number; or ``"cv"``:
+            chosen from ``C_grid`` by inner cross-validated log-likelihood on the training
+            rows (:func:`~rimppl.models.tabular.conditionals.cv.choose_C`); the fitted
+            conditionals record it as ``chosen["target_C"]``.
+        C_grid: the candidates of ``target_C="cv"``.
         condition_on_y: fit P(X_i | x_-i, y) (the paper's form) or P(X_i | x_-i).
         smoothing: probability floor alpha / V mixed into every categorical conditional.
         seed: for the out-of-fold split, boosting and the fit rows' subset.
@@ -97,6 +104,8 @@ class SklearnBackend:
         model: str = "logistic",
         *,
         C: float = 1.0,
+        target_C: float | str | None = None,
+        C_grid=C_GRID,
         alpha: float = 1.0,
         condition_on_y: bool = True,
         smoothing: float = 1e-3,
@@ -105,9 +114,16 @@ class SklearnBackend:
     ):
         if model not in MODELS:
             raise ValueError(f"SklearnBackend(model={model!r}): choose one of {MODELS}")
-        if C <= 0 or alpha <= 0 or not 0 <= smoothing < 1:
-            raise ValueError("SklearnBackend: C and alpha must be > 0 and smoothing in [0, 1)")
+        if not _is_C(C, cv=True) or alpha <= 0 or not 0 <= smoothing < 1:
+            raise ValueError(
+                f"SklearnBackend: C must be > 0 or 'cv', alpha > 0 and smoothing in "
+                f"[0, 1), got C={C!r}, alpha={alpha!r}, smoothing={smoothing!r}"
+            )
         self.model, self.C, self.alpha = model, C, alpha
+        if target_C is not None and not _is_C(target_C, cv=True):
+            raise ValueError(f"SklearnBackend: target_C must be None, a number > 0 or 'cv', got "
+                             f"{target_C!r}")  # fmt: skip
+        self.target_C, self.C_grid = target_C, check_grid(C_grid, "SklearnBackend: C_grid")
         if fit_rows is not None and (isinstance(fit_rows, bool) or not isinstance(fit_rows, int)
                                      or fit_rows < 10):  # fmt: skip
             raise ValueError(f"SklearnBackend: fit_rows must be an integer >= 10 or None, got "
@@ -115,9 +131,22 @@ class SklearnBackend:
         self.condition_on_y, self.smoothing, self.seed = condition_on_y, smoothing, seed
         self.fit_rows = fit_rows
 
+    def settings(self) -> dict:
+        """Every option of this backend, defaults included (a run's record)."""
+        return dict(model=self.model, C=self.C, target_C=self.target_C, C_grid=list(self.C_grid),
+                    alpha=self.alpha, condition_on_y=self.condition_on_y,
+                    smoothing=self.smoothing, seed=self.seed, fit_rows=self.fit_rows)  # fmt: skip
+
     def fit(self, table: Table, progress=None) -> SklearnConditionals:
         require_fitted_table(table, "SklearnBackend")
         return SklearnConditionals(self, table, progress)
+
+
+def _is_C(c, cv: bool) -> bool:
+    """Whether ``c`` is a positive number (or, with ``cv``, the word "cv")."""
+    if isinstance(c, str):
+        return cv and c == "cv"
+    return not isinstance(c, bool) and isinstance(c, (int, float)) and np.isfinite(c) and c > 0
 
 
 def fit_subset(n: int, cap: int | None, seed: int) -> np.ndarray:
@@ -278,13 +307,19 @@ class SklearnConditionals(TableConditionals):
         sub = fit_subset(len(table), backend.fit_rows, backend.seed)
         part, zp = table.take(sub), z[sub]  # the rows of the feature conditionals
         ridges = self._fit_ridges(backend, part, zp) if backend.model == "logistic" else {}
+        self.chosen: dict[str, float] = {}  # the C of each logistic model fitted with "cv"
         self.heads = []
         for i in range(f):  # one model per feature: the fit's long part, so told one by one
             self.heads.append(ridges[i] if i in ridges else self._fit_feature(backend, part, zp, i))
             if progress is not None:
                 progress(i + 1, f + 1)
         cols = self.encoder.columns(None, with_y=False)
-        est, seen = self._classifier(backend, z[:, cols.numpy()], table.y)
+        zt = z[:, cols.numpy()]
+        c = backend.C if backend.target_C is None else backend.target_C
+        target_C = self._C(backend, c, zt, table.y)
+        if c == "cv":
+            self.chosen["target_C"] = target_C
+        est, seen = self._classifier(backend, zt, table.y, target_C)
         self.target_head = _Head(cols, est, seen, width=self.encoder.width)
         if progress is not None:
             progress(f + 1, f + 1)
@@ -294,7 +329,11 @@ class SklearnConditionals(TableConditionals):
         rows = ~np.isnan(table.x[:, i])
         zi, target = z[rows][:, cols.numpy()], table.x[rows, i]
         if self.kinds[i] == CATEGORICAL:
-            est, seen = self._classifier(backend, zi, target.astype(np.int64))
+            target = target.astype(np.int64)
+            c = self._C(backend, backend.C, zi, target)
+            if backend.C == "cv":
+                self.chosen[f"C[{self.features[i]}]"] = c
+            est, seen = self._classifier(backend, zi, target, c)
             return _Head(cols, est, seen, width=self.encoder.width)
         if backend.model == "logistic":
             est = Ridge(alpha=backend.alpha)
@@ -329,12 +368,21 @@ class SklearnConditionals(TableConditionals):
         return heads
 
     @staticmethod
-    def _classifier(backend: SklearnBackend, z: np.ndarray, target: np.ndarray):
+    def _C(backend: SklearnBackend, c, z: np.ndarray, target: np.ndarray) -> float:
+        """``c`` as a number: "cv" chosen by inner cross-validation (cv.choose_C)."""
+        if c != "cv":
+            return float(c)
+        if backend.model != "logistic":
+            return 1.0  # boosting has no C
+        return choose_C(z, target, backend.C_grid, seed=backend.seed, max_rows=backend.fit_rows)[0]
+
+    @staticmethod
+    def _classifier(backend: SklearnBackend, z: np.ndarray, target: np.ndarray, C=None):
         seen = np.unique(target)
         if seen.size == 1:
             return None, seen
         if backend.model == "logistic":
-            est = LogisticRegression(C=backend.C, max_iter=2000)
+            est = LogisticRegression(C=backend.C if C is None else C, max_iter=2000)
         else:
             est = HistGradientBoostingClassifier(max_iter=100, random_state=backend.seed)
         return est.fit(z, target), seen
