@@ -32,11 +32,14 @@ import torch
 from rimppl.models.tabular.conditionals import get_backend
 from rimppl.tabrim.data.sources import Source
 from rimppl.tabrim.data.suite import SUITE, load_suite
+from rimppl.tabrim.machine import LEGACY_GIBBS
 from rimppl.tabrim.protocol import Config
 from rimppl.tabrim.protocol.seed import run_seed
 
+# The settings its stored results were measured with (the first defaults: 4 chains, 5 burn-in,
+# 10 kept sweeps; the logistic target at C = 1), pinned so that a rerun extends them alike
 MODELS = {
-    "logistic": ("sklearn", {}),
+    "logistic": ("sklearn", {"target_C": 1.0}),
     "boosting": ("sklearn", {"model": "boosting"}),
     "pfn": ("pfn", {}),
 }
@@ -47,7 +50,7 @@ def measure(name: str, model: str, seed: int) -> dict:
     backend_name, options = MODELS[model]
     cfg = Config(source=Source(dataset=f"suite:{name}"), backend=backend_name,
                  backend_options=options, seeds=1, levels=(), noise=NOISE, plot=False,
-                 baselines=())  # fmt: skip
+                 baselines=(), **LEGACY_GIBBS)  # fmt: skip
     cpu, wall = time.process_time(), time.perf_counter()
     rows, _ = run_seed(cfg, load_suite(name), get_backend(backend_name, **options), seed)
     by = {r["method"]: r for r in rows if r["noise"] > 0}

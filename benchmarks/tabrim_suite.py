@@ -4,6 +4,7 @@
     python benchmarks/tabrim_suite.py --seeds 20 --tables pima,birthwt
     python benchmarks/tabrim_suite.py --from-results            # print what is done, run nothing
     python benchmarks/tabrim_suite.py --fixed                   # TabRIM without --select too
+    python benchmarks/tabrim_suite.py --seeds 20 --no-select    # only TabRIM without --select
 
 Each suite table (rimppl.tabrim.data.suite, never the paper's two) is one ``rimppl tabular``
 run at 25% noise (sklearn backend, folded form) in ``<out>/<table>_<variant>``, resumable seed
@@ -42,6 +43,8 @@ def main(argv: list[str] | None = None) -> None:
     p.add_argument("--tables", default=",".join(SUITE), help="suite tables (CSV)")
     p.add_argument("--seeds", type=int, default=5)
     p.add_argument("--fixed", action="store_true", help="also run TabRIM without selection")
+    p.add_argument("--no-select", action="store_true", help="run only TabRIM without selection "
+                   "(the fixed variant; the select runs cost the inner folds' chains)")  # fmt: skip
     p.add_argument("--out", default="benchmarks/results/tabrim-suite")
     p.add_argument("--from-results", action="store_true", help="only print the runs in --out")
     args = p.parse_args(argv)
@@ -49,7 +52,9 @@ def main(argv: list[str] | None = None) -> None:
     unknown = sorted(set(tables) - set(SUITE))
     if unknown:
         p.error(f"unknown suite table(s) {unknown}; the suite: {', '.join(SUITE)}")
-    variants = ["select"] + (["fixed"] if args.fixed else [])
+    variants = ([] if args.no_select else ["select"]) + (
+        ["fixed"] if args.fixed or args.no_select else []
+    )
     if not args.from_results:
         for variant in variants:
             for name in tables:

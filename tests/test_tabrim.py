@@ -93,8 +93,9 @@ def test_both_forms_converge_to_the_enumerated_posterior(form, with_y):
     torch.manual_seed(0)
     fill = torch.zeros(3)
     probs, res = tabrim_predict(
-        NetworkConditionals(with_y), EMISSION, EVIDENCE, fill=fill, form=form, chains=3000
-    )
+        NetworkConditionals(with_y), EMISSION, EVIDENCE, fill=fill, form=form, chains=3000,
+        burn_in=5, samples=10,
+    )  # fmt: skip
     exact = exact_posterior_y(EVIDENCE)
     assert probs.shape == (5, 2)
     assert torch.allclose(probs.sum(-1), torch.ones(5), atol=1e-5)
@@ -102,7 +103,7 @@ def test_both_forms_converge_to_the_enumerated_posterior(form, with_y):
     if form == "folded":
         assert torch.equal(res.log_weights, torch.zeros_like(res.log_weights))
     else:
-        assert (res.ess < 30000).all()
+        assert (res.ess < 3000 * 10).all()  # below the kept states: the weights vary
 
 
 def test_noisy_evidence_moves_the_answer_and_direct_does_not_reason():
@@ -176,7 +177,7 @@ def test_cleveland_end_to_end_with_sklearn():
     from rimppl.tabrim.machine import DegenerateWeightsError
 
     emission = Emission.from_table(train, 0.25)
-    with pytest.raises(DegenerateWeightsError, match=r"median ESS \d\.\d of 10 kept states"):
+    with pytest.raises(DegenerateWeightsError, match=r"median ESS \d\.\d of 20 kept states"):
         tabrim_predict(fitted, emission, noisy, fill=train, form="weighted", chains=1)
     for form in ("folded", "weighted"):
         probs, _ = tabrim_predict(fitted, emission, noisy, fill=train, form=form, min_ess=0)

@@ -54,22 +54,27 @@ def small_table(seed: int = 0) -> Table:
                  np.c_[a, u].astype(float), y, "y", ("n", "p"))  # fmt: skip
 
 
-def test_backend_default_is_unchanged_and_cv_fits_the_chosen_C():
+def test_target_C_1_is_the_first_default_bit_for_bit_and_cv_fits_the_chosen_C():
+    import torch
+
     table = small_table()
-    default = get_backend("sklearn").fit(table)
-    explicit = get_backend("sklearn", C=1.0, target_C=1.0).fit(table)
-    assert np.array_equal(default.target_head.est.coef_, explicit.target_head.est.coef_)
-    assert default.target_head.est.C == 1.0 and default.chosen == {}
-    cv = get_backend("sklearn", C="cv", C_grid=GRID).fit(table)
-    cols = cv.target_head.cols.numpy()
-    z = cv.encoder.__call__(*map(__import__("torch").as_tensor, (table.x, table.y))).numpy()
+    first = get_backend("sklearn", target_C=1.0).fit(table)
+    z = first.encoder(torch.as_tensor(table.x), torch.as_tensor(table.y)).numpy()
+    cols = first.target_head.cols.numpy()
+    ref = LogisticRegression(C=1.0, max_iter=2000).fit(z[:, cols], table.y)  # the old target
+    assert np.array_equal(first.target_head.est.coef_, ref.coef_) and first.chosen == {}
+    assert np.array_equal(get_backend("sklearn", target_C=None).fit(table).target_head.est.coef_,
+                          ref.coef_)  # fmt: skip
     want_target, _ = choose_C(z[:, cols], table.y, GRID, seed=0)
-    want_a, _ = choose_C(z[:, cv.heads[0].cols.numpy()], table.x[:, 0].astype(int), GRID)
+    want_a, _ = choose_C(z[:, first.heads[0].cols.numpy()], table.x[:, 0].astype(int), GRID)
+    cv = get_backend("sklearn", C="cv", C_grid=GRID).fit(table)
     assert cv.chosen == {"C[a]": want_a, "target_C": want_target}
     assert cv.target_head.est.C == want_target and cv.heads[0].est.C == want_a
-    target_only = get_backend("sklearn", target_C="cv", C_grid=GRID).fit(table)
-    assert target_only.chosen == {"target_C": want_target}
-    assert np.array_equal(target_only.heads[0].est.coef_, default.heads[0].est.coef_)
+    default = get_backend("sklearn", C_grid=GRID).fit(table)  # the default: target_C="cv"
+    assert default.chosen == {"target_C": want_target}
+    assert np.array_equal(default.heads[0].est.coef_, first.heads[0].est.coef_)
+    boosted = get_backend("sklearn", model="boosting").fit(table)
+    assert boosted.chosen == {}  # boosting has no C to choose
 
 
 @pytest.mark.parametrize(

@@ -323,3 +323,26 @@ def test_the_run_tells_every_seed_and_the_command_line_prints_lines_without_a_tt
     lines = out.getvalue().splitlines()
     assert len(lines) == 3 and lines[0].startswith("t/sklearn/folded: seed 0 (0/2 done): fit")
     assert lines[-1].startswith("t/sklearn/folded: seed 1 (2/2 done): done in")
+
+
+def test_the_backend_choice_is_recorded_said_and_a_fixed_C_is_the_old_run(tmp_path):
+    """The default sklearn backend chooses its target model's C per seed from the training
+    rows: the config records the backend's settings, each TabRIM row and a note say the C."""
+    from rimppl.models.tabular.conditionals import get_backend
+    from rimppl.tabrim.protocol.seed import split
+
+    data = write_csv(tmp_path / "t.csv")
+    res = run(csv_config(data, tmp_path / "a"))
+    record = json.loads((tmp_path / "a" / "config.json").read_text())
+    assert record["backend_settings"]["target_C"] == "cv"
+    table, *_ = sources.load(Source(data=str(data), spec=csv_config(data, tmp_path).source.spec))
+    for seed in (0, 1):  # the oracle: the backend fitted on the seed's own training split
+        chosen = get_backend("sklearn").fit(split(table, seed)[0]).chosen["target_C"]
+        (row,) = [r for r in res.rows if r["seed"] == seed and r["method"] == "tabrim"]
+        assert row["choice"] == f"target_C={chosen:g}"
+        assert f"seed {seed}: the backend chose target_C={chosen:g} from the training rows" in (
+            res.notes
+        )
+    old = run(csv_config(data, tmp_path / "b", backend_options={"target_C": 1.0}))
+    assert all(r["choice"] == "" for r in old.rows)
+    assert not any("the backend chose" in n for n in old.notes)

@@ -38,6 +38,12 @@ from rimppl.tabrim.data.table import CATEGORICAL, Table
 from rimppl.tasks.base import TaskError
 
 FORMS = ("folded", "weighted")
+# The chains of a prediction: 8 chains x 20 kept sweeps after 10 burn-in sweeps per row, 4x
+# the sweeps of the first default (LEGACY_GIBBS: 4 chains, 5 burn-in, 10 kept). At 20 seeds
+# per table it was ahead of direct on all 10 suite tables and of the noise-augmented LR on 5
+# (behind on none; the first default 8 / 2 / 0 and 3 / 5 / 2): benchmarks/tabrim_gap.py.
+CHAINS, BURN_IN, SAMPLES = 8, 10, 20
+LEGACY_GIBBS = {"chains": 4, "burn_in": 5, "samples": 10}
 EM_ITERS, EM_CHAINS, EM_BURN_IN = 5, 4, 5  # estimate_rate's defaults
 EM_SWEEPS = EM_ITERS * (EM_BURN_IN + 1)  # the Gibbs sweeps of one estimate_rate by default
 Progress = Callable[[int, int], None]  # (done, total), e.g. sweeps
@@ -172,9 +178,9 @@ def tabrim_predict(
     *,
     fill: Table | np.ndarray | Tensor,
     form: str = "folded",
-    chains: int = 4,
-    burn_in: int = 5,
-    samples: int = 10,
+    chains: int = CHAINS,
+    burn_in: int = BURN_IN,
+    samples: int = SAMPLES,
     seed: int | None = None,
     resample: str = "never",
     ess_threshold: float = 0.5,
@@ -230,9 +236,9 @@ def tabrim_states(
     e: Tensor | np.ndarray,
     *,
     fill: Table | np.ndarray | Tensor,
-    chains: int = 4,
-    burn_in: int = 5,
-    samples: int = 10,
+    chains: int = CHAINS,
+    burn_in: int = BURN_IN,
+    samples: int = SAMPLES,
     seed: int | None = None,
 ) -> Tensor:
     """(S, B, C, F) the kept states of the folded chain: S kept sweeps of C chains per row.

@@ -38,7 +38,7 @@ import numpy as np
 from rimppl.models.tabular.emission import Emission
 from rimppl.models.tabular.extras import require
 from rimppl.tabrim.data.table import Table, corrupt
-from rimppl.tabrim.machine import direct_predict, tabrim_predict
+from rimppl.tabrim.machine import BURN_IN, CHAINS, SAMPLES, direct_predict, tabrim_predict
 
 RATE_SCALES = (1.0,)  # emission rate = scale x noise level; more scales cost one TabRIM each
 FOLDS = 3
@@ -84,9 +84,9 @@ def choose(
     margin: float = MARGIN,
     variant: str = "replace",
     form: str = "folded",
-    chains: int = 4,
-    burn_in: int = 5,
-    samples: int = 10,
+    chains: int = CHAINS,
+    burn_in: int = BURN_IN,
+    samples: int = SAMPLES,
     max_rows: int | None = MAX_ROWS,
     progress=None,
 ) -> Choice:

@@ -79,22 +79,27 @@ class SklearnBackend:
     Args:
         model: "logistic" (logistic regression + ridge, the default: calibrated and stable on
             a few hundred rows) or "boosting" (histogram gradient boosting).
-        C: inverse L2 strength of the feature conditionals' logistic models; alpha: ridge
-            strength.
-        target_C: the target model's C: None (the default) is ``C``; a number; or ``"cv"``:
-            chosen from ``C_grid`` by inner cross-validated log-likelihood on the training
-            rows (:func:`~rimppl.models.tabular.conditionals.cv.choose_C`); the fitted
-            conditionals record it as ``chosen["target_C"]``.
+        C: inverse L2 strength of the feature conditionals' logistic models, or ``"cv"``:
+            each chosen as ``target_C="cv"`` is (measured on Cleveland, 20 seeds: level,
+            -0.0007 ± 0.0015, so not the default); alpha: ridge strength.
+        target_C: the target model's C: ``"cv"`` (the default) chosen from ``C_grid`` by
+            inner cross-validated log-likelihood on the training rows
+            (:func:`~rimppl.models.tabular.conditionals.cv.choose_C`; the fitted conditionals
+            record it as ``chosen["target_C"]``); a number; or None: ``C``, as before
+            (``target_C=1.0`` is the first default). Measured (benchmarks/tabrim_gap.py,
+            variant tabrim-x4-tcv, 20 seeds per table): TabRIM +0.002 on Cleveland, +0.004 on
+            pima and birthwt, level elsewhere; direct prediction +0.005 to +0.008.
         C_grid: the candidates of ``target_C="cv"``.
         condition_on_y: fit P(X_i | x_-i, y) (the paper's form) or P(X_i | x_-i).
         smoothing: probability floor alpha / V mixed into every categorical conditional.
         seed: for the out-of-fold split, boosting and the fit rows' subset.
         fit_rows: each *feature's* conditional is fitted on at most this many training rows,
             a random subset drawn with ``seed`` (None: all rows); the target's model always
-            sees every row. The per-feature fits are the part of a seed that grows with rows
-            (a logistic fit per categorical feature, 4 fits per seed with the selection);
-            2000 rows leave a linear conditional's few hundred coefficients well determined
-            and make the fit's cost flat beyond them (measured: benchmarks/tabrim_scaling.py).
+            sees every row (the inner folds of a "cv" C at most this many). The per-feature
+            fits are the part of a seed that grows with rows (a logistic fit per categorical
+            feature, 4 fits per seed with the selection); 2000 rows leave a linear
+            conditional's few hundred coefficients well determined and make the fit's cost
+            flat beyond them (measured: benchmarks/tabrim_scaling.py).
     """
 
     name = "sklearn"
@@ -104,7 +109,7 @@ class SklearnBackend:
         model: str = "logistic",
         *,
         C: float = 1.0,
-        target_C: float | str | None = None,
+        target_C: float | str | None = "cv",
         C_grid=C_GRID,
         alpha: float = 1.0,
         condition_on_y: bool = True,
@@ -317,7 +322,7 @@ class SklearnConditionals(TableConditionals):
         zt = z[:, cols.numpy()]
         c = backend.C if backend.target_C is None else backend.target_C
         target_C = self._C(backend, c, zt, table.y)
-        if c == "cv":
+        if c == "cv" and backend.model == "logistic":
             self.chosen["target_C"] = target_C
         est, seen = self._classifier(backend, zt, table.y, target_C)
         self.target_head = _Head(cols, est, seen, width=self.encoder.width)
@@ -331,7 +336,7 @@ class SklearnConditionals(TableConditionals):
         if self.kinds[i] == CATEGORICAL:
             target = target.astype(np.int64)
             c = self._C(backend, backend.C, zi, target)
-            if backend.C == "cv":
+            if backend.C == "cv" and backend.model == "logistic":
                 self.chosen[f"C[{self.features[i]}]"] = c
             est, seen = self._classifier(backend, zi, target, c)
             return _Head(cols, est, seen, width=self.encoder.width)

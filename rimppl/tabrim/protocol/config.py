@@ -26,7 +26,7 @@ from rimppl.models.tabular.emission import VARIANTS
 from rimppl.settings import setting
 from rimppl.tabrim import baselines
 from rimppl.tabrim.data.sources import FieldError, Source
-from rimppl.tabrim.machine import FORMS
+from rimppl.tabrim.machine import BURN_IN, CHAINS, FORMS, SAMPLES
 
 METHODS = ("clean", "direct", "tabrim") + baselines.BASELINES
 TEST_SIZE = 0.25
@@ -53,10 +53,11 @@ class Config:
     form: str = setting("folded", choices=FORMS, help="the machine's form")
     variant: str = setting("replace", choices=VARIANTS, help="the emission's variant")
     rate: str | float = "protocol"  # "protocol", "em" or a number in (0, 1)
-    # per test row; benchmarks/tabrim_chains.py measures the choice
-    chains: int = setting(4, low=1, help="chains per test row")
-    burn_in: int = setting(5, low=0, help="sweeps discarded per chain")
-    samples: int = setting(10, low=1, help="kept sweeps per chain")
+    # per test row (rimppl.tabrim.machine.CHAINS; the first default, LEGACY_GIBBS, is
+    # --chains 4 --burn-in 5 --samples 10); benchmarks/tabrim_gap.py measures the choice
+    chains: int = setting(CHAINS, low=1, help="chains per test row")
+    burn_in: int = setting(BURN_IN, low=0, help="sweeps discarded per chain")
+    samples: int = setting(SAMPLES, low=1, help="kept sweeps per chain")
     resample: str = setting("never", choices=RESAMPLE_MODES, help="weighted form: when to resample")
     min_ess: float = setting(
         5.0, low=0.0, help="weighted form: refuse a lower median ESS per row (0: accept)"

@@ -75,6 +75,8 @@ def run(cfg: Config, progress: Callable[[Progress], None] | None = None) -> Resu
     backend = get_backend(cfg.backend, **cfg.backend_options)
     table, name, digest, notes = load(cfg.source)
     record = cfg.record() | {"dataset": name, "data_sha256": digest}
+    if hasattr(backend, "settings"):  # its defaults too: a changed default is a changed run
+        record["backend_settings"] = backend.settings()
     for note in notes:
         print(f"note: {note}")
     tell = progress or (lambda event: None)

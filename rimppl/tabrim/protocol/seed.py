@@ -67,8 +67,8 @@ def torch_seed(seq: np.random.SeedSequence) -> int:
 def plan(cfg: Config, n_features: int) -> tuple[int, int]:
     """(steps of the fit, steps of one noise level) of a seed whose table has ``n_features``.
 
-    >>> plan(Config(baselines=("logreg",)), 13)   # 13 features + the target; 1 + 15 + 1
-    (14, 17)
+    >>> plan(Config(baselines=("logreg",)), 13)   # 13 features + the target; 1 + 30 + 1
+    (14, 32)
     """
     em = EM_SWEEPS if cfg.rate == "em" else 0
     return n_features + 1, 1 + selection_steps(cfg) + em + cfg.sweeps + len(cfg.baselines)
@@ -78,8 +78,8 @@ def selection_steps(cfg: Config) -> int:
     """Steps of ``--select`` per level: each inner fold's fit and each of its Gibbs sweeps
     (the longest part of a selected seed, so it is shown moving too).
 
-    >>> selection_steps(Config(select=True)), selection_steps(Config())   # 3 x (1 + 15)
-    (48, 0)
+    >>> selection_steps(Config(select=True)), selection_steps(Config())   # 3 x (1 + 30)
+    (93, 0)
     """
     return FOLDS * (1 + len(RATE_SCALES) * cfg.sweeps) if cfg.select else 0
 
@@ -145,7 +145,10 @@ def _run_seed(cfg: Config, table: Table, backend, seed: int, progress) -> tuple[
     steps = _Steps(progress, fit_steps + level_steps * len(cfg.all_levels))
     fitted = backend.fit(train, progress=steps.scaled(0, fit_steps, "fit"))
     steps.at(fit_steps, "fit")
-    run = _Seed(cfg, backend, seed, train, test, fitted, steps, ";".join(dropped), notes)
+    chose = "; ".join(f"{k}={v:g}" for k, v in getattr(fitted, "chosen", {}).items())
+    if chose:  # settings the backend chose from the training rows (e.g. target_C="cv")
+        notes.append(f"seed {seed}: the backend chose {chose} from the training rows")
+    run = _Seed(cfg, backend, seed, train, test, fitted, steps, ";".join(dropped), notes, chose)
     run.add(0.0, "clean", scores(test.y, direct_predict(fitted, test.x, fill=train)[:, 1]))
     domain = train.domain()
     for k, level in enumerate(cfg.all_levels):  # the protocol's replicates
@@ -168,6 +171,7 @@ class _Seed:
     steps: _Steps
     dropped: str  # the dropped features, ";"-joined
     notes: list[str]
+    chose: str = ""  # what the backend chose from the training rows, added to TabRIM's choice
     rows: list[dict] = field(default_factory=list)
 
     def add(self, level, method, auc, seconds=0.0, rate=NAN, ess=NAN, choice="") -> None:
@@ -182,7 +186,9 @@ class _Seed:
                 seconds=seconds,
                 ess=ess,
                 dropped=self.dropped,
-                choice=choice,
+                choice="; ".join(c for c in (choice, self.chose) if c)
+                if method == "tabrim"
+                else choice,
             )
         )
 
