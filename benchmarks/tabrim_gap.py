@@ -5,14 +5,20 @@
     python benchmarks/tabrim_gap.py --from-results                  # print what is done
 
 The protocol of ``rimppl tabular`` (25% noise, sklearn backend, folded form, the same split,
-noise and chain seeds, so ``tabrim`` here is the protocol's TabRIM row to the last digit), and
+noise and chain seeds, so ``tabrim`` here is the protocol's TabRIM row of the first defaults,
+``--chains 4 --burn-in 5 --samples 10 --backend-options '{"target_C": 1.0}'``, to the last
+digit, ``tabrim-x4`` that of ``--backend-options '{"target_C": 1.0}'`` and ``tabrim-x4-tcv``
+today's default), and
 per seed every variant on the same noisy test rows:
 
-- ``tabrim``: the default, P(Y | x) averaged over the 4 chains x 10 kept sweeps per row, after
-  5 burn-in sweeps (``tabrim_predict``, as the protocol calls it);
+- ``tabrim``: the first default (``LEGACY_GIBBS``), P(Y | x) averaged over the 4 chains x 10
+  kept sweeps per row, after 5 burn-in sweeps (``tabrim_predict``, as the protocol calls it);
 - ``tabrim-x8``: 8 times the draws (16 chains x 20 kept sweeps, 10 burn-in);
 - ``tabrim-x4`` / ``tabrim-x2``: 8 / 4 chains x 20 kept sweeps, 10 burn-in (4x / 2x the
-  sweeps of the default);
+  sweeps of the first default; x4 is the default since);
+- ``tabrim-x4-tcv``: x4 with the target model's C chosen by inner cross-validated
+  log-likelihood on the training rows (``--backend-options '{"target_C": "cv"}'``); its own
+  ``direct-tcv`` and ``clean-tcv`` rows are the same backend's, for its own gap;
 - ``tabrim-b45``: the default's draws after 45 burn-in sweeps instead of 5 (whether the chains
   had converged);
 - ``aware-in`` / ``aware-oof``: a noise-aware target model: ``--copies`` noisy copies of the
@@ -57,7 +63,7 @@ from rimppl.models.tabular.emission import Emission
 from rimppl.tabrim import baselines
 from rimppl.tabrim.data.sources import FieldError, Source, load
 from rimppl.tabrim.data.table import CATEGORICAL, corrupt
-from rimppl.tabrim.machine import direct_predict, tabrim_predict, tabrim_states
+from rimppl.tabrim.machine import LEGACY_GIBBS, direct_predict, tabrim_predict, tabrim_states
 from rimppl.tabrim.protocol.seed import scores, split, stream, torch_seed
 
 LEVEL = 0.25
@@ -68,6 +74,9 @@ VARIANTS = (
     "tabrim-x8",
     "tabrim-x4",
     "tabrim-x2",
+    "tabrim-x4-tcv",
+    "direct-tcv",
+    "clean-tcv",
     "tabrim-b45",
     "aware-in",
     "aware-oof",
@@ -77,13 +86,13 @@ VARIANTS = (
     "told-categorical",
     "logreg-aug",
     "impute-mask",
-)  # the Gibbs settings of the tabrim-* variants (the default: 4 chains, 5 burn-in, 10 kept)
+)  # the Gibbs settings of the tabrim-* variants (tabrim: the first default, LEGACY_GIBBS)
 GIBBS = {
-    "tabrim": {},
+    "tabrim": LEGACY_GIBBS,
     "tabrim-x8": dict(chains=16, burn_in=10, samples=20),
     "tabrim-x4": dict(chains=8, burn_in=10, samples=20),
     "tabrim-x2": dict(chains=4, burn_in=10, samples=20),
-    "tabrim-b45": dict(burn_in=45),
+    "tabrim-b45": LEGACY_GIBBS | dict(burn_in=45),
 }
 # fmt: skip
 
@@ -114,7 +123,7 @@ def aware_target(fitted, states: torch.Tensor, y: np.ndarray) -> LogisticRegress
 
 def one_seed(table, seed: int, copies: int, wanted: set[str]) -> dict[str, float]:
     """The AUC-ROC of each wanted variant (clean, direct and tabrim always) on one seed."""
-    backend = get_backend("sklearn")
+    backend = get_backend("sklearn", target_C=1.0)  # the first default's target, as stored
     train, test, _ = split(table, seed)
     fitted = backend.fit(train)
     domain = train.domain()
@@ -137,8 +146,16 @@ def one_seed(table, seed: int, copies: int, wanted: set[str]) -> dict[str, float
     for name, gibbs in GIBBS.items():
         if name in wanted:
             out[name] = predicted(noisy, **gibbs)
+    if {"tabrim-x4-tcv", "direct-tcv", "clean-tcv"} & wanted:  # the target's C by inner CV
+        tcv = get_backend("sklearn", target_C="cv").fit(train)
+        p, _ = tabrim_predict(
+            tcv, emission, noisy, fill=train, seed=chain_seed, **GIBBS["tabrim-x4"]
+        )
+        out["tabrim-x4-tcv"] = scores(test.y, p[:, 1])[0]
+        for name, rows in (("clean-tcv", test.x), ("direct-tcv", noisy)):
+            out[name] = scores(test.y, direct_predict(tcv, rows, fill=train)[:, 1])[0]
     drawn = (
-        states(fitted, emission, noisy, train)
+        states(fitted, emission, noisy, train, **LEGACY_GIBBS)
         if {"aware-in", "aware-oof", "soft"} & wanted
         else None
     )
@@ -154,7 +171,7 @@ def one_seed(table, seed: int, copies: int, wanted: set[str]) -> dict[str, float
     for name, told in (("told-all", mask), ("told-numeric", mask & numeric),
                        ("told-categorical", mask & ~numeric)):  # fmt: skip
         if name in wanted:
-            out[name] = predicted(np.where(told, np.nan, noisy))
+            out[name] = predicted(np.where(told, np.nan, noisy), **LEGACY_GIBBS)
     if "logreg-aug" in wanted:
         aug_rng = np.random.default_rng(stream(seed, LEVEL, 2))
         aug = baselines.logreg_augmented(train, noisy, LEVEL, aug_rng)
@@ -174,7 +191,8 @@ def _denoised_copies(backend, fitted, train, domain, seed: int, copies: int, wan
     chain_seed = torch_seed(stream(seed, LEVEL, 7))
     emission = Emission.from_table(train, LEVEL)
     if "aware-in" in wanted:
-        yield "aware-in", tabrim_states(fitted, emission, noisy, fill=train, seed=chain_seed)
+        yield "aware-in", tabrim_states(fitted, emission, noisy, fill=train, seed=chain_seed,
+                                        **LEGACY_GIBBS)  # fmt: skip
     if "aware-oof" in wanted:
         row = np.tile(np.arange(len(train)), copies)
         parts = []
@@ -182,7 +200,7 @@ def _denoised_copies(backend, fitted, train, domain, seed: int, copies: int, wan
         for k, (tr, va) in enumerate(folds):  # folds, not rows
             inner, pick = train.take(tr), np.flatnonzero(np.isin(row, va))
             s = tabrim_states(backend.fit(inner), Emission.from_table(inner, LEVEL), noisy[pick],
-                              fill=inner, seed=chain_seed + 1 + k)  # fmt: skip
+                              fill=inner, seed=chain_seed + 1 + k, **LEGACY_GIBBS)  # fmt: skip
             parts.append((pick, s))
         oof = torch.empty(parts[0][1].shape[0], len(row), *parts[0][1].shape[2:])
         for pick, s in parts:  # five folds
@@ -202,12 +220,37 @@ def table_md(name: str, runs: dict[int, dict]) -> str:
         d = get[v] - get["tabrim"]
         se = d.std(ddof=1) / np.sqrt(d.size) if d.size > 1 else float("nan")
         rec = "-" if v == "clean" else f"{(get[v].mean() - get['direct'].mean()) / gap:+.0%}"
+        if v == "tabrim-x4-tcv" and {"clean-tcv", "direct-tcv"} <= set(get):  # its own rows too
+            own = get["clean-tcv"].mean() - get["direct-tcv"].mean()
+            rec += f" (own clean/direct: {(get[v].mean() - get['direct-tcv'].mean()) / own:+.0%})"
         lines.append(f"| {v} | {get[v].mean():.4f} | {rec} | {d.mean():+.4f} ± {se:.4f} |")
     return "\n".join(lines) + "\n"
 
 
+# The variant a suite run equals, by its (chains, burn_in, samples, target model's C option),
+# and the direct / clean rows of each variant's own backend (the default's where not named)
+REFERENCE = {
+    (4, 5, 10, None): "tabrim",
+    (8, 10, 20, None): "tabrim-x4",
+    (8, 10, 20, "cv"): "tabrim-x4-tcv",
+}
+OWN_ROWS = {"tabrim-x4-tcv": {"direct": "direct-tcv", "clean": "clean-tcv"}}
+
+
+def suite_reference(config: dict) -> str:
+    """The variant here that a suite run of this ``config.json`` equals (ValueError: none)."""
+    target_c = config.get("backend_settings", {}).get("target_C")
+    target_c = config["backend_options"].get("target_C", target_c)
+    key = (config["chains"], config["burn_in"], config["samples"], target_c)
+    if config["backend"] != "sklearn" or key not in REFERENCE or config["rate"] != "protocol":
+        raise ValueError(f"no variant here is the suite's run {key} ({config['backend']}, rate "
+                         f"{config['rate']}); those known: {REFERENCE}")  # fmt: skip
+    return REFERENCE[key]
+
+
 def suite_verdict(out: Path, suite: Path, variant: str) -> str:
-    """The suite's fixed table with TabRIM's AUC-ROC replaced by ``variant`` (module doc)."""
+    """The suite's fixed table with TabRIM's AUC-ROC replaced by ``variant`` (module doc), and
+    direct / clean by the variant's own backend's where it has its own (OWN_ROWS)."""
     sys.path.insert(0, str(Path(__file__).parent))
     import tabrim_suite  # noqa: PLC0415  (a sibling script, not a package)
 
@@ -218,16 +261,30 @@ def suite_verdict(out: Path, suite: Path, variant: str) -> str:
         runs = {k: r for k, r in runs.items() if variant in r}
         if not runs or not rows:
             continue
+        ref = suite_reference(json.loads((suite / f"{name}_fixed" / "config.json").read_text()))
+        swap = {"tabrim": (ref, variant)} | {
+            m: (OWN_ROWS.get(ref, {}).get(m, m), OWN_ROWS.get(variant, {}).get(m, m))
+            for m in ("direct", "clean")
+        }
         mine = []
         for r in rows:  # one seed's rows at a time
-            if r["method"] == "tabrim" and r["seed"] in runs:
-                if not np.isclose(r["auc_roc"], runs[r["seed"]]["tabrim"], rtol=0, atol=1e-12):
-                    raise ValueError(f"{name} seed {r['seed']}: tabrim here "
-                                     f"{runs[r['seed']]['tabrim']} is not the suite's "
-                                     f"{r['auc_roc']}: not the same protocol")  # fmt: skip
-                r = r | {"auc_roc": runs[r["seed"]][variant]}
-            if r["seed"] in runs:
-                mine.append(r)
+            if r["seed"] not in runs:
+                continue
+            run = runs[r["seed"]]
+            if r["method"] in swap and swap[r["method"]][0] != swap[r["method"]][1]:
+                mine_, theirs = swap[r["method"]]
+                if mine_ not in run:
+                    raise ValueError(f"{name} seed {r['seed']}: no {mine_!r} here to check the "
+                                     f"suite's {r['method']} row against")  # fmt: skip
+                # TabRIM's row to the last digit; direct / clean to 1e-3 (titanic seed 2's
+                # logistic fit differs by 1e-4 in AUC between the two runs, TabRIM's does not)
+                tol = 1e-12 if r["method"] == "tabrim" else 1e-3
+                if not np.isclose(r["auc_roc"], run[mine_], rtol=0, atol=tol):
+                    raise ValueError(f"{name} seed {r['seed']}: {mine_} here {run[mine_]} is not "
+                                     f"the suite's {r['method']} {r['auc_roc']}: not the same "
+                                     "protocol")  # fmt: skip
+                r = r | {"auc_roc": run[theirs]}
+            mine.append(r)
         found[name] = mine
     if not found:
         raise ValueError(f"no suite table has both {out}/<table> seeds with {variant!r} and "
