@@ -80,8 +80,9 @@ class SklearnBackend:
         model: "logistic" (logistic regression + ridge, the default: calibrated and stable on
             a few hundred rows) or "boosting" (histogram gradient boosting).
         C: inverse L2 strength of the feature conditionals' logistic models, or ``"cv"``:
-            each chosen as ``target_C="cv"`` is (measured on Cleveland, 20 seeds: level,
-            -0.0007 ± 0.0015, so not the default); alpha: ridge strength.
+            each chosen as ``target_C="cv"`` is (measured on Cleveland, 20 seeds, x4 draws:
+            -0.0022 ± 0.0013, benchmarks/tabrim_knobs.py, so not the default); alpha: ridge
+            strength.
         target_C: the target model's C: ``"cv"`` (the default) chosen from ``C_grid`` by
             inner cross-validated log-likelihood on the training rows
             (:func:`~rimppl.models.tabular.conditionals.cv.choose_C`; the fitted conditionals
