@@ -141,7 +141,7 @@ def test_feature_conditionals_see_at_most_fit_rows_rows_and_the_target_all():
 
     table = mixed_table(n=300, seed=2)
     capped = get_backend("sklearn", fit_rows=100, seed=5).fit(table)
-    full = get_backend("sklearn", fit_rows=None).fit(table)
+    full = get_backend("sklearn", fit_rows=None, seed=5).fit(table)  # seed: the C search folds
     rows = np.sort(np.random.default_rng(5).choice(300, 100, replace=False))  # the stated rule
     design = capped.encoder(torch.as_tensor(np.nan_to_num(table.x)), torch.as_tensor(table.y))
     cols = capped.heads[0].cols.numpy()

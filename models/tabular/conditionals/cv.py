@@ -27,6 +27,7 @@ from sklearn.model_selection import StratifiedKFold, train_test_split
 
 C_GRID = (0.03, 0.1, 0.3, 1.0, 3.0)  # a decade and a half either side of sklearn's C = 1
 CV_FOLDS = 3
+CV_ROWS = 2000  # the rows the sklearn backend's C search reads at most (stratified, seeded)
 
 
 def check_grid(grid: Sequence[float], name: str = "C grid") -> tuple[float, ...]:

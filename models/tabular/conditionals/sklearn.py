@@ -62,7 +62,7 @@ from .base import (  # noqa: E402
     require_fitted_table,
     smoothed_categorical,
 )
-from .cv import C_GRID, check_grid, choose_C  # noqa: E402
+from .cv import C_GRID, CV_ROWS, check_grid, choose_C  # noqa: E402
 from .ridge import LinearFit, out_of_fold_scale, ridge  # noqa: E402
 
 MODELS = ("logistic", "boosting")
@@ -96,7 +96,7 @@ class SklearnBackend:
         seed: for the out-of-fold split, boosting and the fit rows' subset.
         fit_rows: each *feature's* conditional is fitted on at most this many training rows,
             a random subset drawn with ``seed`` (None: all rows); the target's model always
-            sees every row (the inner folds of a "cv" C at most this many). The per-feature
+            sees every row (a "cv" C is searched on at most ``cv.CV_ROWS``). The per-feature
             fits are the part of a seed that grows with rows (a logistic fit per categorical
             feature, 4 fits per seed with the selection); 2000 rows leave a linear
             conditional's few hundred coefficients well determined and make the fit's cost
@@ -380,7 +380,7 @@ class SklearnConditionals(TableConditionals):
             return float(c)
         if backend.model != "logistic":
             return 1.0  # boosting has no C
-        return choose_C(z, target, backend.C_grid, seed=backend.seed, max_rows=backend.fit_rows)[0]
+        return choose_C(z, target, backend.C_grid, seed=backend.seed, max_rows=CV_ROWS)[0]
 
     @staticmethod
     def _classifier(backend: SklearnBackend, z: np.ndarray, target: np.ndarray, C=None):
