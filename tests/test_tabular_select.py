@@ -106,7 +106,9 @@ def test_the_selection_never_touches_a_test_row(monkeypatch):
     assert seen and any("chose" in n for n in notes)
     touched = set(np.concatenate(seen).tolist())
     assert touched and not touched & set(test.x[:, -1].tolist())
-    assert {r["choice"] for r in rows if r["method"] == "tabrim"} <= {"direct", "tabrim@0.25"}
+    choices = [r["choice"].split("; ") for r in rows if r["method"] == "tabrim"]
+    assert {c[0] for c in choices} <= {"direct", "tabrim@0.25"}  # then the backend's own C
+    assert all(len(c) == 2 and c[1].startswith("target_C=") for c in choices)
 
 
 @pytest.mark.parametrize("bad", ["yes", 1])
