@@ -431,3 +431,55 @@ def test_nan_or_inf_log_weights_fail_their_problem_or_raise(bad):
         pm.run(rim.SMC(particles=k, on_nan="raise"), torch.zeros(3))
     with pytest.raises(rim.RimError, match="on_nan"):
         rim.SMC(on_nan="ignore")
+
+
+# -- tensors that are not particle state ---------------------------------------------------
+class _Proposal(torch.nn.Module):
+    """A handler holding a parameter and a buffer of 8 rows: as many as 2 problems x 4
+    particles, so nothing but their origin tells them from particle state."""
+
+    def __init__(self):
+        super().__init__()
+        self.net = torch.nn.Linear(3, 8)
+        self.register_buffer("table", torch.randn(8, 3))
+
+    def forward(self, x, *constants):
+        return Normal(x, 1.0)
+
+
+@pytest.mark.parametrize(
+    "constant",
+    [
+        lambda h: h.net.weight,  # a parameter
+        lambda h: h.net.weight.detach(),  # its memory under another name
+        lambda h: h.table,  # a buffer of a handler
+        lambda h: h.table[:, 1:],  # a view of it
+        lambda h: torch.nn.Parameter(torch.randn(8, 2)),  # a parameter of no handler
+    ],
+    ids=["parameter", "detached", "buffer", "buffer-view", "foreign-parameter"],
+)
+def test_parameters_and_buffers_with_as_many_rows_as_particles_are_never_resampled(constant):
+    """Network weights passed to a site are no particle state, even when their dim 0 happens
+    to be B*K: resampling must not permute their rows in place. The machine's own parameters
+    and buffers are the run's constants, and so is any leaf tensor that requires grad (under
+    no_grad nothing the run makes does)."""
+    handler = _Proposal()
+    given = constant(handler)
+    before = [t.detach().clone() for t in (handler.net.weight, handler.table, given)]
+
+    @rim.program
+    def walk(x, ys):
+        for t in range(ys.shape[1]):
+            x = rim.reweight("x", rim.solve("x", x, given), x, ys[:, t])
+        return x
+
+    m = rim.Machine(
+        walk,
+        solve=handler,
+        reweight=lambda c, p, o: rim.Weighted(c, Normal(c, 1.0).log_prob(o)),
+    )
+    torch.manual_seed(0)
+    res = m.run(rim.SMC(particles=4, resample="always"), torch.zeros(2), torch.randn(2, 5) * 3)
+    assert res.resampled.all() and not (res.ancestors == torch.arange(4)).all()
+    after = (handler.net.weight, handler.table, given)
+    assert all(torch.equal(a.detach(), b) for a, b in zip(after, before, strict=True))

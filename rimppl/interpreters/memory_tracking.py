@@ -9,7 +9,9 @@ particle stride. A tensor joins the region whose rows hold its rows; a new regio
 full rows of the tensor's base, so that a slice passed through a site (``s[:, 0]`` of an
 (N, D) state ``s``) moves the whole state row with it. A tensor whose dim 0 has stride 0
 (expanded) is the same for every particle and is left alone, as are the run's inputs (the
-same within a problem) and tensors sharing their memory. Regions hold their tensors by weak
+same within a problem), the constants the interpreter declares (the machine's parameters and
+buffers), leaf tensors that require grad (parameters: a run never makes one) and tensors
+sharing their memory. Regions hold their tensors by weak
 reference: memory the program dropped is forgotten, so nothing grows with the run's length.
 
 >>> import torch
@@ -123,6 +125,11 @@ class ParticleMemory:
         if not shape or shape[0] != n:
             return True  # not particle-batched
         base = t._base
+        root = t if base is None else base
+        if root.requires_grad and root.is_leaf:
+            # A parameter (or a view of one) that merely has N rows: tensors a run makes are
+            # never leaves that require grad, so this one came from outside the run.
+            return True
         if base is None and t.is_contiguous() and t.storage_offset() == 0:
             ptr = t.data_ptr()
             if ptr and ptr not in self.plain and ptr not in self.by_ptr:

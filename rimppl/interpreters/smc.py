@@ -435,6 +435,10 @@ class SMC(Interpreter):
         # Inputs are identical across a problem's particles: resampling cannot change them.
         for t in tensors((args, kwargs)):
             state.memory.constant(t)
+        # So are the handlers' weights, whatever their shape: a parameter or buffer with B*K
+        # rows passed to a site must not be re-indexed as if it were particle state.
+        for t in _module_tensors(execute):
+            state.memory.constant(t)
         with torch.set_grad_enabled(self.grad), SMCMessenger(self, state):
             out = execute(*args, **kwargs)
         s = len(state.sum_sq)
@@ -463,6 +467,14 @@ class SMC(Interpreter):
             if self.record_weights
             else None,
         )
+
+
+def _module_tensors(execute: Callable[..., Any]) -> list[torch.Tensor]:
+    """The parameters and buffers of the module ``execute`` is a method of (a Machine's)."""
+    owner = getattr(execute, "__self__", None)
+    if not isinstance(owner, torch.nn.Module):
+        return []
+    return [t for t in (*owner.parameters(), *owner.buffers()) if t.dim() > 0]
 
 
 def _stacked(weights: list[torch.Tensor], batch: int, k: int, device, dtype) -> torch.Tensor:
