@@ -483,3 +483,19 @@ def test_parameters_and_buffers_with_as_many_rows_as_particles_are_never_resampl
     assert res.resampled.all() and not (res.ancestors == torch.arange(4)).all()
     after = (handler.net.weight, handler.table, given)
     assert all(torch.equal(a.detach(), b) for a, b in zip(after, before, strict=True))
+
+
+@pytest.mark.parametrize("mode", ["adaptive", "always", "never"])
+def test_an_empty_batch_gives_an_empty_result(mode):
+    """A batch of 0 problems (a filter that kept none) is a valid batch: every result field
+    has 0 problems, with the shapes a batch of one has."""
+    ys = torch.randn(1, 4)
+    machine = lgssm_machine(lambda c: c)
+    one = machine.run(rim.SMC(particles=8, resample=mode), torch.zeros(1), ys)
+    none = machine.run(rim.SMC(particles=8, resample=mode), torch.zeros(0), ys[:0])
+    for field in ("values", "log_weights", "log_evidence", "ess", "resampled", "failed"):
+        got, like = getattr(none, field), getattr(one, field)
+        shape = list(like.shape)
+        shape[0 if field in ("values", "log_weights", "log_evidence", "failed") else 1] = 0
+        assert list(got.shape) == shape and got.dtype == like.dtype, field
+    assert none.estimate().shape == (0,)

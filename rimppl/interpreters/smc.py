@@ -243,8 +243,11 @@ class SMCMessenger(WeighingMessenger):
         if self.sync_free or st.any_failed:
             clean = False
         else:  # on the CPU one scalar read decides whether every problem is plain
-            big = lse if st.B == 1 else torch.linalg.vector_norm(lse, math.inf)
-            clean = abs(float(big.detach())) <= self.exact_below  # False for NaN and inf too
+            if st.B == 0:  # an empty batch: nothing to check
+                clean = True
+            else:
+                big = lse if st.B == 1 else torch.linalg.vector_norm(lse, math.inf)
+                clean = abs(float(big.detach())) <= self.exact_below  # False for NaN, inf
         if clean:
             st.log_z = st.log_z + lse
             log_w = w - lse if self.grad else w.sub_(lse)
