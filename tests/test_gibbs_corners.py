@@ -102,6 +102,16 @@ def test_float64_inputs_keep_float64_weights():
     assert res.log_weights.dtype == torch.float64 and res.log_evidence.dtype == torch.float64
 
 
+@pytest.mark.parametrize("dtype", [torch.float16, torch.bfloat16])
+def test_half_precision_inputs_get_float32_weights(dtype):
+    """The chains run in half precision, their weights and evidence in float32, as under SMC
+    (summed over sites and sweeps, half-precision weights would round at every step)."""
+    x0 = torch.zeros(2, dtype=dtype)
+    res = IN_PLACE.run(rim.Gibbs(chains=3, burn_in=0, samples=2), x0, x0 + 1)
+    assert res.state.dtype == dtype
+    assert res.log_weights.dtype == torch.float32 and res.log_evidence.dtype == torch.float32
+
+
 # -- impossible and invalid problems --------------------------------------------------------
 def gate(c, p, o, allowed):
     return rim.Weighted(c, torch.where(allowed, Normal(c, 1.0).log_prob(o), -math.inf))

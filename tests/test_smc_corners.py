@@ -499,3 +499,28 @@ def test_an_empty_batch_gives_an_empty_result(mode):
         shape[0 if field in ("values", "log_weights", "log_evidence", "failed") else 1] = 0
         assert list(got.shape) == shape and got.dtype == like.dtype, field
     assert none.estimate().shape == (0,)
+
+
+@pytest.mark.parametrize("dtype", [torch.float16, torch.bfloat16])
+@pytest.mark.parametrize("size", [1e-3, 10.0], ids=["small-steps", "large-steps"])
+def test_half_precision_inputs_get_float32_weights_and_an_exact_evidence(dtype, size):
+    """Half-precision state (3 decimal digits) would round log Z at every step: its weights
+    and evidence are float32, the same dtype whichever way a step is normalised (increments
+    near 0 take the plain step, larger ones the shifted one), and log Z is the sum of the
+    increments to float32 precision."""
+    inc = torch.tensor([[-1.0, -2.5, -0.25], [-3.0, -0.5, -1.75]]) * size  # (problems, steps)
+
+    @rim.program
+    def det(x, incs):
+        for t in range(incs.shape[1]):
+            x = rim.reweight("x", rim.solve("x", x), x, incs[:, t])
+        return x
+
+    m = rim.Machine(det, solve=lambda x: x + 1, reweight=lambda c, p, i: rim.Weighted(c, i))
+    res = m.run(rim.SMC(particles=4), torch.zeros(2, dtype=dtype), inc.to(dtype))
+    assert res.values.dtype == dtype
+    for field in (res.log_weights, res.log_evidence, res.ess):
+        assert field.dtype == torch.float32
+    exact = inc.to(dtype).double().sum(1)
+    assert torch.allclose(res.log_evidence.double(), exact, rtol=1e-6, atol=0)
+    assert torch.equal(res.ess, torch.full((3, 2), 4.0))

@@ -43,12 +43,19 @@ def batch_size(args: tuple, kwargs: dict, who: str) -> tuple[int, torch.device]:
 
 
 def weight_dtype(args: Any) -> torch.dtype:
-    """The dtype of log-weights: the floating inputs' promoted dtype, else the default."""
+    """The dtype of log-weights: the floating inputs' promoted dtype, else the default; at
+    least float32 (half-precision weights would round log Z by about 1e-3 at every step).
+
+    >>> weight_dtype((torch.zeros(2, dtype=torch.float64),)), weight_dtype(torch.zeros(1).half())
+    (torch.float64, torch.float32)
+    """
     dtype = None
     for t in tensors(args):
         if t.is_floating_point():
             dtype = t.dtype if dtype is None else torch.promote_types(dtype, t.dtype)
-    return dtype or torch.get_default_dtype()
+    if dtype is None:
+        return torch.get_default_dtype()
+    return dtype if torch.finfo(dtype).bits >= 32 else torch.promote_types(dtype, torch.float32)
 
 
 def expand_inputs(args: Any, copies: int) -> Any:

@@ -36,10 +36,11 @@ self-normalisation bias of order 1/chains that no number of sweeps removes;
 sweep mixes slowly, as over many learned conditionals; a sweep that forgets its state in one
 pass gains nothing from it.
 
-Weights are kept in the inputs' floating dtype and normalised exactly whatever a constant
-shift. A problem fails (estimate NaN, ``failed[b]``) when all its kept weights are -inf
-(``"never"``), when all its chains are -inf at some kept sweep (resampling: the sampler died),
-or when a weight is NaN or +inf (or, with ``on_nan="raise"``, that raises).
+Weights are kept in the inputs' floating dtype (at least float32) and normalised exactly
+whatever a constant shift. A problem fails (estimate NaN, ``failed[b]``) when all its kept
+weights are -inf (``"never"``), when all its chains are -inf at some kept sweep (resampling:
+the sampler died), or when a weight is NaN or +inf (or, with ``on_nan="raise"``, that
+raises).
 
 >>> import torch, rimppl as rim
 >>> from torch.distributions import Normal

@@ -17,12 +17,13 @@ ancestry. Python values computed from sites and kept across a resampling event w
 passing through a site again are not tracked: send state through the primitives. The
 interpreter keeps no trace: memory is flat in the number of steps.
 
-Weights are kept in the inputs' floating dtype (float64 inputs: float64 weights and evidence)
-and normalised per problem exactly, whatever a constant shift (see
-:mod:`rimppl.interpreters.weighing`). A problem whose particles all reach log-weight -inf fails:
-log-evidence -inf, log-weights and estimate NaN, ESS 0, no resampling, ``failed[b]`` True; a
-NaN or +inf log-weight fails its problem likewise (log-evidence NaN) or, with
-``on_nan="raise"``, raises naming the site and problems. Other problems are unaffected.
+Weights are kept in the inputs' floating dtype (float64 inputs: float64 weights and evidence;
+half-precision inputs: float32) and normalised per problem exactly, whatever a constant
+shift (see :mod:`rimppl.interpreters.weighing`). A problem whose particles all reach
+log-weight -inf fails: log-evidence -inf, log-weights and estimate NaN, ESS 0, no
+resampling, ``failed[b]`` True; a NaN or +inf log-weight fails its problem likewise
+(log-evidence NaN) or, with ``on_nan="raise"``, raises naming the site and problems. Other
+problems are unaffected.
 
 >>> import torch, rimppl as rim
 >>> from torch.distributions import Normal
