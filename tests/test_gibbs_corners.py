@@ -269,3 +269,37 @@ def test_resampling_helps_a_slowly_mixing_sweep():
     (b_never, ess_never), (b_res, ess_res) = out["never"], out["adaptive"]
     assert ess_res > 1.5 * ess_never
     assert abs(b_res) < abs(b_never)
+
+
+def test_python_values_in_the_state_may_change_between_sweeps():
+    """A sweep counter (or any Python value) kept in the state is state like the tensors: the
+    structure check compares what the leaves are (tensor shapes, Python types), not the
+    values a sweep gives them. A leaf that changes kind is still refused."""
+
+    @rim.program
+    def counting(state, o):
+        x, n = state
+        x = rim.solve("x", x)
+        rim.generate("x", x)
+        rim.reweight("o", x, x, o)
+        return x, n + 1
+
+    m = rim.Machine(
+        counting,
+        solve=lambda x: Normal(torch.zeros_like(x), 1.0),
+        generate=lambda x: x,
+        reweight=lambda c, p, o: rim.Weighted(c, Normal(c, 1.0).log_prob(o)),
+    )
+    o = torch.tensor([1.0, -2.0])
+    res = m.run(rim.Gibbs(chains=4000, burn_in=2, samples=3), (torch.zeros(2), 0), o)
+    assert res.state[1] == 5  # every sweep counted
+    # x ~ N(0, 1), o | x ~ N(x, 1): E[x | o] = o / 2
+    assert torch.allclose(res.estimate(), o / 2, atol=0.05)
+
+    @rim.program
+    def changes_kind(state):
+        x, n = state
+        return rim.solve("x", x), None
+
+    with pytest.raises(rim.SiteShapeError, match="one sweep"):
+        rim.Machine(changes_kind, solve=lambda x: x).run(rim.Gibbs(chains=2), (torch.zeros(2), 0))

@@ -393,7 +393,11 @@ class _Chains:
 
 
 def _structure(state: Any) -> list:
-    return [tuple(t.shape) if isinstance(t, torch.Tensor) else t for t in leaves(state)]
+    """What the state's leaves are: tensor shapes, and the types of other values (a sweep may
+    change a Python value it keeps, such as a counter, but not what it is)."""
+    return [
+        tuple(t.shape) if isinstance(t, torch.Tensor) else type(t).__name__ for t in leaves(state)
+    ]
 
 
 def _reindex(state: Any, rows: torch.Tensor, n: int) -> Any:
