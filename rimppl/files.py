@@ -329,13 +329,23 @@ def _differences(recorded: dict | None, config: dict, ignore: tuple[str, ...]) -
     """'' when the configurations agree (ignoring ``ignore``), else a short description."""
     if not isinstance(recorded, dict):
         return f"an unreadable {CONFIG}"
-    keys = sorted((set(recorded) | set(config)) - set(ignore))
-    diff = [
-        f"{k}: {_short(recorded.get(k))} there, {_short(config.get(k))} here"
-        for k in keys
-        if recorded.get(k) != config.get(k)
-    ]
+    diff = _differing(recorded, config, set(ignore), "")
     return "; ".join(diff[:3]) + ("; ..." if len(diff) > 3 else "")
+
+
+def _differing(recorded: dict, config: dict, ignore: set, prefix: str) -> list[str]:
+    """'key: A there, B here' per differing key; nested dicts by their dotted keys, so the
+    message shows the value that differs rather than the start of the enclosing dict."""
+    out = []
+    for k in sorted((set(recorded) | set(config)) - ignore):
+        a, b = recorded.get(k), config.get(k)
+        if a == b:
+            continue
+        if isinstance(a, dict) and isinstance(b, dict):
+            out += _differing(a, b, set(), f"{prefix}{k}.")
+        else:
+            out.append(f"{prefix}{k}: {_short(a)} there, {_short(b)} here")
+    return out
 
 
 def _short(value) -> str:

@@ -11,7 +11,7 @@ import pytest
 from rimppl import checkpoint as checkpoint_mod
 from rimppl import files
 from rimppl.cli import main
-from rimppl.files import FolderError, FolderLock, RunFolder
+from rimppl.files import FolderError, FolderLock, RunFolder, RunFolderError
 from rimppl.folderkind import MARKER, kind_of
 from rimppl.tasks.maze.folder import MazeFolderError, check_folder
 from rimppl.tasks.maze.task import MazeTask
@@ -244,3 +244,21 @@ def test_a_full_disk_during_eval_is_one_line(run_dir, tmp_path, monkeypatch, cap
     _fails(capsys, ["eval", "--checkpoint", ckpt, "--out", str(out), "--no-progress"],
            "disk is full", "free space")  # fmt: skip
     assert not out.exists() or not _temporaries(out)
+
+
+def test_a_refused_configuration_names_the_nested_key_that_differs(tmp_path):
+    """The recorded and the new configuration differ deep inside a nested value (the CSV spec
+    of a tabular run): the refusal names that key and both values, not the first 37
+    characters of the whole enclosing dict (which agree)."""
+    source = {"data": "good.csv", "format": "auto", "spec": {"target": "y>0", "numeric": ["a"]}}
+    with RunFolder(tmp_path / "t", {"source": source, "seeds": 1}):
+        pass
+    other = {**source, "spec": {"target": "y>0", "numeric": ["a", "c"]}}
+    with pytest.raises(
+        RunFolderError, match=r'source\.spec\.numeric: \["a"\] there, \["a", "c"\] here'
+    ):
+        RunFolder(tmp_path / "t", {"source": other, "seeds": 1}).open()
+    with pytest.raises(
+        RunFolderError, match=r"seeds: 1 there, 2 here; source\.data: \"good.csv\" there"
+    ):
+        RunFolder(tmp_path / "t", {"source": {**source, "data": "b.csv"}, "seeds": 2}).open()
