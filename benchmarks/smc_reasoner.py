@@ -125,7 +125,7 @@ def overhead(args, config, task, split, model) -> None:
 def main() -> None:
     parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     parser.add_argument("--checkpoint", required=True)
-    parser.add_argument("--set", nargs="*", default=[], metavar="task.KEY=VALUE")
+    parser.add_argument("--set", nargs="*", action="extend", default=[], metavar="task.KEY=VALUE")
     parser.add_argument("--particles", nargs="*", type=int, default=[1, 4, 16, 64])
     parser.add_argument("--weights", nargs="*", default=["verifier", "qhalt"])
     parser.add_argument("--noise", type=float, default=0.3)

@@ -63,7 +63,7 @@ def _parser() -> argparse.ArgumentParser:
                    help="instead of --group")  # fmt: skip
     p.add_argument("--seeds", nargs="*", type=int, default=[0, 1, 2, 3, 4])
     p.add_argument("--steps", type=int, default=0, help="optimizer steps (0: the preset's)")
-    p.add_argument("--set", nargs="*", default=[], metavar="KEY=VALUE")
+    p.add_argument("--set", nargs="*", action="extend", default=[], metavar="KEY=VALUE")
     p.add_argument("--jobs", type=int, default=1, help="runs side by side (one thread each)")
     p.add_argument("--results", type=Path, default=RESULTS, help="the run records' folder")
     p.add_argument("--runs", default=None, help="where run folders live while training "

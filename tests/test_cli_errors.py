@@ -12,6 +12,7 @@ from safetensors.torch import save_file
 
 from rimppl.checkpoint import load_checkpoint, save_checkpoint
 from rimppl.cli import main
+from rimppl.cli.app import build_parser
 from rimppl.training import trainer as trainer_mod
 from rimppl.training.rundir import RunDir
 
@@ -70,6 +71,17 @@ def test_configuration_mistakes(tmp_path, capsys):
     _fails(capsys, ["train", *out, "--preset", "tiny", "--set", "lr=nan"], "finite")
     _fails(capsys, ["train", *out, "--preset", "tiny", "--set", "task.grid=7x7"], "grid")
     _fails(capsys, ["train", *out, "--preset", "tiny", "--set", "task.size=3"], "no option 'size'")
+    # two --set flags add up: the second does not drop the first's values
+    capsys.readouterr()
+    argv = ["train", *out, "--preset", "tiny", "--show-config", "--set", "lr=1e-3", "cycles=3"]
+    assert main([*argv, "--set", "dim=32", "--set", "task.grid=6x6"]) == 0
+    shown = json.loads(capsys.readouterr().out)
+    assert (shown["lr"], shown["cycles"], shown["dim"]) == (1e-3, 3, 32)
+    assert shown["task_options"]["grid"] == "6x6"
+    ev = build_parser().parse_args(
+        ["eval", "--checkpoint", "c", "--set", "task.a=1", "--set", "task.b=2"]
+    )
+    assert ev.set == ["task.a=1", "task.b=2"]
     _fails(capsys, ["train", *out, "--preset", "tiny", "--interpreter", "smc"], "rimppl eval")
     lookback = ["--program", "trm", "--reweighter", "lookback"]
     _fails(capsys, ["train", *out, "--preset", "tiny", *lookback],

@@ -101,6 +101,7 @@ def add_parser(sub):
     p.add_argument(
         "--set",
         nargs="*",
+        action="extend",  # --set a=1 --set b=2 sets both (the second would drop the first)
         default=[],
         metavar="task.KEY=VALUE",
         help="evaluation-side task options, e.g. task.test_path=test.csv",

@@ -106,6 +106,7 @@ def _run_flags(p) -> None:
     p.add_argument(
         "--set",
         nargs="*",
+        action="extend",  # --set a=1 --set b=2 sets both (the second would drop the first)
         default=[],
         metavar="KEY=VALUE",
         help="config fields, e.g. --set lr=3e-4 task.grid=4x4 (keys listed below)",
