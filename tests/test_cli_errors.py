@@ -82,6 +82,11 @@ def test_configuration_mistakes(tmp_path, capsys):
         ["eval", "--checkpoint", "c", "--set", "task.a=1", "--set", "task.b=2"]
     )
     assert ev.set == ["task.a=1", "task.b=2"]
+    # a key given twice with two values: which one was meant? (not silently the last)
+    _fails(capsys, ["train", *out, "--preset", "tiny", "--set", "lr=1e-3", "--set", "lr=2e-3"],
+           "--set lr is given twice (1e-3, then 2e-3)")  # fmt: skip
+    _fails(capsys, ["train", *out, "--preset", "tiny", "--set", "task.grid=4x4", "task.grid=6x6"],
+           "--set task.grid is given twice")  # fmt: skip
     _fails(capsys, ["train", *out, "--preset", "tiny", "--interpreter", "smc"], "rimppl eval")
     lookback = ["--program", "trm", "--reweighter", "lookback"]
     _fails(capsys, ["train", *out, "--preset", "tiny", *lookback],

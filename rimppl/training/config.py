@@ -306,11 +306,16 @@ def apply_overrides(config: TrainConfig, overrides: list[str] | None) -> TrainCo
     hints = typing.get_type_hints(TrainConfig)
     changes: dict[str, Any] = {}
     task_changes: dict[str, Any] = {}
+    given: dict[str, str] = {}
     for item in overrides or []:
         key, sep, value = item.partition("=")
         key = key.strip().replace("-", "_")
         if not sep or not key:
             raise ConfigError(f"--set {item!r}: use key=value (rimppl train --help lists keys)")
+        if given.setdefault(key, value) != value:  # not silently the last of two values
+            raise ConfigError(
+                f"--set {key} is given twice ({given[key]}, then {value}): give each key once"
+            )
         if key.startswith("task."):
             task_changes[key[5:]] = value
             continue
