@@ -323,3 +323,67 @@ def test_gradients_of_the_importance_sampling_evidence_reach_handler_parameters(
     res.log_evidence.sum().backward()
     # log Z = log N(2; loc, 2): d/dloc = (2 - loc) / 2 = 0.75, up to Monte Carlo error
     assert abs(loc.grad.item() - 0.75) < 0.05
+
+
+# -- a discrete HMM whose evidence is a finite sum: E[Z_hat] = Z exactly, at any K ----------
+HMM_P0 = torch.tensor([0.6, 0.4])
+HMM_A = torch.tensor([[0.8, 0.2], [0.3, 0.7]])
+HMM_E = torch.tensor([[0.9, 0.1], [0.2, 0.8]])
+HMM_OBS = [1, 0, 1, 1, 0]
+
+
+@rim.program
+def hmm(s, o):
+    s = rim.reweight("e", rim.solve("s0", s), s, o[:, 0])
+    for t in range(1, o.shape[1]):
+        s = rim.reweight("e", rim.solve("s", s), s, o[:, t])
+    return s
+
+
+HMM = rim.Machine(
+    hmm,
+    solve={
+        "s0": lambda s: torch.distributions.Categorical(HMM_P0.expand(s.shape[0], 2)),
+        "s": lambda s: torch.distributions.Categorical(HMM_A[s]),
+    },
+    reweight=lambda c, p, o: rim.Weighted(c, HMM_E[c, o].log()),
+)
+
+
+def hmm_evidence_by_enumeration() -> float:
+    import itertools
+
+    z = 0.0
+    for path in itertools.product([0, 1], repeat=len(HMM_OBS)):
+        p = HMM_P0[path[0]] * HMM_E[path[0], HMM_OBS[0]]
+        for prev, s, o in zip(path[:-1], path[1:], HMM_OBS[1:], strict=True):
+            p = p * HMM_A[prev, s] * HMM_E[s, o]
+        z += float(p)
+    return z
+
+
+@pytest.mark.parametrize(
+    "opts",
+    [
+        dict(resampler="multinomial", resample="always"),
+        dict(resampler="stratified", resample="always"),
+        dict(resampler="systematic", resample="adaptive"),
+        dict(resampler="residual", resample="always"),
+        dict(resampler="systematic", resample="always", soft=0.3),
+    ],
+    ids=["multinomial", "stratified", "systematic-adaptive", "residual", "soft"],
+)
+def test_the_evidence_estimate_is_unbiased_at_three_particles(opts):
+    """Z_hat (not log Z_hat) is unbiased for any K: the mean of exp(log_evidence) over 8000
+    independent problems lies within 4.5 standard errors of the enumerated Z. Three particles
+    on five steps resample (nearly) every step, so a wrong evidence bookkeeping at a
+    resampling (a missed mean weight, soft resampling's correction) shows as a bias."""
+    exact = hmm_evidence_by_enumeration()
+    b = 8000
+    obs = torch.tensor(HMM_OBS).expand(b, -1)
+    torch.manual_seed(0)
+    res = HMM.run(rim.SMC(particles=3, **opts), torch.zeros(b, dtype=torch.long), obs)
+    assert res.resampled.double().mean() > 0.1  # many steps of many problems
+    z = res.log_evidence.double().exp()
+    se = z.std().item() / math.sqrt(b)
+    assert abs(z.mean().item() - exact) < 4.5 * se, (z.mean().item(), exact, se)
