@@ -524,3 +524,23 @@ def test_half_precision_inputs_get_float32_weights_and_an_exact_evidence(dtype, 
     exact = inc.to(dtype).double().sum(1)
     assert torch.allclose(res.log_evidence.double(), exact, rtol=1e-6, atol=0)
     assert torch.equal(res.ess, torch.full((3, 2), 4.0))
+
+
+def test_a_boolean_log_weight_is_refused_not_read_as_0_and_1():
+    """rim.Weighted(c, ok) with a bool mask reads naturally as an indicator weight, but as a
+    log-weight True would be 1 and False 0 (both possible): refused, naming the fix. Integer
+    log-weights (minus a count of defects) are numbers and stay accepted."""
+
+    @rim.program
+    def one(x):
+        return rim.reweight("ok", rim.solve("x", x), x)
+
+    def run(weight, interpreter):
+        m = rim.Machine(one, solve=lambda x: Normal(x, 1.0), reweight=weight)
+        return m.run(interpreter, torch.zeros(2))
+
+    for interpreter in (rim.SMC(particles=4), rim.Gibbs(chains=4, burn_in=0, samples=1)):
+        with pytest.raises(rim.SiteShapeError, match=r"reweight site 'ok'.*bool.*-inf"):
+            run(lambda c, p: rim.Weighted(c, c > 0), interpreter)
+    res = run(lambda c, p: rim.Weighted(c, -(c > 0).long()), rim.SMC(particles=4))
+    assert res.log_evidence.dtype == torch.float32 and res.log_evidence.isfinite().all()

@@ -91,6 +91,12 @@ def site_log_weight(msg: dict, lw: Any, n_rows: int, who: str, row_kind: str) ->
             f"{msg['type']} site {msg['name']!r}: {who} needs one log-weight per {row_kind} "
             f"row, shape ({n_rows},); got {got}"
         )
+    if lw.dtype == torch.bool:  # True / False would read as log-weights 1 / 0
+        raise SiteShapeError(
+            f"{msg['type']} site {msg['name']!r}: a bool log-weight is ambiguous (True would "
+            "weigh e^1, False e^0); for an indicator weight pass "
+            "torch.where(ok, 0.0, -math.inf), -inf marking impossible rows"
+        )
     if not lw.is_floating_point():
         lw = lw.to(torch.get_default_dtype())
     mask = msg["mask"]
