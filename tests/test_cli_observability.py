@@ -218,3 +218,24 @@ def test_an_unknown_flag_suggests_the_set_key(capsys):
         "steps) or --set latent_steps=50 (n)"
     )
     assert _error(capsys, ["train", "--steps"]).endswith("or --set latent_steps=N (n)")
+
+
+def test_every_subcommand_help_says_what_it_does_and_what_each_option_means():
+    """A newcomer's `rimppl CMD --help`: a description (plain text, no rst markup) and a help
+    line for every option."""
+    import argparse
+
+    from rimppl.cli.app import build_parser
+
+    def parsers(p, name="rimppl"):
+        yield name, p
+        for action in p._actions:
+            if isinstance(action, argparse._SubParsersAction):
+                for sub_name, sub in action.choices.items():
+                    yield from parsers(sub, f"{name} {sub_name}")
+
+    for name, p in list(parsers(build_parser()))[1:]:
+        assert p.description and "``" not in p.description, name
+        for action in p._actions:
+            if not isinstance(action, argparse._SubParsersAction):
+                assert action.help, (name, action.option_strings or action.dest)

@@ -192,13 +192,25 @@ def reasoner_demo(out=None, train_steps: int = 200, particles: int = 16, test_si
 
 def add_parser(sub):
     p = sub.add_parser(
-        "demo", help="train a small reasoner, run it under SMC, check the interpreters"
+        "demo",
+        help="train a small reasoner, run it under SMC, check the interpreters",
+        description="Part 1: a TRM learns 4x4 Sudoku under Unroll, then its weights run under "
+        "SMC beside the deterministic unroll and independent noisy runs at equal network "
+        "calls. Part 2: SMC and Gibbs against exact answers (a Kalman filter, enumeration).",
     )
-    p.add_argument("--out", default=None, help="keep the trained run in this folder")
-    p.add_argument("--train-steps", type=_positive, default=200, help="optimizer steps of part 1")
-    p.add_argument("--particles", type=_positive, default=16, help="K of part 1")
-    p.add_argument("--test-size", type=_positive, default=128, help="held-out puzzles of part 1")
-    p.add_argument("--skip-exact", action="store_true", help="only part 1")
+    p.add_argument(
+        "--out",
+        default=None,
+        help="keep the trained run in this folder (default: a temporary one, removed)",
+    )
+    p.add_argument(
+        "--train-steps", type=_positive, default=200, help="optimizer steps of part 1 (200)"
+    )
+    p.add_argument("--particles", type=_positive, default=16, help="K of part 1 (16)")
+    p.add_argument(
+        "--test-size", type=_positive, default=128, help="held-out puzzles of part 1 (128)"
+    )
+    p.add_argument("--skip-exact", action="store_true", help="only part 1 (no exact checks)")
     return p
 
 

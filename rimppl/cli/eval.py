@@ -72,7 +72,7 @@ def add_parser(sub):
     p = sub.add_parser(
         "eval",
         help="evaluate a checkpoint on its task's held-out split",
-        description=__doc__.split("\n\n")[0],
+        description=__doc__.split("\n\n")[0].replace("``", ""),  # plain text, not rst
     )
     p.add_argument("--checkpoint", required=True, help="a checkpoint.safetensors from training")
     _compute_flags(p)

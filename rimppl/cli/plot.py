@@ -22,7 +22,12 @@ from rimppl.training.metrics import read_records
 
 
 def add_parser(sub):
-    p = sub.add_parser("plot", help="loss and accuracy plots (PNG) of a run folder or eval results")
+    p = sub.add_parser(
+        "plot",
+        help="loss and accuracy plots (PNG) of a run folder or eval results",
+        description="Training loss and accuracy per supervision step and over training, as "
+        "PNG files; needs matplotlib (pip install 'rimppl[plot]').",
+    )
     p.add_argument("run", help="a run folder (with metrics.jsonl) or an eval results.json")
     p.add_argument("--out", default=None, help="folder for the PNGs (default: beside the input)")
     return p

@@ -79,7 +79,13 @@ def _what_flags(p) -> None:
         metavar="FILE",
         help="start from a run's config.json instead of a preset",
     )
-    p.add_argument("--reweighter", choices=REWEIGHTERS.names(), default=None)
+    p.add_argument(
+        "--reweighter",
+        choices=REWEIGHTERS.names(),
+        default=None,
+        help="the Reweighter at the program's reweight sites (default: the preset's; "
+        "rimppl.models.reweighters)",
+    )
     p.add_argument(
         "--interpreter",
         default=None,
