@@ -92,16 +92,17 @@ def markdown(summary: dict) -> str:
         lines += [
             "",
             "TabRIM − direct, paired over seeds (mean ± standard error): AUC-ROC "
-            f"{roc['mean']:+.3f} ± {roc['se']:.3f}, AUC-PR {pr['mean']:+.3f} ± {pr['se']:.3f} "
+            f"{_pm_se(roc)}, AUC-PR {_pm_se(pr)} "
             f"(n = {roc['n']}). Gap recovered: (method − direct) / (clean − direct).",
         ]
     vs = {m: d for m, d in summary.get("paired_vs", {}).items() if m != "direct"}
     if vs:
-        parts = [f"{m} {d['mean']:+.3f} ± {d['se']:.3f}" for m, d in vs.items()]
+        parts = [f"{m} {_pm_se(d)}" for m, d in vs.items()]
         lines.append("TabRIM − baseline, AUC-ROC paired over seeds: " + ", ".join(parts) + ".")
     if summary.get("tabrim_seconds"):
         s = summary["tabrim_seconds"]
-        lines.append(f"TabRIM time per run: {s['mean']:.2f} ± {s['std']:.2f} s.")
+        spread = f" ± {s['std']:.2f}" if s["n"] > 1 else ""
+        lines.append(f"TabRIM time per run: {s['mean']:.2f}{spread} s.")
     if summary.get("tabrim_median_ess"):
         e = summary["tabrim_median_ess"]
         kept = cfg["chains"] * cfg["samples"]
@@ -124,7 +125,17 @@ def markdown(summary: dict) -> str:
 
 
 def _pm(stats: dict) -> str:
+    """mean ± std; one seed has no spread, and says so rather than '± 0.000'."""
+    if stats["n"] < 2:
+        return f"{stats['mean']:.3f} (1 seed)"
     return f"{stats['mean']:.3f} ± {stats['std']:.3f}"
+
+
+def _pm_se(paired: dict) -> str:
+    """mean ± standard error of a paired difference; one seed has none ('± nan' before)."""
+    if paired["n"] < 2:
+        return f"{paired['mean']:+.3f} (1 seed: no standard error)"
+    return f"{paired['mean']:+.3f} ± {paired['se']:.3f}"
 
 
 def write_aggregates(out: Path, cfg, name, rows, lost, notes, record) -> dict:
