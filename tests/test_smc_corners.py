@@ -544,3 +544,28 @@ def test_a_boolean_log_weight_is_refused_not_read_as_0_and_1():
             run(lambda c, p: rim.Weighted(c, c > 0), interpreter)
     res = run(lambda c, p: rim.Weighted(c, -(c > 0).long()), rim.SMC(particles=4))
     assert res.log_evidence.dtype == torch.float32 and res.log_evidence.isfinite().all()
+
+
+def test_an_input_the_program_updates_in_place_follows_the_ancestry():
+    """Inputs are the same for a problem's particles, so resampling leaves them alone. A program
+    that adds site values into an input in place (``x.add_(eps)``) makes it particle state:
+    from then on it is re-indexed like any other, so it agrees with a tracked copy of itself."""
+
+    @rim.program
+    def in_place(x, ys):
+        for t in range(ys.shape[1]):
+            x.add_(rim.solve("eps", x))
+            twin = rim.reweight("x", x.clone(), x, ys[:, t])
+        return x, twin
+
+    m = rim.Machine(
+        in_place,
+        solve=lambda x: Normal(torch.zeros_like(x), 1.0),
+        reweight=lambda c, p, o: rim.Weighted(c, Normal(c, 0.3).log_prob(o)),
+    )
+    torch.manual_seed(0)
+    x0 = torch.zeros(3)
+    res = m.run(rim.SMC(particles=8, resample="always"), x0, torch.randn(3, 6) * 2)
+    x, twin = res.values
+    assert torch.equal(x, twin)
+    assert torch.equal(x0, torch.zeros(3))  # the caller's tensor is not the run's copy

@@ -131,6 +131,10 @@ class _ParticleState:
         self.offsets = (torch.arange(batch, device=device) * particles)[:, None]
         self.identity = torch.arange(particles, device=device).expand(batch, particles)
         self.memory = ParticleMemory(self.N)
+        # The run's expanded inputs with their version counters at the start: one that the
+        # program updated in place (x.add_(eps)) has become particle state.
+        self.inputs: list[tuple[torch.Tensor, int]] = []
+        self.mutated: list[torch.Tensor] = []
         self.sum_sq: list[torch.Tensor] = []  # sum_k W_k^2 = 1 / ESS per weighted step, (B,)
         self.resampled: list[torch.Tensor] = []
         self.ancestry: list[torch.Tensor] = []
@@ -347,9 +351,26 @@ class SMCMessenger(WeighingMessenger):
         st = self.state
         flat = (anc + st.offsets).view(-1) if st.B > 1 else anc.view(-1)
         st.memory.reindex(flat)
+        if st.inputs:
+            _reindex_mutated_inputs(st, flat)
         st.ancestors = st.ancestors.gather(1, anc)
         if self.interp.record_ancestry:
             st.ancestry.append(anc)
+
+
+def _reindex_mutated_inputs(st: _ParticleState, flat: torch.Tensor) -> None:
+    """Inputs are the same across a problem's particles, so resampling skips them, unless the
+    program updated one in place (its version counter moved): from then on it is particle
+    state, re-indexed like the tracked tensors (it is the run's copy, not the caller's)."""
+    still = []
+    for t, version in st.inputs:
+        if t._version != version:
+            st.mutated.append(t)
+        else:
+            still.append((t, version))
+    st.inputs = still
+    for t in st.mutated:
+        t.copy_(t.index_select(0, flat))
 
 
 def _normalise(w: torch.Tensor, safe: bool) -> tuple[torch.Tensor, torch.Tensor, torch.Tensor]:
@@ -439,6 +460,8 @@ class SMC(Interpreter):
         # Inputs are identical across a problem's particles: resampling cannot change them.
         for t in tensors((args, kwargs)):
             state.memory.constant(t)
+            if t.dim() and t.shape[0] == batch * k and t.stride(0) and k > 1:
+                state.inputs.append((t, t._version))
         # So are the handlers' weights, whatever their shape: a parameter or buffer with B*K
         # rows passed to a site must not be re-indexed as if it were particle state.
         for t in _module_tensors(execute):
