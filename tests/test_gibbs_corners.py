@@ -303,3 +303,19 @@ def test_python_values_in_the_state_may_change_between_sweeps():
 
     with pytest.raises(rim.SiteShapeError, match="one sweep"):
         rim.Machine(changes_kind, solve=lambda x: x).run(rim.Gibbs(chains=2), (torch.zeros(2), 0))
+
+
+def test_a_sweep_without_weights_has_log_evidence_zero_exactly():
+    """No reweight site: every kept state weighs 1, so log E_P[w] is 0, not a float32 rounding
+    of log(S*C) - log(S*C) (3.8e-9 at 4 states)."""
+
+    @rim.program
+    def plain(x):
+        x = rim.solve("x", x)
+        rim.generate("x", x)
+        return x
+
+    m = rim.Machine(plain, solve=lambda x: Normal(torch.zeros_like(x), 1.0), generate=lambda x: x)
+    for chains, samples in ((2, 2), (3, 7), (1, 1)):
+        res = m.run(rim.Gibbs(chains=chains, burn_in=0, samples=samples), torch.zeros(2))
+        assert torch.equal(res.log_evidence, torch.zeros(2)), (chains, samples, res.log_evidence)

@@ -369,10 +369,12 @@ class _Chains:
         failed = ~lse.squeeze(-1).isfinite()
         normalized = torch.where(failed[:, None], math.nan, (flat - lse).exp())
         normalized = normalized.reshape(b, s, c).permute(1, 0, 2)
+        # log of the mean weight as max + log mean(exp(w - max)), not lse - log(S*C): equal
+        # weights give exactly their value (0 without weights), not a rounding of log(S*C).
+        m = torch.where(failed[:, None], 0.0, flat.amax(-1, keepdim=True))
+        log_mean = (m + (flat - m).exp().mean(-1, keepdim=True).log()).squeeze(-1)
         log_evidence = torch.where(
-            failed,
-            failure_value(lse.squeeze(-1)),
-            lse.squeeze(-1).double() + top - math.log(s * c),
+            failed, failure_value(lse.squeeze(-1)), log_mean.double() + top
         ).to(self.dtype)
         log_weights = rel + off.to(self.dtype)[..., None]
         log_weights = torch.where(failed[None, :, None], math.nan, log_weights)
