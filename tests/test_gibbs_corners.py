@@ -319,3 +319,24 @@ def test_a_sweep_without_weights_has_log_evidence_zero_exactly():
     for chains, samples in ((2, 2), (3, 7), (1, 1)):
         res = m.run(rim.Gibbs(chains=chains, burn_in=0, samples=samples), torch.zeros(2))
         assert torch.equal(res.log_evidence, torch.zeros(2)), (chains, samples, res.log_evidence)
+
+
+@pytest.mark.parametrize("resample", ["never", "always"])
+def test_one_chain_one_sample_draws_the_enumerated_posterior(resample):
+    """Gibbs at its smallest (1 chain, 1 kept sweep) on the folded Bayesian network of
+    test_gibbs: over 5000 replicate problems per evidence row, the kept state's X1 is a
+    posterior draw, so its frequency matches the enumerated P(X1 = 1 | e) within 4.5 binomial
+    standard errors, and the estimate (one predictive probability each) averages to P(Y | e)."""
+    from test_gibbs import EVIDENCE, FOLDED, STATES, emission, exact_posterior_y, log_joint_x
+
+    reps = 5000
+    ev = EVIDENCE.repeat_interleave(reps, 0)
+    torch.manual_seed(0)
+    res = FOLDED.run(rim.Gibbs(chains=1, burn_in=6, samples=1, resample=resample), ev.clone(), ev)
+    post = torch.softmax(log_joint_x(STATES)[None] + emission(STATES[None], EVIDENCE[:, None]), -1)
+    for got, exact in (
+        (res.state[:, 0, 0].double().view(4, reps).mean(1), (post * STATES[:, 0]).sum(-1)),
+        (res.estimate().double().view(4, reps).mean(1), exact_posterior_y(EVIDENCE)),
+    ):
+        se = (exact * (1 - exact) / reps).sqrt().double()
+        assert ((got - exact).abs() < 4.5 * se).all(), (got, exact)
