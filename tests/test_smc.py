@@ -387,3 +387,23 @@ def test_the_evidence_estimate_is_unbiased_at_three_particles(opts):
     z = res.log_evidence.double().exp()
     se = z.std().item() / math.sqrt(b)
     assert abs(z.mean().item() - exact) < 4.5 * se, (z.mean().item(), exact, se)
+
+
+@pytest.mark.parametrize("mode", ["adaptive", "always"])
+def test_one_particle_is_importance_sampling_with_an_unbiased_evidence(mode):
+    """K = 1: every ESS is 1, resampling keeps the one particle (its ancestor is itself), and
+    Z_hat, the product of its weights along a prior path, is still unbiased."""
+    exact = hmm_evidence_by_enumeration()
+    b = 8000
+    torch.manual_seed(1)
+    res = HMM.run(
+        rim.SMC(particles=1, resample=mode),
+        torch.zeros(b, dtype=torch.long),
+        torch.tensor(HMM_OBS).expand(b, -1),
+    )
+    assert torch.equal(res.ess, torch.ones(len(HMM_OBS), b))
+    assert torch.equal(res.ancestors, torch.zeros(b, 1, dtype=torch.long))
+    assert torch.equal(res.log_weights, torch.zeros(b, 1)) and not res.failed.any()
+    z = res.log_evidence.double().exp()
+    se = z.std().item() / math.sqrt(b)
+    assert abs(z.mean().item() - exact) < 4.5 * se, (z.mean().item(), exact, se)
