@@ -240,3 +240,26 @@ def test_tabpfn_backend_never_downloads(tmp_path):
     with pytest.raises(ValueError, match="regressor_path"):
         clf = tiny_checkpoint(tmp_path / "clf.ckpt", regressor=False)
         get_backend("tabpfn", classifier_path=clf).fit(mixed_table(40))
+
+
+def test_an_unknown_backend_option_is_one_line_naming_the_options(tmp_path, capsys):
+    """--backend-options '{"nope": 1}' was a TypeError traceback from the backend's class: it
+    is a user's mistake, named with the options the backend takes."""
+    from rimppl.cli import main
+    from rimppl.errors import RimError
+
+    with pytest.raises(RimError, match=r"backend 'sklearn' has no option\(s\) \['nope'\].*'C'"):
+        get_backend("sklearn", nope=1)
+    assert get_backend("sklearn", C=3.0).name == "sklearn"  # a known option still builds
+    data = tmp_path / "t.csv"
+    rng = np.random.default_rng(0)
+    rows = [f"{a:.3f},{'xy'[i % 2]},{int(a > 0)}" for i, a in enumerate(rng.normal(size=40))]
+    data.write_text("a,b,y\n" + "\n".join(rows) + "\n")
+    argv = ["tabular", "--data", str(data), "--target", "y>0", "--categorical", "b",
+            "--seeds", "1", "--levels", "0.25", "--baselines", "none", "--no-plot",
+            "--no-progress", "--backend-options", '{"nope": 1}',
+            "--out", str(tmp_path / "o")]  # fmt: skip
+    capsys.readouterr()
+    assert main(argv) == 2
+    err = capsys.readouterr().err.strip()
+    assert "\n" not in err and "has no option(s) ['nope']" in err, err

@@ -18,8 +18,10 @@ rimppl.registry.UnknownNameError: unknown conditional backend 'catboost'; choose
 
 from __future__ import annotations
 
+import inspect
 from collections.abc import Callable
 
+from rimppl.errors import RimError
 from rimppl.registry import Registry
 
 from .base import ConditionalBackend, FittedConditionals
@@ -53,13 +55,46 @@ def backend_names() -> list[str]:
     return BACKENDS.names()
 
 
+class BackendOptionError(RimError, TypeError):
+    """An option the backend does not take (a user's ``--backend-options``)."""
+
+
 def get_backend(name: str, **options) -> ConditionalBackend:
-    """The backend called ``name``, built with ``options``."""
-    return BACKENDS.build(name, **options)
+    """The backend called ``name``, built with ``options``; an option it does not take is a
+    :class:`BackendOptionError` naming the ones it does."""
+    factory = BACKENDS.get(name)
+    allowed = _keyword_options(factory)
+    unknown = sorted(set(options) - set(allowed or ()))
+    if allowed is not None and unknown:
+        raise BackendOptionError(
+            f"backend {name!r} has no option(s) {unknown}; its options: {allowed} "
+            "(--backend-options takes a JSON object of them)"
+        )
+    return factory(**options)
+
+
+def _keyword_options(factory: Callable) -> list[str] | None:
+    """The keyword arguments ``factory`` takes: its own, or, for ``make_backend(**options) ->
+    Backend``, those of the class it returns; None where they cannot be told."""
+    try:
+        sig = inspect.signature(factory)
+    except (TypeError, ValueError):
+        return None
+    params = sig.parameters.values()
+    if not any(p.kind is p.VAR_KEYWORD for p in params):
+        kinds = (inspect.Parameter.POSITIONAL_OR_KEYWORD, inspect.Parameter.KEYWORD_ONLY)
+        return [p.name for p in params if p.kind in kinds]
+    target = sig.return_annotation
+    if isinstance(target, str):
+        target = getattr(factory, "__globals__", {}).get(target)
+    if not isinstance(target, type) or target is inspect.Signature.empty:
+        return None  # no annotation to follow: let the call decide
+    return _keyword_options(target)
 
 
 __all__ = [
     "BACKENDS",
+    "BackendOptionError",
     "ConditionalBackend",
     "FittedConditionals",
     "backend_names",
