@@ -101,8 +101,7 @@ def markdown(summary: dict) -> str:
         lines.append("TabRIM − baseline, AUC-ROC paired over seeds: " + ", ".join(parts) + ".")
     if summary.get("tabrim_seconds"):
         s = summary["tabrim_seconds"]
-        spread = f" ± {s['std']:.2f}" if s["n"] > 1 else ""
-        lines.append(f"TabRIM time per run: {s['mean']:.2f}{spread} s.")
+        lines.append(f"TabRIM time per run: {s['mean']:.2f}{_spread(s, '.2f')} s.")
     if summary.get("tabrim_median_ess"):
         e = summary["tabrim_median_ess"]
         kept = cfg["chains"] * cfg["samples"]
@@ -128,7 +127,12 @@ def _pm(stats: dict) -> str:
     """mean ± std; one seed has no spread, and says so rather than '± 0.000'."""
     if stats["n"] < 2:
         return f"{stats['mean']:.3f} (1 seed)"
-    return f"{stats['mean']:.3f} ± {stats['std']:.3f}"
+    return f"{stats['mean']:.3f}{_spread(stats, '.3f')}"
+
+
+def _spread(stats: dict, fmt: str) -> str:
+    """' ± std', or nothing for one seed (a std it does not have)."""
+    return f" ± {stats['std']:{fmt}}" if stats["n"] > 1 else ""
 
 
 def _pm_se(paired: dict) -> str:
