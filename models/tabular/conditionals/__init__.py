@@ -70,7 +70,12 @@ def get_backend(name: str, **options) -> ConditionalBackend:
             f"backend {name!r} has no option(s) {unknown}; its options: {allowed} "
             "(--backend-options takes a JSON object of them)"
         )
-    return factory(**options)
+    if not options:
+        return factory()
+    try:
+        return factory(**options)
+    except (TypeError, ValueError) as err:  # a value of the wrong type or out of range
+        raise BackendOptionError(f"backend {name!r} rejects the options {options}: {err}") from err
 
 
 def _keyword_options(factory: Callable) -> list[str] | None:
