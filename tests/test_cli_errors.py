@@ -54,6 +54,9 @@ def test_checkpoint_mistakes(run_dir, tmp_path, capsys):
     wrong = tmp_path / "wrong.safetensors"
     save_checkpoint(str(wrong), {**state, "ema": {"nope": torch.zeros(1)}}, meta)
     _fails(capsys, ["eval", "--checkpoint", str(wrong)], "ema weights do not fit")
+    # two values of the held-out size: which one? (--test-size used to win silently)
+    both = ["--test-size", "8", "--set", "task.test_size=4"]
+    _fails(capsys, ["eval", "--checkpoint", str(run_dir), *both], "--test-size or --set task.")
 
 
 def test_configuration_mistakes(tmp_path, capsys):

@@ -182,6 +182,8 @@ def load_for_eval(args):
                 f"options ({', '.join(sorted(options))}), not by a count: drop --test-size, "
                 "or pass --set task.KEY=VALUE"
             )
+        if any(s.split("=", 1)[0].strip() == "task.test_size" for s in sets):
+            raise UsageError("pass --test-size or --set task.test_size, not both")
         sets.append(f"task.test_size={args.test_size}")
     own_task = trained.task  # the task the run trained on, before evaluation's options
     trained = trained.with_task_overrides(sets)
