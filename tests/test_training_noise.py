@@ -210,8 +210,10 @@ def test_a_noisy_valued_run_resumed_continues_exactly_as_the_uninterrupted_run(t
 def _train_cli(out, *sets) -> str:
     from rimppl.cli import main
 
-    assert main(["train", "--preset", "tiny", "--out", str(out), "--set", "train_steps=1",
-                 "eval_every=0", "threads=1", "progress=false", *sets]) == 0  # fmt: skip
+    base = {"train_steps": "1", "eval_every": "0", "threads": "1", "progress": "false"}
+    base |= dict(s.split("=", 1) for s in sets)  # a key given once (--set refuses two values)
+    assert main(["train", "--preset", "tiny", "--out", str(out), "--set",
+                 *(f"{k}={v}" for k, v in base.items())]) == 0  # fmt: skip
     return str(out / "checkpoint.safetensors")
 
 
