@@ -55,8 +55,9 @@ def backend_names() -> list[str]:
     return BACKENDS.names()
 
 
-class BackendOptionError(RimError, TypeError):
-    """An option the backend does not take (a user's ``--backend-options``)."""
+class BackendOptionError(RimError, ValueError, TypeError):
+    """An option the backend does not take, or a value it rejects (a user's
+    ``--backend-options``); a ValueError and a TypeError, as the backends' own errors were."""
 
 
 def get_backend(name: str, **options) -> ConditionalBackend:
