@@ -12,6 +12,7 @@ from safetensors.torch import save_file
 
 from rimppl.checkpoint import load_checkpoint, save_checkpoint
 from rimppl.cli import main
+from rimppl.cli.app import build_parser
 from rimppl.training import trainer as trainer_mod
 from rimppl.training.rundir import RunDir
 
@@ -53,6 +54,9 @@ def test_checkpoint_mistakes(run_dir, tmp_path, capsys):
     wrong = tmp_path / "wrong.safetensors"
     save_checkpoint(str(wrong), {**state, "ema": {"nope": torch.zeros(1)}}, meta)
     _fails(capsys, ["eval", "--checkpoint", str(wrong)], "ema weights do not fit")
+    # two values of the held-out size: which one? (--test-size used to win silently)
+    both = ["--test-size", "8", "--set", "task.test_size=4"]
+    _fails(capsys, ["eval", "--checkpoint", str(run_dir), *both], "--test-size or --set task.")
 
 
 def test_configuration_mistakes(tmp_path, capsys):
@@ -70,6 +74,22 @@ def test_configuration_mistakes(tmp_path, capsys):
     _fails(capsys, ["train", *out, "--preset", "tiny", "--set", "lr=nan"], "finite")
     _fails(capsys, ["train", *out, "--preset", "tiny", "--set", "task.grid=7x7"], "grid")
     _fails(capsys, ["train", *out, "--preset", "tiny", "--set", "task.size=3"], "no option 'size'")
+    # two --set flags add up: the second does not drop the first's values
+    capsys.readouterr()
+    argv = ["train", *out, "--preset", "tiny", "--show-config", "--set", "lr=1e-3", "cycles=3"]
+    assert main([*argv, "--set", "dim=32", "--set", "task.grid=6x6"]) == 0
+    shown = json.loads(capsys.readouterr().out)
+    assert (shown["lr"], shown["cycles"], shown["dim"]) == (1e-3, 3, 32)
+    assert shown["task_options"]["grid"] == "6x6"
+    ev = build_parser().parse_args(
+        ["eval", "--checkpoint", "c", "--set", "task.a=1", "--set", "task.b=2"]
+    )
+    assert ev.set == ["task.a=1", "task.b=2"]
+    # a key given twice with two values: which one was meant? (not silently the last)
+    _fails(capsys, ["train", *out, "--preset", "tiny", "--set", "lr=1e-3", "--set", "lr=2e-3"],
+           "--set lr is given twice (1e-3, then 2e-3)")  # fmt: skip
+    _fails(capsys, ["train", *out, "--preset", "tiny", "--set", "task.grid=4x4", "task.grid=6x6"],
+           "--set task.grid is given twice")  # fmt: skip
     _fails(capsys, ["train", *out, "--preset", "tiny", "--interpreter", "smc"], "rimppl eval")
     lookback = ["--program", "trm", "--reweighter", "lookback"]
     _fails(capsys, ["train", *out, "--preset", "tiny", *lookback],

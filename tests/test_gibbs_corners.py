@@ -102,6 +102,16 @@ def test_float64_inputs_keep_float64_weights():
     assert res.log_weights.dtype == torch.float64 and res.log_evidence.dtype == torch.float64
 
 
+@pytest.mark.parametrize("dtype", [torch.float16, torch.bfloat16])
+def test_half_precision_inputs_get_float32_weights(dtype):
+    """The chains run in half precision, their weights and evidence in float32, as under SMC
+    (summed over sites and sweeps, half-precision weights would round at every step)."""
+    x0 = torch.zeros(2, dtype=dtype)
+    res = IN_PLACE.run(rim.Gibbs(chains=3, burn_in=0, samples=2), x0, x0 + 1)
+    assert res.state.dtype == dtype
+    assert res.log_weights.dtype == torch.float32 and res.log_evidence.dtype == torch.float32
+
+
 # -- impossible and invalid problems --------------------------------------------------------
 def gate(c, p, o, allowed):
     return rim.Weighted(c, torch.where(allowed, Normal(c, 1.0).log_prob(o), -math.inf))
@@ -259,3 +269,74 @@ def test_resampling_helps_a_slowly_mixing_sweep():
     (b_never, ess_never), (b_res, ess_res) = out["never"], out["adaptive"]
     assert ess_res > 1.5 * ess_never
     assert abs(b_res) < abs(b_never)
+
+
+def test_python_values_in_the_state_may_change_between_sweeps():
+    """A sweep counter (or any Python value) kept in the state is state like the tensors: the
+    structure check compares what the leaves are (tensor shapes, Python types), not the
+    values a sweep gives them. A leaf that changes kind is still refused."""
+
+    @rim.program
+    def counting(state, o):
+        x, n = state
+        x = rim.solve("x", x)
+        rim.generate("x", x)
+        rim.reweight("o", x, x, o)
+        return x, n + 1
+
+    m = rim.Machine(
+        counting,
+        solve=lambda x: Normal(torch.zeros_like(x), 1.0),
+        generate=lambda x: x,
+        reweight=lambda c, p, o: rim.Weighted(c, Normal(c, 1.0).log_prob(o)),
+    )
+    o = torch.tensor([1.0, -2.0])
+    res = m.run(rim.Gibbs(chains=4000, burn_in=2, samples=3), (torch.zeros(2), 0), o)
+    assert res.state[1] == 5  # every sweep counted
+    # x ~ N(0, 1), o | x ~ N(x, 1): E[x | o] = o / 2
+    assert torch.allclose(res.estimate(), o / 2, atol=0.05)
+
+    @rim.program
+    def changes_kind(state):
+        x, n = state
+        return rim.solve("x", x), None
+
+    with pytest.raises(rim.SiteShapeError, match="one sweep"):
+        rim.Machine(changes_kind, solve=lambda x: x).run(rim.Gibbs(chains=2), (torch.zeros(2), 0))
+
+
+def test_a_sweep_without_weights_has_log_evidence_zero_exactly():
+    """No reweight site: every kept state weighs 1, so log E_P[w] is 0, not a float32 rounding
+    of log(S*C) - log(S*C) (3.8e-9 at 4 states)."""
+
+    @rim.program
+    def plain(x):
+        x = rim.solve("x", x)
+        rim.generate("x", x)
+        return x
+
+    m = rim.Machine(plain, solve=lambda x: Normal(torch.zeros_like(x), 1.0), generate=lambda x: x)
+    for chains, samples in ((2, 2), (3, 7), (1, 1)):
+        res = m.run(rim.Gibbs(chains=chains, burn_in=0, samples=samples), torch.zeros(2))
+        assert torch.equal(res.log_evidence, torch.zeros(2)), (chains, samples, res.log_evidence)
+
+
+@pytest.mark.parametrize("resample", ["never", "always"])
+def test_one_chain_one_sample_draws_the_enumerated_posterior(resample):
+    """Gibbs at its smallest (1 chain, 1 kept sweep) on the folded Bayesian network of
+    test_gibbs: over 5000 replicate problems per evidence row, the kept state's X1 is a
+    posterior draw, so its frequency matches the enumerated P(X1 = 1 | e) within 4.5 binomial
+    standard errors, and the estimate (one predictive probability each) averages to P(Y | e)."""
+    from test_gibbs import EVIDENCE, FOLDED, STATES, emission, exact_posterior_y, log_joint_x
+
+    reps = 5000
+    ev = EVIDENCE.repeat_interleave(reps, 0)
+    torch.manual_seed(0)
+    res = FOLDED.run(rim.Gibbs(chains=1, burn_in=6, samples=1, resample=resample), ev.clone(), ev)
+    post = torch.softmax(log_joint_x(STATES)[None] + emission(STATES[None], EVIDENCE[:, None]), -1)
+    for got, exact in (
+        (res.state[:, 0, 0].double().view(4, reps).mean(1), (post * STATES[:, 0]).sum(-1)),
+        (res.estimate().double().view(4, reps).mean(1), exact_posterior_y(EVIDENCE)),
+    ):
+        se = (exact * (1 - exact) / reps).sqrt().double()
+        assert ((got - exact).abs() < 4.5 * se).all(), (got, exact)

@@ -431,3 +431,141 @@ def test_nan_or_inf_log_weights_fail_their_problem_or_raise(bad):
         pm.run(rim.SMC(particles=k, on_nan="raise"), torch.zeros(3))
     with pytest.raises(rim.RimError, match="on_nan"):
         rim.SMC(on_nan="ignore")
+
+
+# -- tensors that are not particle state ---------------------------------------------------
+class _Proposal(torch.nn.Module):
+    """A handler holding a parameter and a buffer of 8 rows: as many as 2 problems x 4
+    particles, so nothing but their origin tells them from particle state."""
+
+    def __init__(self):
+        super().__init__()
+        self.net = torch.nn.Linear(3, 8)
+        self.register_buffer("table", torch.randn(8, 3))
+
+    def forward(self, x, *constants):
+        return Normal(x, 1.0)
+
+
+@pytest.mark.parametrize(
+    "constant",
+    [
+        lambda h: h.net.weight,  # a parameter
+        lambda h: h.net.weight.detach(),  # its memory under another name
+        lambda h: h.table,  # a buffer of a handler
+        lambda h: h.table[:, 1:],  # a view of it
+        lambda h: torch.nn.Parameter(torch.randn(8, 2)),  # a parameter of no handler
+    ],
+    ids=["parameter", "detached", "buffer", "buffer-view", "foreign-parameter"],
+)
+def test_parameters_and_buffers_with_as_many_rows_as_particles_are_never_resampled(constant):
+    """Network weights passed to a site are no particle state, even when their dim 0 happens
+    to be B*K: resampling must not permute their rows in place. The machine's own parameters
+    and buffers are the run's constants, and so is any leaf tensor that requires grad (under
+    no_grad nothing the run makes does)."""
+    handler = _Proposal()
+    given = constant(handler)
+    before = [t.detach().clone() for t in (handler.net.weight, handler.table, given)]
+
+    @rim.program
+    def walk(x, ys):
+        for t in range(ys.shape[1]):
+            x = rim.reweight("x", rim.solve("x", x, given), x, ys[:, t])
+        return x
+
+    m = rim.Machine(
+        walk,
+        solve=handler,
+        reweight=lambda c, p, o: rim.Weighted(c, Normal(c, 1.0).log_prob(o)),
+    )
+    torch.manual_seed(0)
+    res = m.run(rim.SMC(particles=4, resample="always"), torch.zeros(2), torch.randn(2, 5) * 3)
+    assert res.resampled.all() and not (res.ancestors == torch.arange(4)).all()
+    after = (handler.net.weight, handler.table, given)
+    assert all(torch.equal(a.detach(), b) for a, b in zip(after, before, strict=True))
+
+
+@pytest.mark.parametrize("mode", ["adaptive", "always", "never"])
+def test_an_empty_batch_gives_an_empty_result(mode):
+    """A batch of 0 problems (a filter that kept none) is a valid batch: every result field
+    has 0 problems, with the shapes a batch of one has."""
+    ys = torch.randn(1, 4)
+    machine = lgssm_machine(lambda c: c)
+    one = machine.run(rim.SMC(particles=8, resample=mode), torch.zeros(1), ys)
+    none = machine.run(rim.SMC(particles=8, resample=mode), torch.zeros(0), ys[:0])
+    for field in ("values", "log_weights", "log_evidence", "ess", "resampled", "failed"):
+        got, like = getattr(none, field), getattr(one, field)
+        shape = list(like.shape)
+        shape[0 if field in ("values", "log_weights", "log_evidence", "failed") else 1] = 0
+        assert list(got.shape) == shape and got.dtype == like.dtype, field
+    assert none.estimate().shape == (0,)
+
+
+@pytest.mark.parametrize("dtype", [torch.float16, torch.bfloat16])
+@pytest.mark.parametrize("size", [1e-3, 10.0], ids=["small-steps", "large-steps"])
+def test_half_precision_inputs_get_float32_weights_and_an_exact_evidence(dtype, size):
+    """Half-precision state (3 decimal digits) would round log Z at every step: its weights
+    and evidence are float32, the same dtype whichever way a step is normalised (increments
+    near 0 take the plain step, larger ones the shifted one), and log Z is the sum of the
+    increments to float32 precision."""
+    inc = torch.tensor([[-1.0, -2.5, -0.25], [-3.0, -0.5, -1.75]]) * size  # (problems, steps)
+
+    @rim.program
+    def det(x, incs):
+        for t in range(incs.shape[1]):
+            x = rim.reweight("x", rim.solve("x", x), x, incs[:, t])
+        return x
+
+    m = rim.Machine(det, solve=lambda x: x + 1, reweight=lambda c, p, i: rim.Weighted(c, i))
+    res = m.run(rim.SMC(particles=4), torch.zeros(2, dtype=dtype), inc.to(dtype))
+    assert res.values.dtype == dtype
+    for field in (res.log_weights, res.log_evidence, res.ess):
+        assert field.dtype == torch.float32
+    exact = inc.to(dtype).double().sum(1)
+    assert torch.allclose(res.log_evidence.double(), exact, rtol=1e-6, atol=0)
+    assert torch.equal(res.ess, torch.full((3, 2), 4.0))
+
+
+def test_a_boolean_log_weight_is_refused_not_read_as_0_and_1():
+    """rim.Weighted(c, ok) with a bool mask reads naturally as an indicator weight, but as a
+    log-weight True would be 1 and False 0 (both possible): refused, naming the fix. Integer
+    log-weights (minus a count of defects) are numbers and stay accepted."""
+
+    @rim.program
+    def one(x):
+        return rim.reweight("ok", rim.solve("x", x), x)
+
+    def run(weight, interpreter):
+        m = rim.Machine(one, solve=lambda x: Normal(x, 1.0), reweight=weight)
+        return m.run(interpreter, torch.zeros(2))
+
+    for interpreter in (rim.SMC(particles=4), rim.Gibbs(chains=4, burn_in=0, samples=1)):
+        with pytest.raises(rim.SiteShapeError, match=r"reweight site 'ok'.*bool.*-inf"):
+            run(lambda c, p: rim.Weighted(c, c > 0), interpreter)
+    res = run(lambda c, p: rim.Weighted(c, -(c > 0).long()), rim.SMC(particles=4))
+    assert res.log_evidence.dtype == torch.float32 and res.log_evidence.isfinite().all()
+
+
+def test_an_input_the_program_updates_in_place_follows_the_ancestry():
+    """Inputs are the same for a problem's particles, so resampling leaves them alone. A program
+    that adds site values into an input in place (``x.add_(eps)``) makes it particle state:
+    from then on it is re-indexed like any other, so it agrees with a tracked copy of itself."""
+
+    @rim.program
+    def in_place(x, ys):
+        for t in range(ys.shape[1]):
+            x.add_(rim.solve("eps", x))
+            twin = rim.reweight("x", x.clone(), x, ys[:, t])
+        return x, twin
+
+    m = rim.Machine(
+        in_place,
+        solve=lambda x: Normal(torch.zeros_like(x), 1.0),
+        reweight=lambda c, p, o: rim.Weighted(c, Normal(c, 0.3).log_prob(o)),
+    )
+    torch.manual_seed(0)
+    x0 = torch.zeros(3)
+    res = m.run(rim.SMC(particles=8, resample="always"), x0, torch.randn(3, 6) * 2)
+    x, twin = res.values
+    assert torch.equal(x, twin)
+    assert torch.equal(x0, torch.zeros(3))  # the caller's tensor is not the run's copy

@@ -72,7 +72,7 @@ def add_parser(sub):
     p = sub.add_parser(
         "eval",
         help="evaluate a checkpoint on its task's held-out split",
-        description=__doc__.split("\n\n")[0],
+        description=__doc__.split("\n\n")[0].replace("``", ""),  # plain text, not rst
     )
     p.add_argument("--checkpoint", required=True, help="a checkpoint.safetensors from training")
     _compute_flags(p)
@@ -101,6 +101,7 @@ def add_parser(sub):
     p.add_argument(
         "--set",
         nargs="*",
+        action="extend",  # --set a=1 --set b=2 sets both (the second would drop the first)
         default=[],
         metavar="task.KEY=VALUE",
         help="evaluation-side task options, e.g. task.test_path=test.csv",
@@ -181,6 +182,8 @@ def load_for_eval(args):
                 f"options ({', '.join(sorted(options))}), not by a count: drop --test-size, "
                 "or pass --set task.KEY=VALUE"
             )
+        if any(s.split("=", 1)[0].strip() == "task.test_size" for s in sets):
+            raise UsageError("pass --test-size or --set task.test_size, not both")
         sets.append(f"task.test_size={args.test_size}")
     own_task = trained.task  # the task the run trained on, before evaluation's options
     trained = trained.with_task_overrides(sets)

@@ -79,7 +79,13 @@ def _what_flags(p) -> None:
         metavar="FILE",
         help="start from a run's config.json instead of a preset",
     )
-    p.add_argument("--reweighter", choices=REWEIGHTERS.names(), default=None)
+    p.add_argument(
+        "--reweighter",
+        choices=REWEIGHTERS.names(),
+        default=None,
+        help="the Reweighter at the program's reweight sites (default: the preset's; "
+        "rimppl.models.reweighters)",
+    )
     p.add_argument(
         "--interpreter",
         default=None,
@@ -106,6 +112,7 @@ def _run_flags(p) -> None:
     p.add_argument(
         "--set",
         nargs="*",
+        action="extend",  # --set a=1 --set b=2 sets both (the second would drop the first)
         default=[],
         metavar="KEY=VALUE",
         help="config fields, e.g. --set lr=3e-4 task.grid=4x4 (keys listed below)",

@@ -36,10 +36,11 @@ self-normalisation bias of order 1/chains that no number of sweeps removes;
 sweep mixes slowly, as over many learned conditionals; a sweep that forgets its state in one
 pass gains nothing from it.
 
-Weights are kept in the inputs' floating dtype and normalised exactly whatever a constant
-shift. A problem fails (estimate NaN, ``failed[b]``) when all its kept weights are -inf
-(``"never"``), when all its chains are -inf at some kept sweep (resampling: the sampler died),
-or when a weight is NaN or +inf (or, with ``on_nan="raise"``, that raises).
+Weights are kept in the inputs' floating dtype (at least float32) and normalised exactly
+whatever a constant shift. A problem fails (estimate NaN, ``failed[b]``) when all its kept
+weights are -inf (``"never"``), when all its chains are -inf at some kept sweep (resampling:
+the sampler died), or when a weight is NaN or +inf (or, with ``on_nan="raise"``, that
+raises).
 
 >>> import torch, rimppl as rim
 >>> from torch.distributions import Normal
@@ -368,10 +369,12 @@ class _Chains:
         failed = ~lse.squeeze(-1).isfinite()
         normalized = torch.where(failed[:, None], math.nan, (flat - lse).exp())
         normalized = normalized.reshape(b, s, c).permute(1, 0, 2)
+        # log of the mean weight as max + log mean(exp(w - max)), not lse - log(S*C): equal
+        # weights give exactly their value (0 without weights), not a rounding of log(S*C).
+        m = torch.where(failed[:, None], 0.0, flat.amax(-1, keepdim=True))
+        log_mean = (m + (flat - m).exp().mean(-1, keepdim=True).log()).squeeze(-1)
         log_evidence = torch.where(
-            failed,
-            failure_value(lse.squeeze(-1)),
-            lse.squeeze(-1).double() + top - math.log(s * c),
+            failed, failure_value(lse.squeeze(-1)), log_mean.double() + top
         ).to(self.dtype)
         log_weights = rel + off.to(self.dtype)[..., None]
         log_weights = torch.where(failed[None, :, None], math.nan, log_weights)
@@ -392,7 +395,11 @@ class _Chains:
 
 
 def _structure(state: Any) -> list:
-    return [tuple(t.shape) if isinstance(t, torch.Tensor) else t for t in leaves(state)]
+    """What the state's leaves are: tensor shapes, and the types of other values (a sweep may
+    change a Python value it keeps, such as a counter, but not what it is)."""
+    return [
+        tuple(t.shape) if isinstance(t, torch.Tensor) else type(t).__name__ for t in leaves(state)
+    ]
 
 
 def _reindex(state: Any, rows: torch.Tensor, n: int) -> Any:

@@ -17,12 +17,13 @@ ancestry. Python values computed from sites and kept across a resampling event w
 passing through a site again are not tracked: send state through the primitives. The
 interpreter keeps no trace: memory is flat in the number of steps.
 
-Weights are kept in the inputs' floating dtype (float64 inputs: float64 weights and evidence)
-and normalised per problem exactly, whatever a constant shift (see
-:mod:`rimppl.interpreters.weighing`). A problem whose particles all reach log-weight -inf fails:
-log-evidence -inf, log-weights and estimate NaN, ESS 0, no resampling, ``failed[b]`` True; a
-NaN or +inf log-weight fails its problem likewise (log-evidence NaN) or, with
-``on_nan="raise"``, raises naming the site and problems. Other problems are unaffected.
+Weights are kept in the inputs' floating dtype (float64 inputs: float64 weights and evidence;
+half-precision inputs: float32) and normalised per problem exactly, whatever a constant
+shift (see :mod:`rimppl.interpreters.weighing`). A problem whose particles all reach
+log-weight -inf fails: log-evidence -inf, log-weights and estimate NaN, ESS 0, no
+resampling, ``failed[b]`` True; a NaN or +inf log-weight fails its problem likewise
+(log-evidence NaN) or, with ``on_nan="raise"``, raises naming the site and problems. Other
+problems are unaffected.
 
 >>> import torch, rimppl as rim
 >>> from torch.distributions import Normal
@@ -130,6 +131,10 @@ class _ParticleState:
         self.offsets = (torch.arange(batch, device=device) * particles)[:, None]
         self.identity = torch.arange(particles, device=device).expand(batch, particles)
         self.memory = ParticleMemory(self.N)
+        # The run's expanded inputs with their version counters at the start: one that the
+        # program updated in place (x.add_(eps)) has become particle state.
+        self.inputs: list[tuple[torch.Tensor, int]] = []
+        self.mutated: list[torch.Tensor] = []
         self.sum_sq: list[torch.Tensor] = []  # sum_k W_k^2 = 1 / ESS per weighted step, (B,)
         self.resampled: list[torch.Tensor] = []
         self.ancestry: list[torch.Tensor] = []
@@ -243,8 +248,11 @@ class SMCMessenger(WeighingMessenger):
         if self.sync_free or st.any_failed:
             clean = False
         else:  # on the CPU one scalar read decides whether every problem is plain
-            big = lse if st.B == 1 else torch.linalg.vector_norm(lse, math.inf)
-            clean = abs(float(big.detach())) <= self.exact_below  # False for NaN and inf too
+            if st.B == 0:  # an empty batch: nothing to check
+                clean = True
+            else:
+                big = lse if st.B == 1 else torch.linalg.vector_norm(lse, math.inf)
+                clean = abs(float(big.detach())) <= self.exact_below  # False for NaN, inf
         if clean:
             st.log_z = st.log_z + lse
             log_w = w - lse if self.grad else w.sub_(lse)
@@ -343,9 +351,26 @@ class SMCMessenger(WeighingMessenger):
         st = self.state
         flat = (anc + st.offsets).view(-1) if st.B > 1 else anc.view(-1)
         st.memory.reindex(flat)
+        if st.inputs:
+            _reindex_mutated_inputs(st, flat)
         st.ancestors = st.ancestors.gather(1, anc)
         if self.interp.record_ancestry:
             st.ancestry.append(anc)
+
+
+def _reindex_mutated_inputs(st: _ParticleState, flat: torch.Tensor) -> None:
+    """Inputs are the same across a problem's particles, so resampling skips them, unless the
+    program updated one in place (its version counter moved): from then on it is particle
+    state, re-indexed like the tracked tensors (it is the run's copy, not the caller's)."""
+    still = []
+    for t, version in st.inputs:
+        if t._version != version:
+            st.mutated.append(t)
+        else:
+            still.append((t, version))
+    st.inputs = still
+    for t in st.mutated:
+        t.copy_(t.index_select(0, flat))
 
 
 def _normalise(w: torch.Tensor, safe: bool) -> tuple[torch.Tensor, torch.Tensor, torch.Tensor]:
@@ -435,6 +460,12 @@ class SMC(Interpreter):
         # Inputs are identical across a problem's particles: resampling cannot change them.
         for t in tensors((args, kwargs)):
             state.memory.constant(t)
+            if t.dim() and t.shape[0] == batch * k and t.stride(0) and k > 1:
+                state.inputs.append((t, t._version))
+        # So are the handlers' weights, whatever their shape: a parameter or buffer with B*K
+        # rows passed to a site must not be re-indexed as if it were particle state.
+        for t in _module_tensors(execute):
+            state.memory.constant(t)
         with torch.set_grad_enabled(self.grad), SMCMessenger(self, state):
             out = execute(*args, **kwargs)
         s = len(state.sum_sq)
@@ -463,6 +494,14 @@ class SMC(Interpreter):
             if self.record_weights
             else None,
         )
+
+
+def _module_tensors(execute: Callable[..., Any]) -> list[torch.Tensor]:
+    """The parameters and buffers of the module ``execute`` is a method of (a Machine's)."""
+    owner = getattr(execute, "__self__", None)
+    if not isinstance(owner, torch.nn.Module):
+        return []
+    return [t for t in (*owner.parameters(), *owner.buffers()) if t.dim() > 0]
 
 
 def _stacked(weights: list[torch.Tensor], batch: int, k: int, device, dtype) -> torch.Tensor:
