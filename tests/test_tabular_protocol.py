@@ -240,7 +240,11 @@ def test_cli_runs_a_csv_file_end_to_end(tmp_path, capsys):
     assert "| TabRIM |" in text and "| logistic regression |" in text
     # one seed: no spread to show, said so (not "± 0.000" as if there were none, nor "± nan")
     assert "± 0.000" not in text and "nan" not in text and "(1 seed)" in text, text
-    summary = json.loads((out / "summary.json").read_text())
+
+    def strict(word):  # json.loads takes NaN / Infinity unless told not to; JSON has neither
+        raise AssertionError(f"summary.json holds {word}, which is not JSON")
+
+    summary = json.loads((out / "summary.json").read_text(), parse_constant=strict)
     assert summary["dataset"] == "t" and summary["config"]["source"]["spec"]["target"] == "num>0"
     assert "chol" in " ".join(summary["notes"])  # its kind was inferred, and said so
 

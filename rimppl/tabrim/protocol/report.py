@@ -16,6 +16,7 @@ from __future__ import annotations
 import csv
 import io
 import json
+import math
 from pathlib import Path
 
 import numpy as np
@@ -142,10 +143,27 @@ def _pm_se(paired: dict) -> str:
     return f"{paired['mean']:+.3f} ± {paired['se']:.3f}"
 
 
+def strict_json(value):
+    """``value`` with every non-finite float (a one-seed standard error is NaN) as None, so
+    the file is JSON that strict readers accept (null, not NaN).
+
+    >>> strict_json({"se": float("nan"), "xs": [1.0, float("inf")], "n": 1})
+    {'se': None, 'xs': [1.0, None], 'n': 1}
+    """
+    if isinstance(value, dict):
+        return {k: strict_json(v) for k, v in value.items()}
+    if isinstance(value, (list, tuple)):
+        return [strict_json(v) for v in value]
+    if isinstance(value, float) and not math.isfinite(value):
+        return None
+    return value
+
+
 def write_aggregates(out: Path, cfg, name, rows, lost, notes, record) -> dict:
     summary = summarise(cfg, name, rows, lost, notes, record)
     atomic_write_text(out / "results.csv", write_rows(sorted(rows, key=lambda r: r["seed"])))
-    atomic_write_text(out / "summary.json", json.dumps(summary, indent=2) + "\n")
+    text = json.dumps(strict_json(summary), indent=2, allow_nan=False)
+    atomic_write_text(out / "summary.json", text + "\n")
     atomic_write_text(out / "summary.md", markdown(summary))
     return summary
 
