@@ -251,7 +251,8 @@ def test_an_unknown_backend_option_is_one_line_naming_the_options(tmp_path, caps
     with pytest.raises(RimError, match=r"backend 'sklearn' has no option\(s\) \['nope'\].*'C'"):
         get_backend("sklearn", nope=1)
     assert get_backend("sklearn", C=3.0).name == "sklearn"  # a known option still builds
-    for bad, says in (({"C": "big"}, "not supported"), ({"model": "nope"}, "choose one of")):
+    bad_options = (({"C": "big"}, "C must be > 0 or 'cv'"), ({"model": "nope"}, "choose one of"))
+    for bad, says in bad_options:
         with pytest.raises(RimError, match=f"backend 'sklearn' rejects the options .*{says}"):
             get_backend("sklearn", **bad)
     data = tmp_path / "t.csv"
