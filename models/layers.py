@@ -21,6 +21,8 @@ import torch
 import torch.nn.functional as F
 from torch import nn
 
+from .wide_linear import wide_linear
+
 # The std of a standard normal truncated to [-2, 2]. Dividing by it makes the *truncated*
 # samples have the requested std (the JAX/Flax convention the reference models follow);
 # torch's trunc_normal_ alone gives only 0.88 of it.
@@ -64,10 +66,14 @@ class CastedLinear(nn.Module):
         super().__init__()
         self.weight = nn.Parameter(lecun_normal_(torch.empty(out_features, in_features)))
         self.bias = nn.Parameter(torch.zeros(out_features)) if bias else None
+        self.widens = out_features > in_features
 
     def forward(self, x: torch.Tensor) -> torch.Tensor:
         bias = None if self.bias is None else self.bias.to(x.dtype)
-        return F.linear(x, self.weight.to(x.dtype), bias)
+        weight = self.weight.to(x.dtype)
+        if self.widens and torch.is_grad_enabled():  # a faster weight gradient (wide_linear.py)
+            return wide_linear(x, weight, bias)
+        return F.linear(x, weight, bias)
 
     def extra_repr(self) -> str:
         out_features, in_features = self.weight.shape

@@ -1,0 +1,73 @@
+"""A linear map whose weight gradient is computed in the faster of its two orientations.
+
+The weight gradient of ``y = x W^T`` (x: (M, in), W: (out, in), g = dL/dy: (M, out)) is
+``g^T x``, an (out, in) product over the M rows. torch computes it as ``g^T x`` for a
+contiguous W. The same numbers come out of ``(x^T g)^T``, an (in, out) product then a
+transpose, and on a CPU the two differ in speed by up to 2x: BLAS is faster when the product
+has the smaller number of rows. Measured here (one thread, MKL, ms per weight gradient,
+``g^T x`` vs ``(x^T g)^T``):
+
+==========================  ============  ======  ======
+layer (M rows, in -> out)   preset        g^T x   x^T g
+==========================  ============  ======  ======
+MLP-T gate_up 6144, 52->512   sudoku6-cpu   5.95    2.96
+SwiGLU gate_up 3328, 96->512  sudoku6-cpu   3.44    2.86
+MLP-T gate_up 4096, 97->1024  9x9 batch 8   14.5    11.9
+SwiGLU gate_up 776, 512->3072 9x9 batch 8   19.2    18.1
+MLP-T down 6144, 256->52      sudoku6-cpu   2.09    3.43
+SwiGLU down 3328, 256->96     sudoku6-cpu   1.36    1.98
+==========================  ============  ======  ======
+
+So a layer that widens (out > in: the gate/up projections, attention's qkv) takes its weight
+gradient as ``(x^T g)^T`` through :func:`wide_linear`, and every other layer keeps
+``F.linear``, whose gradient torch computes as ``g^T x`` already. The forward pass and the
+input gradient are ``F.linear``'s; only the summation order of the weight gradient differs
+(float rounding). Under torch.compile the function is traced into the graph (no break), so
+compiled and eager steps both get the faster product.
+
+>>> import torch
+>>> x, w = torch.randn(5, 2, requires_grad=True), torch.randn(3, 2, requires_grad=True)
+>>> wide_linear(x, w).sum().backward()
+>>> torch.allclose(w.grad, torch.ones(5, 3).T @ x), torch.allclose(x.grad, torch.ones(5, 3) @ w)
+(True, True)
+"""
+
+from __future__ import annotations
+
+import torch
+import torch.nn.functional as F
+
+
+class _WideLinear(torch.autograd.Function):
+    @staticmethod
+    def forward(ctx, x, weight, bias):
+        x2d = x.reshape(-1, x.shape[-1])  # a copy when x is a transposed view (MLP-T)
+        ctx.save_for_backward(x2d, weight)
+        ctx.has_bias = bias is not None
+        return F.linear(x2d, weight, bias).view(*x.shape[:-1], weight.shape[0])
+
+    @staticmethod
+    def backward(ctx, grad):
+        x2d, weight = ctx.saved_tensors
+        g2d = grad.reshape(-1, grad.shape[-1])
+        grad_x = grad_w = grad_b = None
+        if ctx.needs_input_grad[0]:
+            grad_x = (g2d @ weight).view(*grad.shape[:-1], weight.shape[1])
+        if ctx.needs_input_grad[1]:
+            grad_w = (x2d.T @ g2d).T  # the (in, out) product: fewer rows than (out, in)
+        if ctx.has_bias and ctx.needs_input_grad[2]:
+            grad_b = g2d.sum(0)
+        return grad_x, grad_w, grad_b
+
+
+def wide_linear(
+    x: torch.Tensor, weight: torch.Tensor, bias: torch.Tensor | None = None
+) -> torch.Tensor:
+    """``F.linear(x, weight, bias)`` whose weight gradient is ``(x^T g)^T`` (module doc).
+
+    Meant for ``weight.shape[0] > weight.shape[1]``; the result is the same for any shape.
+    """
+    return _WideLinear.apply(x, weight, bias)
+
+
+__all__ = ["wide_linear"]
