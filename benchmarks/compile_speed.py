@@ -4,13 +4,15 @@ For each preset and program: two Trainers on the same config, ``compile=off`` an
 compiled one's first step (which compiles) is timed as the compile time; both then run
 ``--warmup`` steps, and ``--repeats`` rounds of ``--steps`` steps (one each by default, so a
 change in the machine's load hits both alike), alternating which runs first.
-Prints median steps/s, the ratio, the compile time and the number of steps after which
+Prints median steps/s and their ratio (wall clock), the ratio of CPU-time medians (what the
+other processes on shared cores took left out), the compile time and the number of steps after which
 compiling has paid for itself (compile time / seconds saved per step), and whether anything
 recompiled after the warm-up (it must not).
 
     python benchmarks/compile_speed.py                                  # CPU presets, trm
     python benchmarks/compile_speed.py --presets sudoku4-cpu --programs trm hrm rima rimformer
     python benchmarks/compile_speed.py --smc --presets sudoku4-cpu      # SMC per network call
+    python benchmarks/compile_speed.py --smc --whole    # ... f's calls whole, not in row chunks
     python benchmarks/compile_speed.py --presets sudoku4-cpu --mode max-autotune-no-cudagraphs
 """
 
@@ -18,7 +20,7 @@ from __future__ import annotations
 
 import argparse
 import functools
-import statistics
+import os
 import sys
 import time
 from dataclasses import replace
@@ -50,18 +52,15 @@ def train_row(name: str, program: str, args) -> dict:
         for _ in range(args.warmup):
             tr.train_step()
     warm_graphs = trainers["on"].compiled_graphs()
-    times = {c: [] for c in trainers}
-    for r in range(args.repeats):
-        for c in ("off", "on") if r % 2 == 0 else ("on", "off"):
-            t0 = time.perf_counter()
-            for _ in range(args.steps):
-                trainers[c].train_step()
-            times[c].append((time.perf_counter() - t0) / args.steps)
-    eager, comp = statistics.median(times["off"]), statistics.median(times["on"])
+    steps = {c: (lambda tr=tr: [tr.train_step() for _ in range(args.steps)])
+             for c, tr in trainers.items()}  # fmt: skip
+    # CPU time beside wall: on shared cores the wall ratio moves with the neighbours' load
+    wall, cpu = median_wall_and_cpu(steps, repeats=args.repeats, warmup=0)
+    eager, comp = wall["off"] / args.steps, wall["on"] / args.steps
     compile_s = first - comp
     saved = eager - comp
     return dict(preset=name, program=program, eager=1 / eager, compiled=1 / comp,
-                ratio=eager / comp, compile_s=compile_s,
+                ratio=eager / comp, cpu_ratio=cpu["off"] / cpu["on"], compile_s=compile_s,
                 pays_after=compile_s / saved if saved > 0 else float("inf"),
                 graphs=warm_graphs,
                 recompiles=trainers["on"].compiled_graphs() - warm_graphs)  # fmt: skip
@@ -84,6 +83,10 @@ def smc_row(name: str, args) -> None:
     for c in ("eager", "compiled"):
         torch.manual_seed(0)
         models[c] = build_reasoner(cfg, task.meta).eval()
+        if args.whole:  # every no-grad call of f at once, as before the row chunks
+            for m in models[c].modules():
+                if hasattr(m, "chunk_rows"):
+                    m.chunk_rows = b * args.particles
     trainer_module.compile_reasoner(models["compiled"])
     runs = {c: (lambda m=m: run_particles(m, task, sub, pcfg, sup_steps=S, batch_size=b))
             for c, m in models.items()}  # fmt: skip
@@ -98,7 +101,8 @@ def smc_row(name: str, args) -> None:
               f"{cpu[c]:.3f} s CPU")  # fmt: skip
     wall = t["eager"] / t["compiled"]
     print(f"  ratio eager / compiled: {cpu['eager'] / cpu['compiled']:.2f}x CPU time "
-          f"({wall:.2f}x wall); compile {first - t['compiled']:.1f} s")  # fmt: skip
+          f"({wall:.2f}x wall); compile {first - t['compiled']:.1f} s; load average "
+          f"{os.getloadavg()[0]:.1f}")  # fmt: skip
 
 
 def main() -> None:
@@ -120,6 +124,9 @@ def main() -> None:
     parser.add_argument("--smc", action="store_true", help="time SMC instead of training")
     parser.add_argument("--particles", type=int, default=8)
     parser.add_argument("--smc-rows", type=int, default=16)
+    parser.add_argument("--whole", action="store_true",
+                        help="SMC: run f's no-grad calls whole, not in row chunks "
+                             "(rimppl.models.trm.CHUNK_ELEMENTS)")  # fmt: skip
     args = parse_with_threads(parser)
     options = dict(mode=args.mode, dynamic=False if args.dynamic == "false" else None)
     trainer_module.compile_reasoner = functools.partial(compile_reasoner, **options)
@@ -129,13 +136,19 @@ def main() -> None:
             smc_row(name, args)
         return
     print(f"{'preset':>12} {'program':>9} {'eager/s':>8} {'comp/s':>8} {'ratio':>6} "
-          f"{'compile_s':>9} {'pays_after':>10} {'graphs':>6} {'recompiles':>10}")  # fmt: skip
+          f"{'cpu_ratio':>9} {'compile_s':>9} {'pays_after':>10} {'graphs':>6} "
+          f"{'recompiles':>10}")  # fmt: skip
     for name in args.presets:
         for program in args.programs:
             r = train_row(name, program, args)
             print(f"{r['preset']:>12} {r['program']:>9} {r['eager']:8.2f} {r['compiled']:8.2f} "
-                  f"{r['ratio']:5.2f}x {r['compile_s']:9.1f} {r['pays_after']:10.0f} "
-                  f"{r['graphs']:6d} {r['recompiles']:10d}", flush=True)  # fmt: skip
+                  f"{r['ratio']:5.2f}x {r['cpu_ratio']:8.2f}x {r['compile_s']:9.1f} "
+                  f"{r['pays_after']:10.0f} {r['graphs']:6d} {r['recompiles']:10d}",
+                  flush=True)  # fmt: skip
+    print(
+        f"load average {os.getloadavg()[0]:.1f}; steps/s and ratio from wall-clock medians, "
+        "cpu_ratio from CPU-time medians (process_time) of the same rounds"
+    )
 
 
 if __name__ == "__main__":

@@ -37,6 +37,7 @@ from .layers import (
     RotaryEmbedding,
     SwiGLU,
     rms_norm,
+    swiglu_width,
     trunc_normal_,
 )
 
@@ -146,6 +147,28 @@ class TRMBlock(nn.Module):
         return rms_norm(h + self.mlp(h), self.eps)
 
 
+# The most elements a no-grad call of f keeps in its widest intermediate (the gate/up
+# projection's output): 2**22 fp32 values, 16 MiB. A larger batch (SMC's 16 problems x 16
+# particles = 256 rows) runs in row chunks of that size, so each chunk's intermediates stay
+# in the caches rather than stream through memory. Measured (one thread, CPU time per call
+# of f at 256 rows, one process, alternating rounds, load ~6 on 2 cores): sudoku6-cpu eager
+# 180.6 -> 141.4 ms in chunks of 32 rows, compiled 135.4 -> 97.6 ms in chunks of 64 (the
+# rule gives 85; 98.1 ms at 128, 104.2 ms at 16); sudoku4-cpu eager 93.8 -> 71.3 ms (128),
+# compiled 62.7 -> 49.4 ms (128; the rule gives 128).
+CHUNK_ELEMENTS = 2**22
+
+
+def _widest_per_row(config: TRMConfig) -> int:
+    """Elements per batch row of the widest intermediate of one block of f."""
+    L, D = config.total_len, config.dim
+    channel = L * 2 * swiglu_width(D, config.expansion)  # the channel SwiGLU's gate/up
+    if config.mixer == "mlp_t":
+        mixer = D * 2 * swiglu_width(L, config.expansion)  # MLP-T's gate/up, per channel
+    else:
+        mixer = max(L * 3 * D, config.heads * L * L)  # qkv, and the attention scores
+    return max(channel, mixer)
+
+
 class ReasoningNet(nn.Module):
     """The network f: add the input injection to the state, then run ``layers`` blocks.
 
@@ -158,6 +181,17 @@ class ReasoningNet(nn.Module):
     def __init__(self, config: TRMConfig):
         super().__init__()
         self.blocks = nn.ModuleList(TRMBlock(config) for _ in range(config.layers))
+        self.chunk_rows = max(1, CHUNK_ELEMENTS // _widest_per_row(config))
+
+    def __call__(self, h: torch.Tensor, injection: torch.Tensor) -> torch.Tensor:
+        # Rows never interact, so a no-grad call (evaluation, SMC's K particles per problem)
+        # may run its rows in chunks: see CHUNK_ELEMENTS. With gradients the backward pass
+        # needs every chunk's activations anyway, so a training call runs whole.
+        rows = h.shape[0]
+        if torch.is_grad_enabled() or rows <= self.chunk_rows or injection.shape[0] != rows:
+            return super().__call__(h, injection)
+        pieces = zip(h.split(self.chunk_rows), injection.split(self.chunk_rows), strict=True)
+        return torch.cat([super(ReasoningNet, self).__call__(a, b) for a, b in pieces])
 
     def forward(self, h: torch.Tensor, injection: torch.Tensor) -> torch.Tensor:  # (B, L, D)
         h = h + injection
