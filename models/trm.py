@@ -153,8 +153,8 @@ class TRMBlock(nn.Module):
 # in the caches rather than stream through memory. Measured (one thread, CPU time per call
 # of f at 256 rows, one process, alternating rounds, load ~6 on 2 cores): sudoku6-cpu eager
 # 180.6 -> 141.4 ms in chunks of 32 rows, compiled 135.4 -> 97.6 ms in chunks of 64 (the
-# rule gives 85; 98.1 ms at 128, 104.2 ms at 16); sudoku4-cpu eager 93.8 -> 71.3 ms (128),
-# compiled 62.7 -> 49.4 ms (128; the rule gives 128).
+# rule allows 85 rows, so 256 runs as 4 x 64; 98.1 ms at 128, 104.2 ms at 16); sudoku4-cpu
+# eager 93.8 -> 71.3 ms at 128, compiled 62.7 -> 49.4 ms at 128 (the rule: 2 x 128).
 CHUNK_ELEMENTS = 2**22
 
 
@@ -190,7 +190,9 @@ class ReasoningNet(nn.Module):
         rows = h.shape[0]
         if torch.is_grad_enabled() or rows <= self.chunk_rows or injection.shape[0] != rows:
             return super().__call__(h, injection)
-        pieces = zip(h.split(self.chunk_rows), injection.split(self.chunk_rows), strict=True)
+        # equal chunks (sizes differ by at most one row): two shapes to compile at most
+        n = -(-rows // self.chunk_rows)
+        pieces = zip(h.tensor_split(n), injection.tensor_split(n), strict=True)
         return torch.cat([super(ReasoningNet, self).__call__(a, b) for a, b in pieces])
 
     def forward(self, h: torch.Tensor, injection: torch.Tensor) -> torch.Tensor:  # (B, L, D)

@@ -49,6 +49,10 @@ def test_a_no_grad_call_in_chunks_gives_the_whole_call_s_numbers(config):
         chunked = net(h, inj)
     assert calls == [3, 3, 2]
     torch.testing.assert_close(chunked, whole)
+    net.chunk_rows, calls[:] = 5, []
+    with torch.no_grad():
+        torch.testing.assert_close(net(h, inj), whole)
+    assert calls == [4, 4]  # equal chunks, not 5 and 3
     calls.clear()
     net(h.requires_grad_(), inj).sum().backward()  # with gradients: one whole call
     assert calls == [8] and h.grad is not None
