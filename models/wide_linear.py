@@ -7,23 +7,23 @@ transpose, and on a CPU the two differ in speed by up to 2x: BLAS is faster when
 has the smaller number of rows. Measured here (one thread, MKL, ms per weight gradient,
 ``g^T x`` vs ``(x^T g)^T``):
 
-==========================  ============  ======  ======
-layer (M rows, in -> out)   preset        g^T x   x^T g
-==========================  ============  ======  ======
-MLP-T gate_up 6144, 52->512   sudoku6-cpu   5.95    2.96
-SwiGLU gate_up 3328, 96->512  sudoku6-cpu   3.44    2.86
-MLP-T gate_up 4096, 97->1024  9x9 batch 8   14.5    11.9
-SwiGLU gate_up 776, 512->3072 9x9 batch 8   19.2    18.1
-MLP-T down 6144, 256->52      sudoku6-cpu   2.09    3.43
-SwiGLU down 3328, 256->96     sudoku6-cpu   1.36    1.98
-==========================  ============  ======  ======
+    layer           preset        M rows, in -> out   g^T x   (x^T g)^T
+    MLP-T gate_up   sudoku6-cpu   6144, 52 -> 512      5.95     2.96
+    SwiGLU gate_up  sudoku6-cpu   3328, 96 -> 512      3.44     2.86
+    MLP-T gate_up   9x9 batch 8   4096, 97 -> 1024     14.5     11.9
+    SwiGLU gate_up  9x9 batch 8   776, 512 -> 3072     19.2     18.1
+    MLP-T down      sudoku6-cpu   6144, 256 -> 52      2.09     3.43
+    SwiGLU down     sudoku6-cpu   3328, 256 -> 96      1.36     1.98
 
 So a layer that widens (out > in: the gate/up projections, attention's qkv) takes its weight
 gradient as ``(x^T g)^T`` through :func:`wide_linear`, and every other layer keeps
 ``F.linear``, whose gradient torch computes as ``g^T x`` already. The forward pass and the
 input gradient are ``F.linear``'s; only the summation order of the weight gradient differs
-(float rounding). Under torch.compile the function is traced into the graph (no break), so
-compiled and eager steps both get the faster product.
+(float rounding). Under torch.compile the function is traced into the graph (no break).
+The gain is mostly the compiled step's: eager MLP-T already took its weight gradient per
+batch row as ``x^T g`` (torch's matmul runs a transposed-view input as a batched product),
+while inductor lowered it to a copy and one ``g^T x``. Side by side on sudoku6-cpu (one
+thread, CPU time per training step): compiled 0.377 -> 0.350 s, eager 0.551 -> 0.548 s.
 
 >>> import torch
 >>> x, w = torch.randn(5, 2, requires_grad=True), torch.randn(3, 2, requires_grad=True)
