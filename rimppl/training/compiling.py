@@ -53,8 +53,9 @@ _ALIASES = {"true": "on", "1": "on", "yes": "on", "false": "off", "0": "off", "n
 # widening layers (models/wide_linear.py), load ~6.7: 368 (sudoku4-cpu, cold, first in the
 # process), 214 (maze-cpu as MLP-T) and 127 (arc-cpu) steps. The rule is kept: sudoku4-cpu's
 # 500 steps would repay a cold compile by about 25 s, inside the compile time's spread, and
-# a lower rule would switch 450-step sudoku6-cpu variant runs from eager to compiled. On CUDA the kernel launches that compiling fuses
-# away are a larger share of a small network's step, so ``auto`` always compiles there.
+# a lower rule would switch 450-step sudoku6-cpu variant runs from eager to compiled. On CUDA
+# the kernel launches that compiling fuses away are a larger share of a small network's step,
+# so ``auto`` always compiles there.
 AUTO_MIN_STEPS = 600
 
 
