@@ -186,9 +186,11 @@ class ReasoningNet(nn.Module):
     def __call__(self, h: torch.Tensor, injection: torch.Tensor) -> torch.Tensor:
         # Rows never interact, so a no-grad call (evaluation, SMC's K particles per problem)
         # may run its rows in chunks: see CHUNK_ELEMENTS. With gradients the backward pass
-        # needs every chunk's activations anyway, so a training call runs whole.
+        # needs every chunk's activations anyway, so a training call runs whole. Only on the
+        # CPU: the chunk size is a CPU cache's, and a GPU wants its rows in one launch.
         rows = h.shape[0]
-        if torch.is_grad_enabled() or rows <= self.chunk_rows or injection.shape[0] != rows:
+        whole = torch.is_grad_enabled() or h.device.type != "cpu"
+        if whole or rows <= self.chunk_rows or injection.shape[0] != rows:
             return super().__call__(h, injection)
         # equal chunks (sizes differ by at most one row): two shapes to compile at most
         n = -(-rows // self.chunk_rows)

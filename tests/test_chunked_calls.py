@@ -86,3 +86,13 @@ def test_compiled_chunks_compile_once_per_shape_and_agree_with_eager():
     assert graphs == 2 == count.graphs  # chunks of 3 rows and the last one of 2, once each
     torch.testing.assert_close(first, expected)
     torch.testing.assert_close(again, expected)
+
+
+def test_off_the_cpu_a_no_grad_call_runs_whole():
+    net = ReasoningNet(MLP_T).to("meta")  # shapes only: stands in for a GPU here
+    net.chunk_rows = 3
+    calls = _calls(net)
+    h = torch.empty(8, MLP_T.total_len, MLP_T.dim, device="meta")
+    with torch.no_grad():
+        assert net(h, h).shape == h.shape
+    assert calls == [8]
