@@ -29,12 +29,14 @@ from __future__ import annotations
 
 import argparse
 import json
+import os
 import sys
 from concurrent.futures import ProcessPoolExecutor, as_completed
 from multiprocessing import get_context
 from pathlib import Path
 
 sys.path.insert(0, str(Path(__file__).parent))
+from _pool import exit_with_parent  # noqa: E402
 from _timing import parse_with_threads  # noqa: E402
 from _variant_report import RecordError, report  # noqa: E402
 from _variant_runs import (  # noqa: E402
@@ -122,7 +124,8 @@ def run_all(args, keys: list[dict]) -> None:
         for key in keys:
             _finish(args, run_one(key, args.runs, args.keep))
         return
-    with ProcessPoolExecutor(args.jobs, mp_context=get_context("spawn")) as pool:
+    spawn = get_context("spawn")  # workers end with this process, however it is stopped
+    with ProcessPoolExecutor(args.jobs, spawn, exit_with_parent, (os.getpid(),)) as pool:
         futures = [pool.submit(run_one, key, args.runs, args.keep) for key in keys]  # seed-major
         try:
             for future in as_completed(futures):  # stored as each finishes: none is lost

@@ -225,3 +225,39 @@ def test_keep_moves_each_trained_run_folder_out_and_never_over_another(tmp_path)
     assert trained.config.seed == 3 and record["config"]["seed"] == 3
     with pytest.raises(FileExistsError, match="trm-s3"):
         run_one(key, str(tmp_path / "tmp"), keep=tmp_path / "kept")
+
+
+def test_pool_workers_end_when_the_benchmark_is_killed(tmp_path):
+    """A SIGKILLed benchmark's workers stop within seconds (they used to train on as orphans)."""
+    import os
+    import signal
+    import subprocess
+    import time
+
+    script = tmp_path / "parent.py"
+    script.write_text(
+        "import os, signal, sys, time\n"
+        f"sys.path.insert(0, {str(Path(vq.__file__).parent)!r})\n"
+        "from concurrent.futures import ProcessPoolExecutor\n"
+        "from multiprocessing import get_context\n"
+        "from _pool import exit_with_parent\n"
+        "if __name__ == '__main__':\n"
+        "    args = (os.getpid(), 0.1)\n"
+        "    pool = ProcessPoolExecutor(1, get_context('spawn'), exit_with_parent, args)\n"
+        "    pid = pool.submit(os.getpid).result()\n"
+        "    pool.submit(time.sleep, 120)\n"
+        "    time.sleep(0.5)\n"
+        "    print(pid, flush=True)\n"
+        "    os.kill(os.getpid(), signal.SIGKILL)\n"
+    )
+    out = subprocess.run([sys.executable, str(script)], capture_output=True, text=True, timeout=120)
+    worker = int(out.stdout.split()[0])
+    deadline = time.monotonic() + 20
+    while time.monotonic() < deadline:
+        try:
+            os.kill(worker, 0)
+        except ProcessLookupError:
+            return
+        time.sleep(0.1)
+    os.kill(worker, signal.SIGKILL)
+    pytest.fail(f"worker {worker} still running 20 s after its benchmark was killed")
