@@ -49,19 +49,20 @@ from __future__ import annotations
 import argparse
 import json
 import sys
-import time
 from pathlib import Path
 
 import numpy as np
-import threadpoolctl
 import torch
 from sklearn.linear_model import LogisticRegression
 from sklearn.model_selection import StratifiedKFold
 
-from rimppl.models.tabular.conditionals import get_backend
+sys.path.insert(0, str(Path(__file__).parent))
+import _tabrim_seeds  # noqa: E402
+
+from rimppl.models.tabular.conditionals import get_backend  # noqa: E402
 from rimppl.models.tabular.emission import Emission
 from rimppl.tabrim import baselines
-from rimppl.tabrim.data.sources import FieldError, Source, load
+from rimppl.tabrim.data.sources import load
 from rimppl.tabrim.data.table import CATEGORICAL, corrupt
 from rimppl.tabrim.machine import LEGACY_GIBBS, direct_predict, tabrim_predict, tabrim_states
 from rimppl.tabrim.protocol.seed import scores, split, stream, torch_seed
@@ -256,7 +257,7 @@ def suite_verdict(out: Path, suite: Path, variant: str) -> str:
 
     found = {}
     for name in tabrim_suite.SUITE:  # tables, not rows
-        runs = {int(f.stem[5:]): json.loads(f.read_text()) for f in (out / name).glob("seed-*")}
+        runs = _tabrim_seeds.read_runs(out / name)
         rows = tabrim_suite._rows(suite / f"{name}_fixed")
         runs = {k: r for k, r in runs.items() if variant in r}
         if not runs or not rows:
@@ -294,14 +295,10 @@ def suite_verdict(out: Path, suite: Path, variant: str) -> str:
 
 def main(argv: list[str] | None = None) -> None:
     p = argparse.ArgumentParser(description=__doc__.splitlines()[0])
-    p.add_argument("--source", default="cleveland", help="cleveland, ljubljana or suite:<name>")
-    p.add_argument("--data", default="../shared/data", help="the UCI presets' folder")
-    p.add_argument("--seeds", type=int, default=20)
+    _tabrim_seeds.add_arguments(p, out="benchmarks/results/tabrim-gap")
     p.add_argument("--copies", type=int, default=2, help="noisy copies of the training rows")
     p.add_argument("--variants", default=",".join(VARIANTS),
                    help="variants to run (CSV; clean, direct and tabrim always)")  # fmt: skip
-    p.add_argument("--out", default="benchmarks/results/tabrim-gap")
-    p.add_argument("--from-results", action="store_true", help="only print what is done")
     p.add_argument("--suite-verdict", metavar="VARIANT", help="the suite table with TabRIM "
                    "replaced by VARIANT (runs nothing)")  # fmt: skip
     p.add_argument("--suite", default="benchmarks/results/tabrim-suite")
@@ -317,34 +314,12 @@ def main(argv: list[str] | None = None) -> None:
         p.error(f"unknown variant(s) {sorted(wanted - set(VARIANTS))}; choose from "
                 f"{', '.join(VARIANTS)}")  # fmt: skip
     torch.set_num_threads(1)  # the cores are shared
-    suite = args.source.startswith("suite:")
-    try:
-        source = Source(dataset=args.source, data=None if suite else args.data)
-    except FieldError as err:
-        p.error(str(err))
-    name = args.source.replace("suite:", "")
-    folder = Path(args.out) / name
-    folder.mkdir(parents=True, exist_ok=True)
-    if not args.from_results:
-        table, *_ = load(source)
-        for seed in range(args.seeds):  # seeds, each its own file
-            path = folder / f"seed-{seed:03d}.json"
-            done = json.loads(path.read_text()) if path.exists() else {}
-            todo = wanted - set(done)
-            if not todo:
-                continue
-            t0 = time.perf_counter()
-            with threadpoolctl.threadpool_limits(1):
-                res = one_seed(table, seed, args.copies, todo | {"clean", "direct", "tabrim"})
-            res["seconds"] = done.get("seconds", 0.0) + time.perf_counter() - t0
-            path.write_text(json.dumps(done | res, indent=1) + "\n")
-            print(f"seed {seed}: tabrim {res['tabrim']:.3f} ({res['seconds']:.0f} s)",
-                  file=sys.stderr, flush=True)  # fmt: skip
-    runs = {int(f.stem[5:]): json.loads(f.read_text()) for f in sorted(folder.glob("seed-*.json"))}
-    if runs:
-        text = table_md(name, runs)
-        (Path(args.out) / f"TABLE-{name}.md").write_text(text)
-        print(text)
+    always = {"clean", "direct", "tabrim"}
+    _tabrim_seeds.run(
+        p, args, todo=lambda table, seed, done: wanted - set(done),
+        compute=lambda table, seed, todo: one_seed(table, seed, args.copies, todo | always),
+        table_md=table_md, line=lambda seed, res: f"tabrim {res['tabrim']:.3f}", load=load,
+    )  # fmt: skip
 
 
 if __name__ == "__main__":

@@ -30,19 +30,19 @@ from __future__ import annotations
 
 import argparse
 import copy
-import json
 import sys
-import time
 from pathlib import Path
 
 import numpy as np
-import threadpoolctl
 import torch
 
-from rimppl.models.tabular.conditionals import get_backend
+sys.path.insert(0, str(Path(__file__).parent))
+import _tabrim_seeds  # noqa: E402
+
+from rimppl.models.tabular.conditionals import get_backend  # noqa: E402
 from rimppl.models.tabular.emission import Emission
 from rimppl.tabrim import baselines
-from rimppl.tabrim.data.sources import FieldError, Source, load
+from rimppl.tabrim.data.sources import load
 from rimppl.tabrim.data.table import CATEGORICAL, corrupt
 from rimppl.tabrim.machine import direct_predict, tabrim_predict
 from rimppl.tabrim.protocol.seed import scores, split, stream, torch_seed
@@ -147,41 +147,17 @@ def table_md(name: str, runs: dict[int, dict]) -> str:
 
 def main(argv: list[str] | None = None) -> None:
     p = argparse.ArgumentParser(description=__doc__.splitlines()[0])
-    p.add_argument("--source", default="cleveland", help="cleveland, ljubljana or suite:<name>")
-    p.add_argument("--data", default="../shared/data", help="the UCI presets' folder")
-    p.add_argument("--seeds", type=int, default=20)
-    p.add_argument("--out", default="benchmarks/results/tabrim-knobs")
-    p.add_argument("--from-results", action="store_true", help="only print what is done")
+    _tabrim_seeds.add_arguments(p, out="benchmarks/results/tabrim-knobs")
     args = p.parse_args(argv)
     torch.set_num_threads(1)  # the cores are shared
-    suite = args.source.startswith("suite:")
-    try:
-        source = Source(dataset=args.source, data=None if suite else args.data)
-    except FieldError as err:
-        p.error(str(err))
-    name = args.source.replace("suite:", "")
-    folder = Path(args.out) / name
-    folder.mkdir(parents=True, exist_ok=True)
-    if not args.from_results:
-        table, *_ = load(source)
-        for seed in range(args.seeds):  # seeds, each its own file
-            path = folder / f"seed-{seed:03d}.json"
-            done = json.loads(path.read_text()) if path.exists() else {}
-            todo = {k: f for k, f in variants(table, seed).items() if k not in done}
-            if not todo:
-                continue
-            t0 = time.perf_counter()
-            with threadpoolctl.threadpool_limits(1):
-                res = {k: f() for k, f in todo.items()}
-            res["seconds"] = done.get("seconds", 0.0) + time.perf_counter() - t0
-            path.write_text(json.dumps(done | res, indent=1) + "\n")
-            print(f"seed {seed}: {len(todo)} variants ({res['seconds']:.0f} s)", file=sys.stderr,
-                  flush=True)  # fmt: skip
-    runs = {int(f.stem[5:]): json.loads(f.read_text()) for f in sorted(folder.glob("seed-*.json"))}
-    if runs:
-        text = table_md(name, runs)
-        (Path(args.out) / f"TABLE-{name}.md").write_text(text)
-        print(text)
+
+    def todo(table, seed: int, done: dict) -> dict:
+        return {k: f for k, f in variants(table, seed).items() if k not in done}
+
+    _tabrim_seeds.run(
+        p, args, todo=todo, compute=lambda table, seed, work: {k: f() for k, f in work.items()},
+        table_md=table_md, line=lambda seed, res: f"{len(res) - 1} variants", load=load,
+    )  # fmt: skip
 
 
 if __name__ == "__main__":
