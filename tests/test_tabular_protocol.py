@@ -203,6 +203,8 @@ def _fail_if_loaded(monkeypatch):
         (["--baselines", "logreg,svm"], "unknown baseline(s) ['svm']"),
         (["--missing", "chol"], "--missing 'chol': write COLUMN=VALUE"),
         (["--categorical", "a"], "--categorical / --numeric need --target"),
+        (["--target", "y", "--drop", "a,y"], "the target column 'y' is also in the CSV spec's"),
+        (["--target", "y>0", "--numeric", "y"], "'numeric' (--numeric): the target is a class"),
         (["--spec", "{not json"], "--spec: the JSON spec is not valid JSON"),
     ],
 )

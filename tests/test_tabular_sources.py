@@ -146,6 +146,18 @@ def test_target_conditions_and_kinds():
     assert parse_target("num >= 1") == ("num", ">=", "1")
 
 
+def test_a_target_declared_categorical_is_compared_as_labels():
+    """Naming the target in ``categorical`` declares its values labels: = and != compare them
+    (numbers written alike are one label, as in a categorical feature); an order is refused."""
+    text = "a,y\n1,2\n2,2.0\n3,10\n4,10\n"
+    t = parse_csv(text, ColumnSpec(target="y=2", categorical=["y"]))
+    assert t.y.tolist() == [1, 1, 0, 0] and t.features == ("a",)
+    assert t.y.tolist() == parse_csv(text, ColumnSpec(target="y=2")).y.tolist()
+    assert parse_csv(text, ColumnSpec(target="y>2")).y.tolist() == [0, 0, 1, 1]
+    with pytest.raises(TaskError, match="declared categorical .*compare labels with = or !="):
+        ColumnSpec(target="y>2", categorical=["y"])
+
+
 @pytest.mark.parametrize(
     "text, spec, error, problem",
     [
@@ -159,6 +171,10 @@ def test_target_conditions_and_kinds():
         ("a,a,y\n1,1,0\n", dict(target="y"), DataFormatError, r"repeats column name\(s\) \['a'\]"),
         ("a,y\n", dict(target="y"), DataFormatError, "needs a header line and at least one"),
         ("a,y\n1,0\n", dict(target="y", categorical=["a"], numeric=["a"]), TaskError, "both categ"),
+        ("a,y\n1,0\n", dict(target="y>0", numeric=["y"]), TaskError, r"'numeric' \(--numeric\)"),
+        ("a,y\n1,0\n", dict(target="y", drop=["y"]), TaskError, "the target cannot be left out"),
+        ("a,y\n1,0\n", dict(target="y", missing={"y": 0}), TaskError, "'missing' .*its class"),
+        ("a,y\n1,0\n", dict(target="y>0", categorical=["y"]), TaskError, "orders the values"),
     ],
 )  # fmt: skip
 def test_csv_errors_name_what_and_where(text, spec, error, problem):

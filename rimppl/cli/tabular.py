@@ -68,9 +68,11 @@ def _table_flags(data) -> None:
     data.add_argument("--format", default="auto", help="auto | heart | breast-cancer | csv")
     data.add_argument("--spec", default=None, help="CSV column spec, a JSON file (or JSON text)")
     data.add_argument("--target", default=None, help="CSV target and positive class: 'num>0'")
-    data.add_argument("--categorical", default=None, help="CSV categorical columns: a,b,c")
-    data.add_argument("--numeric", default=None, help="CSV numeric columns: a,b,c")
-    data.add_argument("--drop", default=None, help="columns to leave out: a,b")
+    data.add_argument("--categorical", default=None, help="CSV categorical columns: a,b,c "
+                      "(naming the target declares its values labels: = or != only)")  # fmt: skip
+    data.add_argument("--numeric", default=None, help="CSV numeric columns: a,b,c (not the "
+                      "target)")  # fmt: skip
+    data.add_argument("--drop", default=None, help="columns to leave out: a,b (not the target)")
     data.add_argument(
         "--missing",
         action="append",

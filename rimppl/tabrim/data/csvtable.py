@@ -76,6 +76,26 @@ class ColumnSpec:
         if not isinstance(self.missing, dict):
             raise TaskError("the CSV spec's 'missing' maps a column to a list of values")
         self.missing = {k: list(v) if isinstance(v, list) else [v] for k, v in self.missing.items()}
+        self._check_target()
+
+    def _check_target(self) -> None:
+        """The target column named as a feature is refused (it would be ignored); named
+        categorical it is a declaration: its values are labels, compared with = or != only."""
+        target, op, _ = parse_target(self.target)
+        for key, flag, why in (
+            ("numeric", "--numeric", "the target is a class, not a numeric feature"),
+            ("drop", "--drop", "the target cannot be left out"),
+            ("missing", "--missing", "every row needs its class"),
+        ):
+            if target in getattr(self, key):
+                raise TaskError(f"the target column {target!r} is also in the CSV spec's {key!r} "
+                                f"({flag}): {why}; remove it from there")  # fmt: skip
+        if target in self.categorical and op not in (None, "=", "!="):
+            raise TaskError(
+                f"target {self.target!r} orders the values of {target!r}, which is declared "
+                f"categorical (--categorical): compare labels with = or !=, or do not declare "
+                "the target categorical"
+            )
 
     @classmethod
     def from_json(cls, source: str | os.PathLike) -> ColumnSpec:
