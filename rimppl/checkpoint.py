@@ -12,6 +12,11 @@ int keys of optimizer state dicts stay ints, OrderedDicts keep their ``_metadata
 keep their dtype and shape; one tensor object saved twice comes back as one object (tied
 weights stay tied); other tensors sharing memory are saved as separate copies.
 
+The tensor payload's SHA-256 is recorded in the header (``rimppl.sha256``) and checked on
+load: safetensors itself has no checksum, so a flipped byte in the tensor data would otherwise
+load as a silently different model. Files written before the checksum (none recorded) load as
+before.
+
 Writing is atomic: a temporary file in the same directory is written, flushed and fsynced,
 then ``os.replace``-d onto ``path`` and the directory is fsynced. A crash at any point leaves
 either the old or the new checkpoint at ``path``, never a torn one (a killed writer may leave
@@ -28,6 +33,7 @@ its ``.<name>.*.tmp`` file behind; it is never read).
 
 from __future__ import annotations
 
+import hashlib
 import json
 import os
 import random
@@ -44,6 +50,7 @@ from rimppl.files import atomic_write
 
 __all__ = [
     "CheckpointError",
+    "CorruptCheckpointError",
     "atomic_write",
     "save_checkpoint",
     "load_checkpoint",
@@ -54,10 +61,15 @@ __all__ = [
 
 FORMAT = "rimppl.checkpoint/1"
 _STATE_KEY, _META_KEY, _FORMAT_KEY = "rimppl.state", "rimppl.meta", "rimppl.format"
+_SHA_KEY = "rimppl.sha256"  # of the tensor payload (the bytes after the header)
 
 
 class CheckpointError(RimError, ValueError):
     """A file that is not a readable rimppl checkpoint (the message names the file)."""
+
+
+class CorruptCheckpointError(CheckpointError):
+    """A checkpoint whose tensor payload does not match its recorded SHA-256."""
 
 
 # --- the tree <-> (JSON skeleton, flat tensors) ---------------------------------------------
@@ -183,7 +195,21 @@ def save_checkpoint(path, state: dict, meta: dict | None = None) -> None:
         raise TypeError(f"meta must be JSON-serialisable: {e}") from None
     header = {_FORMAT_KEY: FORMAT, _STATE_KEY: json.dumps(skeleton), _META_KEY: meta_json}
     data = safetensors.torch.save(flattener.tensors, metadata=header)
-    atomic_write(os.fspath(path), data)
+    atomic_write(os.fspath(path), _with_checksum(data))
+
+
+def _with_checksum(data: bytes) -> bytes:
+    """The safetensors file ``data`` with its payload's SHA-256 added to the header metadata.
+
+    The payload's offsets are relative to its own start, so a longer header leaves it valid;
+    the header is padded with spaces to a multiple of 8 bytes, as safetensors writes it."""
+    n = int.from_bytes(data[:8], "little")
+    header = json.loads(data[8 : 8 + n])
+    payload = memoryview(data)[8 + n :]
+    header.setdefault("__metadata__", {})[_SHA_KEY] = hashlib.sha256(payload).hexdigest()
+    text = json.dumps(header, separators=(",", ":")).encode()
+    text += b" " * (-len(text) % 8)
+    return b"".join((len(text).to_bytes(8, "little"), text, payload))
 
 
 def load_checkpoint(path, map_location="cpu") -> tuple[dict, dict]:
@@ -204,6 +230,7 @@ def load_checkpoint(path, map_location="cpu") -> tuple[dict, dict]:
     with open(os.fspath(path), "rb") as f:
         data = f.read()
     header = _safetensors_metadata(data, path)
+    _verify_checksum(data, header, path)
     try:
         tensors = {k: v.to(map_location) for k, v in safetensors.torch.load(data).items()}
     except Exception as err:  # safetensors raises its own error types for torn files
@@ -220,6 +247,18 @@ def load_checkpoint(path, map_location="cpu") -> tuple[dict, dict]:
     except (KeyError, ValueError, TypeError, AttributeError):
         raise CheckpointError(f"{path}: the checkpoint's state is malformed") from None
     return state, meta
+
+
+def _verify_checksum(data: bytes, header: dict, path) -> None:
+    """Raise :class:`CorruptCheckpointError` when the payload's SHA-256 is not the recorded one
+    (a file without one, written before the checksum, passes)."""
+    if _SHA_KEY not in header:
+        return
+    payload = memoryview(data)[8 + int.from_bytes(data[:8], "little") :]
+    if hashlib.sha256(payload).hexdigest() != header[_SHA_KEY]:
+        raise CorruptCheckpointError(
+            f"{path}: checksum mismatch: the file is corrupt; retrain or restore it"
+        )
 
 
 def read_meta(path) -> dict:

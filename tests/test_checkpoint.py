@@ -343,3 +343,43 @@ def test_resume_reads_its_checkpoint_once(trained_run, tmp_path, monkeypatch):
     (run / "config.json").write_bytes((trained_run.parent / "config.json").read_bytes())
     assert main(["train", "--resume", str(ckpt), "--set", "train_steps=2"]) == 0
     assert len([c for c in calls if str(c[0]) == str(ckpt)]) == 1
+
+
+def _flip_payload_byte(src, dst, back: int = 3):
+    """``src`` copied to ``dst`` with one bit flipped ``back`` bytes before the end (the tensor
+    payload: safetensors writes it after the header)."""
+    data = bytearray(src.read_bytes())
+    assert len(data) - back >= 8 + int.from_bytes(data[:8], "little")  # inside the payload
+    data[-back] ^= 0x10
+    dst.write_bytes(bytes(data))
+
+
+def test_a_flipped_byte_in_the_tensors_is_refused_naming_the_file(path, tmp_path):
+    net = small_net()
+    save_checkpoint(path, {"model": net.state_dict(), "step": 3}, meta={"run": "x"})
+    bad = tmp_path / "bad.safetensors"
+    _flip_payload_byte(path, bad)
+    safetensors.torch.load(bad.read_bytes())  # safetensors alone loads it: no checksum there
+    with pytest.raises(checkpoint.CorruptCheckpointError) as err:
+        load_checkpoint(bad)
+    assert str(err.value) == f"{bad}: checksum mismatch: the file is corrupt; retrain or restore it"
+    state, meta = load_checkpoint(path)  # the untouched file still loads, exactly
+    assert_same(state["model"], net.state_dict()) and meta == {"run": "x"}
+
+
+def test_a_checkpoint_without_a_checksum_still_loads(path):
+    """A file as save_checkpoint wrote it before the checksum: the rimppl header, no sha256."""
+    save_checkpoint(path, {"model": {"w": torch.arange(6.0)}, "step": 2}, meta={"a": 1})
+    with safetensors.safe_open(path, framework="pt") as f:
+        header = f.metadata()
+    assert len(header.pop("rimppl.sha256")) == 64
+    old = path.with_name("old.safetensors")
+    old.write_bytes(safetensors.torch.save({"model/w": torch.arange(6.0)}, metadata=header))
+    state, meta = load_checkpoint(old)
+    assert_same(state, {"model": {"w": torch.arange(6.0)}, "step": 2}) and meta == {"a": 1}
+
+
+def test_a_corrupt_training_checkpoint_is_one_line(trained_run, tmp_path, capsys):
+    bad = tmp_path / "checkpoint.safetensors"
+    _flip_payload_byte(trained_run, bad, back=100)
+    _eval_fails(capsys, bad, f"{bad}: checksum mismatch: the file is corrupt; retrain or restore")

@@ -32,7 +32,7 @@ import json
 from dataclasses import dataclass, replace
 from pathlib import Path
 
-from rimppl.checkpoint import CheckpointError
+from rimppl.checkpoint import CheckpointError, CorruptCheckpointError
 from rimppl.tasks import TASKS, Task, TaskMeta
 from rimppl.training.config import ConfigError, TrainConfig, apply_overrides
 from rimppl.training.reasoner import Reasoner
@@ -169,6 +169,8 @@ def read_checkpoint(path, map_location="cpu") -> TrainingCheckpoint:
         )
     try:
         state, meta = load_checkpoint(p, map_location=map_location)
+    except CorruptCheckpointError:
+        raise  # its own fix (retrain or restore), not "pass another file"
     except CheckpointError as err:
         raise CheckpointError(f"{err}: {_FIX}") from None
     if not isinstance(state, dict) or "format" not in state or "config" not in state:
