@@ -261,6 +261,15 @@ def test_pretraining_resumes_exactly_where_it_stopped(tmp_path, monkeypatch):
     assert all(r["s_per_1k_tables"] > 0 for r in records[1:])
 
 
+def test_a_time_budget_spent_before_the_first_batch_still_trains_one(tmp_path):
+    """--minutes 0.1 on a slow first evaluation used to stop after 0 tables."""
+    from rimppl.tabrim.pretrain import pretrain
+
+    summary = pretrain(_tiny_run(tmp_path / "r", minutes=1e-9))  # spent before the loop
+    assert summary["tables"] == 16 and not summary["finished"]  # one batch, then the budget
+    assert pretrain(_tiny_run(tmp_path / "r", minutes=1e-9))["tables"] == 32  # resumes: one more
+
+
 def test_pretraining_refuses_finished_runs_and_other_configurations(tmp_path):
     from rimppl.files import RunFolderError
     from rimppl.tabrim.pretrain import PretrainError, pretrain

@@ -95,7 +95,7 @@ class PretrainConfig:
         None,
         low=0.0,
         low_open=True,
-        help="stop this session after so many minutes (rerun to resume)",
+        help="stop this session after so many minutes, past at least one batch (rerun to resume)",
     )
     threads: int = _count(1, "torch threads (the machine is shared)")
     save_every: float = setting(300.0, low=0.0, help="seconds between state saves")
@@ -275,7 +275,15 @@ def pretrain(cfg: PretrainConfig) -> dict:
                     log.write(json.dumps(record | evaluate(model, held_out)) + "\n")
                     log.flush()
                 while counters["tables"] < cfg.tables:
-                    if cfg.minutes is not None and time.time() - start > cfg.minutes * 60:
+                    # the budget counts from the session's start (the first evaluation too),
+                    # but a session trains at least one batch: a budget spent before it would
+                    # stop with nothing trained
+                    trained = counters["tables"] > session_start_tables
+                    if (
+                        trained
+                        and cfg.minutes is not None
+                        and time.time() - start > cfg.minutes * 60
+                    ):
                         break
                     t0 = time.perf_counter()
                     for group in opt.param_groups:
