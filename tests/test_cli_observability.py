@@ -191,6 +191,13 @@ def test_plot_draws_the_training_loss(tmp_path, capsys):
     assert "holds no metrics.jsonl" in err and str(empty / "metrics.jsonl") not in err
 
 
+def test_plot_of_a_path_that_does_not_exist_says_so(tmp_path, capsys):
+    missing = tmp_path / "no-such-run"
+    err = _error(capsys, ["plot", str(missing)])
+    assert f"rimppl plot: error: {missing} does not exist: pass a run folder" in err, err
+    assert "neither" not in err
+
+
 def test_a_refused_out_fails_before_the_data_is_built(tmp_path, capsys, monkeypatch):
     out = tmp_path / "run"
     assert main(["train", "--out", str(out), *TINY]) == 0

@@ -161,6 +161,9 @@ def _weights_label(kind: str) -> str:
 def plot_run(run, out=None) -> list[str]:
     """The plots of a run folder or an eval results.json; returns what was written."""
     run = Path(run)
+    if not run.exists():
+        raise UsageError(f"{run} does not exist: pass a run folder (the --out of rimppl train) "
+                         "or an eval results.json")  # fmt: skip
     if run.is_file() and run.suffix == ".json":
         try:
             payload = json.loads(run.read_text())
