@@ -132,6 +132,7 @@ def test_annealed_noise_goes_linearly_from_noise_to_noise_end():
     "sets, word",
     [
         (["noise_schedule=anneal"], "noise_schedule"),
+        (["noise=0.4", "noise_schedule=anneal", "train_steps=1"], "train_steps=1 is one step"),
         (["noise_schedule=learned"], "noise_schedule"),
         (["noise=0.3", "noise_end=0.1"], "noise_end"),
         (["noise=-1"], "noise"),

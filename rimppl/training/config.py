@@ -210,7 +210,13 @@ class TrainConfig:
 
     def noise_factor(self, step: int) -> float:
         """The factor on every training sigma at optimizer step ``step`` (1-based): 1, or
-        under ``anneal`` linear from 1 at step 1 to noise_end / noise at train_steps."""
+        under ``anneal`` linear from 1 at step 1 to noise_end / noise at train_steps (>= 2:
+        validate refuses anneal over one step).
+
+        >>> c = TrainConfig(noise=0.4, noise_schedule="anneal", noise_end=0.1, train_steps=2)
+        >>> [round(c.noise * c.noise_factor(s), 6) for s in (1, 2)], c.final_noise
+        ([0.4, 0.1], 0.1)
+        """
         if self.noise_schedule != "anneal":
             return 1.0
         end = self.noise_end / self.noise
@@ -230,6 +236,11 @@ class TrainConfig:
         if self.init_on != "latent" and not self.init_noise > 0:
             raise ConfigError(f"init_on: {self.init_on} places init_noise, which is 0: set "
                               "init_noise > 0 (e.g. init_noise=0.3), or drop init_on")  # fmt: skip
+        if self.noise_schedule == "anneal" and self.train_steps < 2:
+            # one step cannot be both the first (noise) and the last (noise_end)
+            raise ConfigError("noise_schedule: anneal goes from noise at the first step to "
+                              "noise_end at the last, and train_steps=1 is one step: set "
+                              "train_steps >= 2, or noise_schedule=fixed")  # fmt: skip
         if self.noise_schedule != "anneal" and self.noise_end != 0:
             raise ConfigError("noise_end: acts only with noise_schedule=anneal: set that, or "
                               "drop noise_end")  # fmt: skip
