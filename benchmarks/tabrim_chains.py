@@ -11,6 +11,11 @@ median ESS per row of all kept states, and the seconds per TabRIM run (one threa
 cores). Settings: the folded form with 1, 4 and 16 chains; the weighted form with 1, 16 and
 64 chains, without resampling and resampling adaptively between sweeps.
 
+Every setting runs the first defaults' sweeps and target model (``FIRST``: 5 burn-in and 10
+kept sweeps per chain, the sklearn target at C = 1), pinned here rather than taken from the
+library, so a rerun after the defaults changed (issue 18: 10 + 20 sweeps, C by inner CV)
+resumes and compares with the recorded runs instead of mixing in other settings.
+
 Recorded on Cleveland (25% noise, sklearn backend), the figures the README quotes: one chain
 is noisier than four and sixteen hardly better; the weighted form's median ESS per row is 1.6
 of 10 kept states with one chain and 2.6 of 160 with sixteen.
@@ -22,7 +27,12 @@ import argparse
 from pathlib import Path
 
 from rimppl.tabrim.data.sources import Source
+from rimppl.tabrim.machine import LEGACY_GIBBS
 from rimppl.tabrim.protocol import Config, run
+
+# The settings of the recorded runs (module doc); the chains are each setting's own.
+FIRST = {"burn_in": LEGACY_GIBBS["burn_in"], "samples": LEGACY_GIBBS["samples"]}
+FIRST_BACKEND_OPTIONS = {"sklearn": {"target_C": 1.0}}  # the other backends have no C
 
 SETTINGS = [
     ("folded", 1, "never"),
@@ -50,6 +60,7 @@ def main(argv: list[str] | None = None) -> None:
             source=Source(dataset=args.dataset, data=args.data), backend=args.backend,
             seeds=args.seeds, levels=(), form=form, chains=chains, resample=resample,
             min_ess=0.0, baselines=(), out=str(Path(args.out) / name), plot=False,
+            backend_options=FIRST_BACKEND_OPTIONS.get(args.backend, {}), **FIRST,
         )  # fmt: skip
         s = run(cfg).summary
         rows.append((form, chains, resample, s))
@@ -63,7 +74,7 @@ def main(argv: list[str] | None = None) -> None:
         t = s["methods"]["tabrim"]
         pr = s["paired"]["auc_roc"]
         ess = s["tabrim_median_ess"]
-        ess_txt = f"{ess['mean']:.1f} / {chains * 10}" if ess else "-"
+        ess_txt = f"{ess['mean']:.1f} / {chains * FIRST['samples']}" if ess else "-"
         print(
             f"| {form} | {chains} | {resample if form == 'weighted' else '-'} | "
             f"{t['auc_roc']['mean']:.3f} ± {t['auc_roc']['std']:.3f} | "
