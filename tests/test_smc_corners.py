@@ -569,3 +569,26 @@ def test_an_input_the_program_updates_in_place_follows_the_ancestry():
     x, twin = res.values
     assert torch.equal(x, twin)
     assert torch.equal(x0, torch.zeros(3))  # the caller's tensor is not the run's copy
+
+
+@pytest.mark.parametrize("rows", [1, 2])
+def test_an_input_updated_in_place_is_the_runs_copy_at_one_particle_or_chain_too(rows):
+    """At K = 1 (one chain) the repeated inputs were a view of the caller's tensors, so a
+    program that updated an input in place changed the caller's tensor, and a second run
+    from the same tensor started elsewhere; with K >= 2 it never did."""
+
+    @rim.program
+    def bump(s, x):
+        x.add_(1.0)
+        return rim.solve("s", s + x)
+
+    m = rim.Machine(bump, solve=lambda v: v * 2)
+    for interpreter in (rim.SMC(particles=rows), rim.Gibbs(chains=rows, burn_in=0, samples=1)):
+        x0 = torch.zeros(3, 2)
+        first = m.run(interpreter, torch.zeros(3, 2), x0)
+        again = m.run(interpreter, torch.zeros(3, 2), x0)
+        assert torch.equal(x0, torch.zeros(3, 2)), interpreter
+        values = first.values if isinstance(first, rim.SMCResult) else first.state
+        repeat = again.values if isinstance(again, rim.SMCResult) else again.state
+        assert torch.equal(values, torch.full((3, rows, 2), 2.0))
+        assert torch.equal(repeat, values)

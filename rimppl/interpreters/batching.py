@@ -62,10 +62,15 @@ def expand_inputs(args: Any, copies: int) -> Any:
     """Repeat every batched tensor ``copies`` times along dim 0, problem-major (b*copies + k).
 
     With one problem the repeat is a stride-0 view (no copy); treat inputs as read-only.
+    With one copy the result is a copy too: the reshape alone would be a view of the caller's
+    tensor, so a program that updates an input in place would change the caller's (and its
+    next run's) inputs at K = 1 only.
     """
 
     def rep(t: Any) -> Any:
         if t.dim() > 0:
+            if copies == 1:
+                return t.clone()
             b, rest = t.shape[0], t.shape[1:]
             return t.unsqueeze(1).expand(b, copies, *rest).reshape(b * copies, *rest)
         return t
