@@ -340,3 +340,48 @@ def test_one_chain_one_sample_draws_the_enumerated_posterior(resample):
     ):
         se = (exact * (1 - exact) / reps).sqrt().double()
         assert ((got - exact).abs() < 4.5 * se).all(), (got, exact)
+
+
+def _every_other_sweep(first_kept: bool):
+    """A sweep whose generate site "g" runs in every other sweep only."""
+    count = []
+
+    @rim.program
+    def sweep(x):
+        x = rim.solve("x", x)
+        count.append(1)
+        if len(count) % 2 == (1 if first_kept else 0):
+            rim.generate("g", x)
+        return x
+
+    return rim.Machine(sweep, solve=lambda x: Normal(torch.zeros_like(x), 1.0), generate=torch.neg)
+
+
+@pytest.mark.parametrize("first_kept", [True, False])
+def test_a_generate_site_missing_from_a_kept_sweep_is_refused(first_kept):
+    """samples["g"] had one entry per sweep that ran the site, not per kept sweep: its rows
+    did not line up with log_weights' sweeps, and with one entry the estimate broadcast it
+    over every sweep's weights into a number."""
+    m = _every_other_sweep(first_kept)
+    what = "skipped \\['g'\\]" if first_kept else "ran \\['g'\\] for the first time"
+    with pytest.raises(rim.RimError, match=f"kept sweep 2 {what}.*every sweep"):
+        m.run(rim.Gibbs(chains=3, burn_in=0, samples=2), torch.zeros(2))
+    # Sites that run in every kept sweep may skip the burn-in ones (only kept sweeps count).
+    res = _every_other_sweep(False).run(rim.Gibbs(chains=3, burn_in=1, samples=1), torch.zeros(2))
+    assert res.samples["g"].shape == (1, 2, 3)
+
+
+def test_estimate_refuses_generate_values_without_one_row_per_chain():
+    """A 0-d generate value kept (S,) samples, which broadcast against the (S, B, C) weights
+    when S == C: estimate("g") returned a finite number for each problem."""
+
+    @rim.program
+    def sweep(x):
+        x = rim.solve("x", x)
+        rim.generate("g", x.sum())
+        return x
+
+    m = rim.Machine(sweep, solve=lambda x: Normal(torch.zeros_like(x), 1.0), generate=torch.neg)
+    res = m.run(rim.Gibbs(chains=3, burn_in=0, samples=3), torch.zeros(2))
+    with pytest.raises(rim.SiteShapeError, match=r"estimate\('g'\).*shape \(3,\).*\(3, 2, 3\)"):
+        res.estimate("g")

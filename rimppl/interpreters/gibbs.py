@@ -8,7 +8,8 @@ solve sites *sample* the full conditionals their handlers return; reweight sites
 importance log-weights of the sweep's state (summed within a sweep, not accumulated across
 sweeps); generate sites give the estimand, a distribution contributing its mean (e.g. the
 predictive probabilities of a Bernoulli or OneHotCategorical). The last value of each generate
-site in each kept sweep is copied into ``samples``.
+site in each kept sweep is copied into ``samples`` (each generate site runs in every kept
+sweep, so that its samples line up with the sweeps' weights; a run that skips one raises).
 
 This is TabRIM's semantics: chains over P(X), each kept state reweighted by w(x) = P(e | x),
 and the self-normalised estimate of E[g(X) | e]. Folding the emission into the conditionals
@@ -139,7 +140,16 @@ class GibbsResult:
                     f"chains, ...) tensor, got {type(v).__name__}"
                 )
         else:
-            v = self.samples[self._site(fn)]
+            name = self._site(fn)
+            v = self.samples[name]
+            if v.shape[:3] != self.log_weights.shape:
+                # a value without one row per chain would broadcast against the weights
+                raise SiteShapeError(
+                    f"GibbsResult.estimate({name!r}): generate site {name!r} kept values of "
+                    f"shape {tuple(v.shape)}, not one per (sample, problem, chain) "
+                    f"{tuple(self.log_weights.shape)}: give rim.generate one value per chain "
+                    "row (dim 0 = the sweep's batch rows), or pass fn= to estimate"
+                )
         return weighted_mean(self.normalized_weights(), v, (0, 2))
 
     def _site(self, name: str | None) -> str:
@@ -290,6 +300,7 @@ class Gibbs(Interpreter):
                         f"got {_structure(state)} for a state of {spec}"
                     )
                 if keep:
+                    _check_generated(kept, messenger.generated, len(chain.rel))
                     for name, value in messenger.generated.items():
                         kept.setdefault(name, []).append(value)
                     anc = chain.keep(messenger.rel, messenger.off)
@@ -392,6 +403,22 @@ class _Chains:
             resampled=resampled,
             _normalized=normalized,
         )
+
+
+def _check_generated(kept: dict[str, list], generated: dict[str, Any], done: int) -> None:
+    """Every kept sweep must give the same generate sites a value: one that a sweep skipped
+    (or ran for the first time) would leave its samples out of step with the sweeps'
+    weights. ``done``: the kept sweeps before this one."""
+    if not done or set(generated) == set(kept):
+        return
+    missing, new = sorted(set(kept) - set(generated)), sorted(set(generated) - set(kept))
+    which = (f"skipped {missing}" if missing else "") + (
+        f"{' and ' if missing else ''}ran {new} for the first time" if new else ""
+    )
+    raise RimError(
+        f"Gibbs: kept sweep {done + 1} {which}, so the kept samples would not line up with the "
+        "sweeps' weights: call each rim.generate site once or more in every sweep"
+    )
 
 
 def _structure(state: Any) -> list:
