@@ -208,3 +208,27 @@ def test_asking_for_tensorboard_without_it_is_one_line(tmp_path, capsys, monkeyp
     _fails(capsys, ["train", "--out", str(tmp_path / "tb"), *TINY, "tensorboard=true"],
            "pip install 'rimppl[tensorboard]'")  # fmt: skip
     assert not (tmp_path / "tb" / "config.json").exists()  # refused before any work
+
+
+def test_a_puzzle_file_without_puzzles_is_one_line(run_dir, tmp_path, capsys):
+    """A Sudoku CSV with only its header: as training data it ended in a traceback (a reshape
+    of 0 rows); as the test file, training and eval scored 0 rows as exact NaN, cell NaN and
+    blank 0.000 and wrote them to results.json as if evaluated. A tdoku list of comments
+    only is the same mistake."""
+    empty = tmp_path / "empty.csv"
+    empty.write_text("source,question,answer,rating\n")
+    comments = tmp_path / "comments.txt"
+    comments.write_text("# no puzzles here\n\n")
+    out = ["--out", str(tmp_path / "r"), *TINY]
+    needles = ("empty.csv: no puzzles after the header", "at least one")
+    _fails(capsys, ["train", *out, "--set", f"task.data_path={empty}"], *needles)
+    _fails(capsys, ["train", *out, "--set", f"task.test_path={empty}"], *needles)
+    evaluation = ["eval", "--checkpoint", str(run_dir), "--out", str(tmp_path / "e")]
+    _fails(capsys, [*evaluation, "--set", f"task.test_path={empty}"], *needles)
+    assert not (tmp_path / "r").exists() and not (tmp_path / "e").exists()
+    from rimppl.tasks import sudoku as sd
+
+    with pytest.raises(sd.SudokuFormatError, match="comments.txt: no puzzles"):
+        sd.read_tdoku(comments, sd.SUDOKU_4)
+    with pytest.raises(sd.SudokuFormatError, match="comments.txt: no puzzles"):
+        sd.read_tdoku_tests(comments, sd.SUDOKU_4)

@@ -129,6 +129,11 @@ def read_sudoku_extreme(
             if len(pending) == chunk:
                 parts.append(_parse_rows(pending, spec, path))
                 pending = []
+    if not sources:  # an empty split would score NaN (and blank 0) as if evaluated
+        raise SudokuFormatError(
+            f"{path}: no puzzles after the header: give the file at least one "
+            "source,question,answer,rating row"
+        )
     parts.append(_parse_rows(pending, spec, path))
     questions = np.concatenate([q for q, _ in parts])  # (B, C)
     answers = np.concatenate([a for _, a in parts])  # (B, C)
@@ -161,6 +166,10 @@ def read_tdoku(
     (1, 16)
     """
     lines = _puzzle_lines(path, limit)
+    if not lines:
+        raise SudokuFormatError(
+            f"{path}: no puzzles (only blank or '#' lines): give it one puzzle a line"
+        )
     if lines and ":" in lines[0][1]:
         raise SudokuFormatError(
             f"{path}:{lines[0][0]}: a ':' separated line; this looks like tdoku's test_puzzles "
@@ -176,6 +185,10 @@ def read_tdoku_tests(path: str | os.PathLike, spec: SudokuSpec = SUDOKU_9) -> Td
     be given when num_solutions is 1.
     """
     lines = _puzzle_lines(path, None)
+    if not lines:
+        raise SudokuFormatError(
+            f"{path}: no puzzles (only blank or '#' lines): give it one puzzle:num_solutions a line"
+        )
     puzzles, counts, sols = [], [], []
     for num, text in lines:
         fields = text.split(":")
