@@ -124,3 +124,49 @@ def test_gibbs_chains_in_any_container_run_as_the_tuple_state_does(kind):
     assert torch.equal(plain.samples["z"], held.samples["z"])
     assert torch.equal(HOLDERS["tuple"][1](plain.state), z_of(held.state))
     assert tag_of(held.state).shape == (3, K, 1)
+
+
+class Opaque:
+    """A plain class: neither a pytree container nor a dataclass."""
+
+    def __init__(self, z: torch.Tensor, label: str = "") -> None:
+        self.z, self.label = z, label
+
+
+def test_particle_rows_inside_a_plain_object_are_refused_not_left_behind():
+    """An object SMC cannot look into passed its sites and kept its tensors on the old
+    particles at every resampling: a twin of its tensor sent as a plain tensor through the
+    same site ended elsewhere. Now the site names the attribute and the fix; a plain object
+    without particle rows (a label, per-problem values) and a module still pass."""
+
+    @rim.program
+    def walk(x, carrier):
+        s = carrier(x.clone())
+        for _ in range(3):
+            r = rim.solve("r", x)
+            s = rim.solve("s", s, r)
+            rim.reweight("w", r, r)
+        return s
+
+    machine = rim.Machine(
+        walk,
+        solve={
+            "r": lambda x: torch.randn(x.shape),
+            "s": lambda s, r: type(s)(s.z + r) if isinstance(s, Opaque) else s + r,
+        },
+        reweight=lambda c, p: rim.Weighted(c, 3 * c),
+    )
+    smc = rim.SMC(particles=K, resample="always")
+    with pytest.raises(rim.SiteShapeError, match=r"solve site 's': Opaque\.z holds particle rows"):
+        machine.run(smc, torch.zeros(2), carrier=Opaque)
+    res = machine.run(smc, torch.zeros(2), carrier=lambda z: z)  # the same walk as a tensor
+    assert res.values.shape == (2, K)
+
+    net = torch.nn.Linear(2, 2)
+
+    @rim.program
+    def labelled(x):
+        return rim.solve("x", x, Opaque(torch.zeros(2), "per problem"), net)
+
+    m = rim.Machine(labelled, solve=lambda x, box, module: x + box.z.sum())
+    assert m.run(rim.SMC(particles=K), torch.zeros(2)).values.shape == (2, K)

@@ -66,6 +66,30 @@ def leaves(obj: Any) -> list:
     return [leaf for item in flat for leaf in leaves(item)]
 
 
+def hidden_rows(obj: Any, rows: int) -> list[str]:
+    """Where ``obj`` holds (rows, ...) tensors that :func:`tensors` cannot reach: attributes of
+    objects that are neither tensors, pytree containers nor dataclasses (a plain class), as
+    ``"Type.attribute"``. Modules are left out (their tensors are weights, not state).
+
+    >>> class Box:
+    ...     def __init__(self, z):
+    ...         self.z = z
+    >>> hidden_rows((Box(torch.zeros(3, 2)), torch.zeros(3)), 3), hidden_rows(Box(1.0), 3)
+    (['Box.z'], [])
+    """
+    found = []
+    for leaf in leaves(obj):
+        if isinstance(leaf, (torch.Tensor, torch.nn.Module)):
+            continue
+        attrs = getattr(leaf, "__dict__", None)
+        if not isinstance(attrs, dict):
+            continue
+        for name, value in attrs.items():
+            if isinstance(value, torch.Tensor) and value.dim() and value.shape[0] == rows:
+                found.append(f"{type(leaf).__name__}.{name}")
+    return found
+
+
 def map_tensors(fn: Callable[[torch.Tensor], torch.Tensor], obj: Any) -> Any:
     """``obj`` with every tensor inside it replaced by ``fn(tensor)``. A container none of
     whose tensors changed (``fn`` returned the same object) is returned as it is; a changed
@@ -104,4 +128,4 @@ def map_tensors(fn: Callable[[torch.Tensor], torch.Tensor], obj: Any) -> Any:
     return spec.unflatten(new)
 
 
-__all__ = ["leaves", "map_tensors", "tensors"]
+__all__ = ["hidden_rows", "leaves", "map_tensors", "tensors"]

@@ -14,8 +14,10 @@ tracked by the memory it occupies (:mod:`rimppl.interpreters.memory_tracking`: v
 aliases are re-indexed once, slices move their whole rows) and re-indexed in place from its
 ancestors, so inner and outer loop state and any history the program keeps all stay on one
 ancestry. Python values computed from sites and kept across a resampling event without
-passing through a site again are not tracked: send state through the primitives. The
-interpreter keeps no trace: memory is flat in the number of steps.
+passing through a site again are not tracked: send state through the primitives. An object of
+a plain class (no dataclass, no pytree) that holds particle rows is refused at its site: its
+tensors could not be moved. The interpreter keeps no trace: memory is flat in the
+number of steps.
 
 Weights are kept in the inputs' floating dtype (float64 inputs: float64 weights and evidence;
 half-precision inputs: float32) and normalised per problem exactly, whatever a constant
@@ -52,7 +54,7 @@ from torch.distributions import Distribution, Normal
 from rimppl.errors import RimError, SiteShapeError
 from rimppl.gaussian import Gaussian
 from rimppl.interpreters.batching import batch_size, expand_inputs, unflatten, weight_dtype
-from rimppl.interpreters.containers import map_tensors, tensors
+from rimppl.interpreters.containers import hidden_rows, map_tensors, tensors
 from rimppl.interpreters.memory_tracking import ParticleMemory
 from rimppl.interpreters.messenger import Interpreter
 from rimppl.interpreters.options import (
@@ -178,6 +180,7 @@ class SMCMessenger(WeighingMessenger):
                 if id(a) not in seen and not memory.track(a):
                     raise _shared_layout(msg)
             elif not isinstance(a, _SCALARS):
+                self._reachable(msg, a)
                 for leaf in tensors(a):
                     if not memory.track(leaf):
                         raise _shared_layout(msg)
@@ -188,7 +191,19 @@ class SMCMessenger(WeighingMessenger):
             return value
         if isinstance(value, _SCALARS):
             return value
+        self._reachable(msg, value)
         return map_tensors(self._own_leaf, value)
+
+    def _reachable(self, msg: dict, obj: Any) -> None:
+        """Refuse particle tensors that resampling could not move: inside a plain object."""
+        hidden = hidden_rows(obj, self.state.N)
+        if hidden:
+            raise SiteShapeError(
+                f"{msg['type']} site {msg['name']!r}: {', '.join(hidden)} holds particle rows "
+                "inside an object SMC cannot look into, so resampling would leave them on the "
+                "old particles; make the class a @dataclass or a NamedTuple (or pass a dict or "
+                "the tensors themselves)"
+            )
 
     def _own_leaf(self, leaf: torch.Tensor) -> torch.Tensor:
         """A tensor of a site's value, tracked (a copy where its memory cannot be)."""
