@@ -238,3 +238,21 @@ def test_a_blocked_gaussian_site_gives_its_mean():
     with rim.trace() as tr:
         m(torch.zeros(2))
     assert tr.sites == []
+
+
+@pytest.mark.parametrize("kind", ["solve", "generate"])
+@pytest.mark.parametrize("interp", ["smc", "gibbs"])
+def test_a_weighted_value_from_a_solve_or_generate_handler_is_refused(kind, interp):
+    """rim.Weighted is a reweight handler's answer; from a solve or generate handler its
+    log-weight was dropped without a word (SMC kept every particle, log-evidence 0, with
+    half of them weighted -inf). Both weighing interpreters now name the site."""
+
+    @rim.program
+    def step(x):
+        return getattr(rim, kind)("x", x)
+
+    dead = torch.tensor([0.0, -math.inf] * 4)
+    m = rim.Machine(step, **{kind: lambda x: rim.Weighted(x + 1, dead)})
+    interpreter = rim.SMC(particles=4) if interp == "smc" else rim.Gibbs(chains=4, burn_in=0)
+    with pytest.raises(rim.UnsupportedSiteError, match=f"{kind} site 'x'.*rim.reweight"):
+        m.run(interpreter, torch.zeros(2))

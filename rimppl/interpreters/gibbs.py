@@ -81,8 +81,15 @@ from rimppl.interpreters.options import (
 )
 from rimppl.interpreters.resampling import RESAMPLE_MODES, RESAMPLERS, ResampleRule
 from rimppl.interpreters.result import weighted_mean
-from rimppl.interpreters.weighing import ON_NAN, WeighingMessenger, failure_value, shift_by_max
+from rimppl.interpreters.weighing import (
+    ON_NAN,
+    WeighingMessenger,
+    failure_value,
+    shift_by_max,
+    weight_outside_reweight,
+)
 from rimppl.primitives import point_value
+from rimppl.weighted import Weighted
 
 
 @dataclass
@@ -199,6 +206,8 @@ class GibbsMessenger(WeighingMessenger):
 
     def _pyro_solve(self, msg: dict) -> None:
         value = self._call(msg)
+        if type(value) is Weighted:
+            raise weight_outside_reweight(msg)
         if type(value) is Gaussian or (
             not isinstance(value, torch.Tensor) and isinstance(value, Distribution)
         ):
@@ -208,6 +217,8 @@ class GibbsMessenger(WeighingMessenger):
 
     def _pyro_generate(self, msg: dict) -> None:
         value = self._call(msg)
+        if type(value) is Weighted:
+            raise weight_outside_reweight(msg)
         if type(value) is Gaussian or (
             not isinstance(value, torch.Tensor) and isinstance(value, Distribution)
         ):

@@ -66,7 +66,14 @@ from rimppl.interpreters.options import (
 )
 from rimppl.interpreters.resampling import RESAMPLE_MODES, RESAMPLERS, ResampleRule
 from rimppl.interpreters.result import weighted_mean
-from rimppl.interpreters.weighing import ON_NAN, WeighingMessenger, failure_value, shift_by_max
+from rimppl.interpreters.weighing import (
+    ON_NAN,
+    WeighingMessenger,
+    failure_value,
+    shift_by_max,
+    weight_outside_reweight,
+)
+from rimppl.weighted import Weighted
 
 _SCALARS = (int, float, bool, str, type(None))
 
@@ -234,6 +241,8 @@ class SMCMessenger(WeighingMessenger):
             # Same law either way; rsample lets gradients reach the proposal parameters
             # when grad=True.
             value = value.rsample() if value.has_rsample else value.sample()
+        elif kind is Weighted:
+            raise weight_outside_reweight(msg)
         msg["value"] = self._own(msg, value)
         msg["done"] = True
 

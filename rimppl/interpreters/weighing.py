@@ -29,7 +29,7 @@ from typing import Any
 
 import torch
 
-from rimppl.errors import InvalidWeightError, SiteShapeError
+from rimppl.errors import InvalidWeightError, SiteShapeError, UnsupportedSiteError
 from rimppl.interpreters.messenger import InterpreterMessenger
 
 ON_NAN = ("fail", "raise")
@@ -81,6 +81,16 @@ class WeighingMessenger(InterpreterMessenger):
     def weigh(self, msg: dict, lw: torch.Tensor) -> None:
         """Add one site's (rows,) log-weight increment to the interpreter's weights."""
         raise NotImplementedError
+
+
+def weight_outside_reweight(msg: dict) -> UnsupportedSiteError:
+    """A solve/generate handler returned :class:`~rimppl.Weighted`: only reweight sites weigh,
+    so its log-weight would be dropped without a word."""
+    return UnsupportedSiteError(
+        f"{msg['type']} site {msg['name']!r}: its handler returned rim.Weighted, whose "
+        "log-weight only a reweight site adds; return the value here and weigh it at a "
+        f"rim.reweight site (e.g. rim.reweight({msg['name']!r}, value, previous))"
+    )
 
 
 def site_log_weight(msg: dict, lw: Any, n_rows: int, who: str, row_kind: str) -> torch.Tensor:
