@@ -592,3 +592,25 @@ def test_an_input_updated_in_place_is_the_runs_copy_at_one_particle_or_chain_too
         repeat = again.values if isinstance(again, rim.SMCResult) else again.state
         assert torch.equal(values, torch.full((3, rows, 2), 2.0))
         assert torch.equal(repeat, values)
+
+
+@pytest.mark.parametrize("rows", [1, 3])
+def test_one_particles_input_row_updated_in_place_with_one_problem_changes_only_that_row(rows):
+    """With one problem the repeated inputs were a stride-0 view of the caller's tensor, so
+    ``x[0].add_(1)`` changed the caller's tensor and every particle's input at once; with two
+    problems it changed that particle's row only."""
+
+    @rim.program
+    def bump_first(s, x):
+        x[0].add_(1.0)
+        return rim.solve("s", s + x)
+
+    m = rim.Machine(bump_first, solve=lambda v: v)
+    for interpreter in (rim.SMC(particles=rows), rim.Gibbs(chains=rows, burn_in=0, samples=1)):
+        x0 = torch.zeros(1, 2)
+        out = m.run(interpreter, torch.zeros(1, 2), x0)
+        assert torch.equal(x0, torch.zeros(1, 2)), interpreter
+        values = out.values if isinstance(out, rim.SMCResult) else out.state
+        expected = torch.zeros(1, rows, 2)
+        expected[0, 0] = 1.0  # only the first particle's (chain's) input moved
+        assert torch.equal(values.reshape(1, rows, 2), expected), interpreter

@@ -61,18 +61,17 @@ def weight_dtype(args: Any) -> torch.dtype:
 def expand_inputs(args: Any, copies: int) -> Any:
     """Repeat every batched tensor ``copies`` times along dim 0, problem-major (b*copies + k).
 
-    With one problem the repeat is a stride-0 view (no copy); treat inputs as read-only.
-    With one copy the result is a copy too: the reshape alone would be a view of the caller's
-    tensor, so a program that updates an input in place would change the caller's (and its
-    next run's) inputs at K = 1 only.
+    The result is always the run's own copy. The reshape alone would be a view of the
+    caller's tensor at K = 1 and, with one problem, a stride-0 view: a program that updates
+    one particle's input row in place (``x[0].add_(1)``) would then change the caller's tensor
+    and every particle at once, where with two problems only that particle changes.
     """
 
     def rep(t: Any) -> Any:
         if t.dim() > 0:
-            if copies == 1:
-                return t.clone()
             b, rest = t.shape[0], t.shape[1:]
-            return t.unsqueeze(1).expand(b, copies, *rest).reshape(b * copies, *rest)
+            out = t.unsqueeze(1).expand(b, copies, *rest).reshape(b * copies, *rest)
+            return out if out.data_ptr() != t.data_ptr() or out.numel() == 0 else out.clone()
         return t
 
     return map_tensors(rep, args)
