@@ -21,6 +21,22 @@ against ``x4`` (the conditionals and target at C = 1, as ``benchmarks/tabrim_gap
 - ``ens``: the logit average of ``x4``'s P(Y | e) and the noise-augmented LR's (the
   protocol's ``logreg-aug``, 10 copies): an ensemble of two predictors, reported as that.
 
+Against today's default ``x4-tcv`` (x4 with the target's C by inner CV, ``target_C="cv"``:
+``tabrim_gap.py``'s ``tabrim-x4-tcv`` to the last digit), each ``*-tcv`` variant changes one
+thing of it (issue 18's next round; the table's last column pairs them with ``x4-tcv``):
+
+- ``yint-tcv``: class-conditional categorical conditionals: P(x_i | x_-i, y = c) fitted on
+  the training rows of class c alone (every feature's interaction with y, at C = 1);
+  ``pool-yint-tcv``: the linear pool (1/2 each) of those and the default's;
+- ``boostcat-tcv`` / ``pool-boost-tcv``: gradient-boosted categorical conditionals instead of /
+  pooled half and half with the logistic ones (numerics and target unchanged);
+- ``bag<n>-tcv``: the target P(Y | x) averaged over n fits on bootstrap resamples of the
+  training rows (at the C chosen on all of them): the target model's uncertainty;
+- ``bootcond<n>-tcv``: the conditionals' uncertainty: n bootstrap fits of the conditionals,
+  8 / n chains each (n = 8: one chain per fit, the same draws as x4), the target as x4-tcv's;
+- ``logit-tcv`` / ``median-tcv``: the kept draws' P(Y | x) averaged in log-odds / their
+  median, instead of their mean.
+
 Nothing reads a test label except the scores; the C choices read the training rows only.
 Each finished seed is one JSON file in ``<out>/<name>/``; a rerun computes only the variants a
 seed lacks.
@@ -30,6 +46,7 @@ from __future__ import annotations
 
 import argparse
 import copy
+import dataclasses
 import json
 import sys
 import time
@@ -38,13 +55,14 @@ from pathlib import Path
 import numpy as np
 import threadpoolctl
 import torch
+from torch.distributions import Categorical
 
 from rimppl.models.tabular.conditionals import get_backend
 from rimppl.models.tabular.emission import Emission
 from rimppl.tabrim import baselines
 from rimppl.tabrim.data.sources import FieldError, Source, load
 from rimppl.tabrim.data.table import CATEGORICAL, corrupt
-from rimppl.tabrim.machine import direct_predict, tabrim_predict
+from rimppl.tabrim.machine import direct_predict, tabrim_predict, tabrim_states
 from rimppl.tabrim.protocol.seed import scores, split, stream, torch_seed
 
 LEVEL = 0.25
@@ -71,6 +89,60 @@ def with_target(fitted, other):
     out = copy.copy(fitted)
     out.target_head = other.target_head
     return out
+
+
+class Composed:
+    """A FittedConditionals from parts: ``base``'s schema, ``conditional(x, i, y)`` for the
+    features and ``target(x)`` for P(Y | x) (``base``'s own where not given)."""
+
+    def __init__(self, base, conditional=None, target=None):
+        self.kinds, self.cardinalities = base.kinds, base.cardinalities
+        self.features, self.n_classes = base.features, base.n_classes
+        self.conditions_on_y = True
+        self.feature_conditional = conditional or base.feature_conditional
+        self.target_probs = target or base.target_probs
+
+
+def per_class(fitted, train, **options):
+    """``fitted`` with each categorical P(x_i | x_-i, y = c) fitted on class c's rows alone
+    (P(x_i | x_-i) of those rows; their target is a dummy, alternating classes, which a fit
+    needs and nothing here reads)."""
+    backend = get_backend("sklearn", condition_on_y=False, target_C=1.0, **options)
+    fits = []
+    for c in range(fitted.n_classes):  # classes, not rows
+        part = train.take(np.flatnonzero(train.y == c))
+        fits.append(backend.fit(dataclasses.replace(part, y=np.arange(len(part)) % len(
+            part.classes))))  # fmt: skip
+
+    def conditional(x, i, y):
+        if fitted.kinds[i] != CATEGORICAL:
+            return fitted.feature_conditional(x, i, y)
+        probs = torch.stack([f.feature_conditional(x, i, None).probs for f in fits])  # (C, N, V)
+        return Categorical(probs=probs[y.long(), torch.arange(len(y))])
+
+    return Composed(fitted, conditional)
+
+
+def pooled(fitted, other, w: float = 0.5):
+    """``fitted`` with categorical conditionals (1 - w) p + w q, q those of ``other``."""
+
+    def conditional(x, i, y):
+        p = fitted.feature_conditional(x, i, y)
+        if fitted.kinds[i] != CATEGORICAL:
+            return p
+        return Categorical(probs=(1 - w) * p.probs + w * other.feature_conditional(x, i, y).probs)
+
+    return Composed(fitted, conditional)
+
+
+def bootstrap_fits(train, n: int, seed: int, **options) -> list:
+    """n backends fitted on bootstrap resamples of ``train`` (each with 2+ rows per class)."""
+    rng, fits = np.random.default_rng([seed, 99]), []
+    while len(fits) < n:  # n fits, not rows
+        idx = np.sort(rng.integers(0, len(train), len(train)))
+        if (np.bincount(train.y[idx], minlength=len(train.classes)) > 1).all():
+            fits.append(get_backend("sklearn", **options).fit(train.take(idx)))
+    return fits
 
 
 def logit(p: np.ndarray) -> np.ndarray:
@@ -127,21 +199,69 @@ def variants(table, seed: int) -> dict:
         em = Emission.from_table(train, LEVEL * s)
         out[f"rate{s:g}"] = lambda em=em: auc(p_tabrim(base(), em))
     out["ens"] = ens
+    tcv = lambda: fit(target_C="cv")  # noqa: E731  today's default backend
+    boots: dict = {}
+
+    def boot(n: int) -> list:  # bootstrap fits at the C tcv chose on all rows, shared
+        if n not in boots:
+            boots[n] = bootstrap_fits(train, n, seed, target_C=tcv().chosen["target_C"])
+        return boots[n]
+
+    def bagged(n: int) -> float:
+        fits = boot(n)
+        return auc(p_tabrim(Composed(tcv(), target=lambda x: torch.stack(
+            [f.target_probs(x) for f in fits]).mean(0))))  # fmt: skip
+
+    def bootcond(n: int) -> float:
+        p = [tabrim_predict(with_target(f, tcv()), emission, noisy, fill=train,
+                            seed=chain_seed + b, **(X4 | {"chains": 8 // n}))[0][:, 1]
+             for b, f in enumerate(boot(n))]  # fmt: skip
+        return auc(torch.stack(p).mean(0))
+
+    def draws(read) -> float:  # the kept draws' P(class 1) (S, B, C) read another way
+        s = tabrim_states(tcv(), emission, noisy, fill=train, seed=chain_seed, **X4)
+        q = tcv().target_probs(s.reshape(-1, s.shape[-1]))[:, 1].reshape(s.shape[:3])
+        return auc(read(q.double().clamp(1e-9, 1 - 1e-9).permute(1, 0, 2).flatten(1)))
+
+    out["x4-tcv"] = lambda: auc(p_tabrim(tcv()))
+    out["yint-tcv"] = lambda: auc(p_tabrim(per_class(tcv(), train)))
+    out["pool-yint-tcv"] = lambda: auc(p_tabrim(pooled(tcv(), per_class(tcv(), train))))
+    boost = lambda: fit(model="boosting")  # noqa: E731
+    out["boostcat-tcv"] = lambda: auc(p_tabrim(Composed(tcv(), boosted(tcv(), boost()))))
+    out["pool-boost-tcv"] = lambda: auc(p_tabrim(pooled(tcv(), boost())))
+    for n in (8, 32):
+        out[f"bag{n}-tcv"] = lambda n=n: bagged(n)
+    out["bootcond8-tcv"] = lambda: bootcond(8)
+    out["logit-tcv"] = lambda: draws(lambda q: (q.log() - (-q).log1p()).mean(1))
+    out["median-tcv"] = lambda: draws(lambda q: q.median(1).values)
     return out
+
+
+def boosted(fitted, other):
+    """``fitted.feature_conditional`` with ``other``'s categorical conditionals."""
+    return lambda x, i, y: (other if fitted.kinds[i] == CATEGORICAL else fitted
+                            ).feature_conditional(x, i, y)  # fmt: skip
 
 
 def table_md(name: str, runs: dict[int, dict]) -> str:
     names = [k for k in runs[min(runs)] if k != "seconds"]
     seeds = sorted(runs)
     lines = [f"### {name}: noise {LEVEL:.0%}, sklearn backend, folded TabRIM, x4 draws; "
-             "AUC-ROC", "", "| variant | seeds | AUC-ROC mean | − x4, paired ± SE |",
-             "|---|---|---|---|"]  # fmt: skip
+             "AUC-ROC", "", "| variant | seeds | AUC-ROC mean | − x4, paired ± SE | − x4-tcv, "
+             "paired ± SE |", "|---|---|---|---|---|"]  # fmt: skip
+
+    def paired(v: str, ref: str, have: list[int]) -> str:
+        if not all(ref in runs[s] for s in have):
+            return "-"
+        d = np.array([runs[s][v] - runs[s][ref] for s in have])
+        se = d.std(ddof=1) / np.sqrt(d.size) if d.size > 1 else float("nan")
+        return f"{d.mean():+.4f} ± {se:.4f}"
+
     for v in names:
         have = [s for s in seeds if v in runs[s]]
         a = np.array([runs[s][v] for s in have])
-        d = a - np.array([runs[s]["x4"] for s in have])
-        se = d.std(ddof=1) / np.sqrt(d.size) if d.size > 1 else float("nan")
-        lines.append(f"| {v} | {len(have)} | {a.mean():.4f} | {d.mean():+.4f} ± {se:.4f} |")
+        lines.append(f"| {v} | {len(have)} | {a.mean():.4f} | {paired(v, 'x4', have)} | "
+                     f"{paired(v, 'x4-tcv', have)} |")  # fmt: skip
     return "\n".join(lines) + "\n"
 
 
