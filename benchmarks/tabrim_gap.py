@@ -19,6 +19,9 @@ per seed every variant on the same noisy test rows:
 - ``tabrim-x4-tcv``: x4 with the target model's C chosen by inner cross-validated
   log-likelihood on the training rows (``--backend-options '{"target_C": "cv"}'``); its own
   ``direct-tcv`` and ``clean-tcv`` rows are the same backend's, for its own gap;
+- ``tabrim-x4-tcvw``: the same with the C grid widened a step each way (``WIDE_GRID``, 0.01 to
+  10: the default's 0.03 and 3 were its choice on 6 of the 10 suite tables), with its own
+  ``direct-tcvw`` / ``clean-tcvw`` rows;
 - ``tabrim-b45``: the default's draws after 45 burn-in sweeps instead of 5 (whether the chains
   had converged);
 - ``aware-in`` / ``aware-oof``: a noise-aware target model: ``--copies`` noisy copies of the
@@ -77,6 +80,9 @@ VARIANTS = (
     "tabrim-x4-tcv",
     "direct-tcv",
     "clean-tcv",
+    "tabrim-x4-tcvw",
+    "direct-tcvw",
+    "clean-tcvw",
     "tabrim-b45",
     "aware-in",
     "aware-oof",
@@ -95,6 +101,7 @@ GIBBS = {
     "tabrim-b45": LEGACY_GIBBS | dict(burn_in=45),
 }
 # fmt: skip
+WIDE_GRID = (0.01, 0.03, 0.1, 0.3, 1.0, 3.0, 10.0)  # tabrim-x4-tcvw's: C_GRID and a step each way
 
 
 def design(fitted, states: torch.Tensor) -> torch.Tensor:
@@ -146,13 +153,16 @@ def one_seed(table, seed: int, copies: int, wanted: set[str]) -> dict[str, float
     for name, gibbs in GIBBS.items():
         if name in wanted:
             out[name] = predicted(noisy, **gibbs)
-    if {"tabrim-x4-tcv", "direct-tcv", "clean-tcv"} & wanted:  # the target's C by inner CV
-        tcv = get_backend("sklearn", target_C="cv").fit(train)
+    for tag, grid in (("tcv", None), ("tcvw", WIDE_GRID)):  # the target's C by inner CV
+        if not {f"tabrim-x4-{tag}", f"direct-{tag}", f"clean-{tag}"} & wanted:
+            continue
+        tcv = get_backend("sklearn", target_C="cv", **({} if grid is None else {"C_grid": grid}))
+        tcv = tcv.fit(train)
         p, _ = tabrim_predict(
             tcv, emission, noisy, fill=train, seed=chain_seed, **GIBBS["tabrim-x4"]
         )
-        out["tabrim-x4-tcv"] = scores(test.y, p[:, 1])[0]
-        for name, rows in (("clean-tcv", test.x), ("direct-tcv", noisy)):
+        out[f"tabrim-x4-{tag}"] = scores(test.y, p[:, 1])[0]
+        for name, rows in ((f"clean-{tag}", test.x), (f"direct-{tag}", noisy)):
             out[name] = scores(test.y, direct_predict(tcv, rows, fill=train)[:, 1])[0]
     drawn = (
         states(fitted, emission, noisy, train, **LEGACY_GIBBS)
@@ -220,9 +230,10 @@ def table_md(name: str, runs: dict[int, dict]) -> str:
         d = get[v] - get["tabrim"]
         se = d.std(ddof=1) / np.sqrt(d.size) if d.size > 1 else float("nan")
         rec = "-" if v == "clean" else f"{(get[v].mean() - get['direct'].mean()) / gap:+.0%}"
-        if v == "tabrim-x4-tcv" and {"clean-tcv", "direct-tcv"} <= set(get):  # its own rows too
-            own = get["clean-tcv"].mean() - get["direct-tcv"].mean()
-            rec += f" (own clean/direct: {(get[v].mean() - get['direct-tcv'].mean()) / own:+.0%})"
+        rows = OWN_ROWS.get(v, {})
+        if rows and set(rows.values()) <= set(get):  # its own backend's rows too
+            own = get[rows["clean"]].mean() - get[rows["direct"]].mean()
+            rec += f" (own clean/direct: {(get[v].mean() - get[rows['direct']].mean()) / own:+.0%})"
         lines.append(f"| {v} | {get[v].mean():.4f} | {rec} | {d.mean():+.4f} ± {se:.4f} |")
     return "\n".join(lines) + "\n"
 
@@ -234,7 +245,10 @@ REFERENCE = {
     (8, 10, 20, None): "tabrim-x4",
     (8, 10, 20, "cv"): "tabrim-x4-tcv",
 }
-OWN_ROWS = {"tabrim-x4-tcv": {"direct": "direct-tcv", "clean": "clean-tcv"}}
+OWN_ROWS = {
+    "tabrim-x4-tcv": {"direct": "direct-tcv", "clean": "clean-tcv"},
+    "tabrim-x4-tcvw": {"direct": "direct-tcvw", "clean": "clean-tcvw"},
+}
 
 
 def suite_reference(config: dict) -> str:
