@@ -36,6 +36,8 @@ thing of it (issue 18's next round; the table's last column pairs them with ``x4
   8 / n chains each (n = 8: one chain per fit, the same draws as x4), the target as x4-tcv's;
 - ``logit-tcv`` / ``median-tcv``: the kept draws' P(Y | x) averaged in log-odds / their
   median, instead of their mean.
+- ``told-tcv``: x4-tcv's chains *told the noise mask* (replaced cells made missing): not
+  deployable, the ceiling of denoising with these conditionals.
 
 Nothing reads a test label except the scores; the C choices read the training rows only.
 Each finished seed is one JSON file in ``<out>/<name>/``; a rerun computes only the variants a
@@ -154,7 +156,7 @@ def variants(table, seed: int) -> dict:
     """name -> a function of nothing giving that variant's AUC-ROC on this seed."""
     train, test, _ = split(table, seed)
     rng = np.random.default_rng(stream(seed, LEVEL, 0))
-    noisy, _ = corrupt(test, LEVEL, rng=rng, domain=train.domain())
+    noisy, mask = corrupt(test, LEVEL, rng=rng, domain=train.domain())
     emission = Emission.from_table(train, LEVEL)
     chain_seed = torch_seed(stream(seed, LEVEL, 1))
     fits: dict = {}
@@ -234,6 +236,11 @@ def variants(table, seed: int) -> dict:
     out["bootcond8-tcv"] = lambda: bootcond(8)
     out["logit-tcv"] = lambda: draws(lambda q: (q.log() - (-q).log1p()).mean(1))
     out["median-tcv"] = lambda: draws(lambda q: q.median(1).values)
+    out["told-tcv"] = lambda: auc(
+        tabrim_predict(
+            tcv(), emission, np.where(mask, np.nan, noisy), fill=train, seed=chain_seed, **X4
+        )[0][:, 1]
+    )
     return out
 
 
