@@ -214,8 +214,8 @@ def variants(table, seed: int) -> dict:
         return auc(p_tabrim(Composed(tcv(), target=lambda x: torch.stack(
             [f.target_probs(x) for f in fits]).mean(0))))  # fmt: skip
 
-    def bootcond(n: int) -> float:
-        p = [tabrim_predict(with_target(f, tcv()), emission, noisy, fill=train,
+    def bootcond(n: int) -> float:  # (Composed: each model reads its own fit's encoding)
+        p = [tabrim_predict(Composed(f, target=tcv().target_probs), emission, noisy, fill=train,
                             seed=chain_seed + b, **(X4 | {"chains": 8 // n}))[0][:, 1]
              for b, f in enumerate(boot(n))]  # fmt: skip
         return auc(torch.stack(p).mean(0))
