@@ -256,7 +256,13 @@ def summary(files: list[Path]) -> str:
     lines = []
     for k, rows in sorted(tables.items()):
         ckpts = list(_by_checkpoint(rows))
-        lines += [f"## K = {k} ({len(ckpts)} checkpoints: {', '.join(ckpts)})", ""]
+        metrics = list(dict.fromkeys(str(r.get("headline", "?")) for r in rows))
+        if len(metrics) > 1:  # smc_tune --metric: one table's test % means one thing
+            raise SystemExit(f"smc_summary: the K={k} rows are scored by {' and '.join(metrics)}"
+                             ": summarise the tables of one --metric at a time")  # fmt: skip
+        metric = metrics[0]
+        lines += [f"## K = {k} ({len(ckpts)} checkpoints: {', '.join(ckpts)}; test % = {metric})",
+                  ""]  # fmt: skip
         lines += method_table(rows) + [""]
         lines += paired_table(rows) + [""]
     ks = sorted(tables)

@@ -9,8 +9,11 @@ values, the weight among them; grids joined by ``+`` are unioned), over ``--base
 shared by both particle kinds. Every
 row of a run keeps, beside the task's metrics, which puzzles it solved (``correct``, a 0/1
 string in split order) and, with a verifier, ``covered``: the puzzles where some particle at
-some weighted step had a verified answer (``first_verified`` finds it), so
-``smc_summary.py`` can pair methods puzzle by puzzle.
+some weighted step had a verified answer (``first_verified`` finds it), and ``verified``:
+the puzzles whose answer the verifier accepts, so ``smc_summary.py`` can pair methods puzzle
+by puzzle. ``--metric`` picks what tuning maximises and the table reports: the task's
+headline with ``correct`` (Maze: exact match, the label's own tie-rule path), or
+``verified`` (Maze: any shortest path, its ``valid_optimal``).
 
 For every (method, weight, decoder) row the setting with the best headline metric on
 validation (ties: the first in grid order) is then run on the test split. Runs are kept in
@@ -113,8 +116,17 @@ def _unroll_rows(args, ctx, split) -> list[dict]:
         right = (preds[-1].long() == split.labels).all(-1)
         rows.append(dict(method="unroll", decoder=f"{mult * sup} steps", particles=1,
                          weight="-", calls=network_calls(mult * sup, cycles, steps, 1),
-                         **task.score(split, preds[-1], q[-1]), correct=bits(right)))  # fmt: skip
+                         **task.score(split, preds[-1], q[-1]), correct=bits(right),
+                         **_verified(task, split, preds[-1])))  # fmt: skip
     return rows
+
+
+def _verified(task, split, answers) -> dict:
+    """With a verifier, ``verified``: the puzzles whose answer it accepts (on Maze any
+    shortest path, where ``correct`` wants the label's own path)."""
+    if not getattr(task, "has_verifier", False):
+        return {}
+    return {"verified": bits(task.verify(split.inputs, answers.long()) == 0)}
 
 
 def _particle_rows(args, ctx, split, kind: str, setting: dict) -> list[dict]:
@@ -134,6 +146,7 @@ def _particle_rows(args, ctx, split, kind: str, setting: dict) -> list[dict]:
         row["method"] = kind
         right = (res.answers[row["decoder"]].long() == split.labels).all(-1)
         row["correct"] = bits(right)
+        row.update(_verified(task, split, res.answers[row["decoder"]]))
         if covered is not None:
             row["covered"] = bits(covered)
     return rows
@@ -192,26 +205,48 @@ def reuse_checkpoint(args, ckpt: str, done, path) -> list[dict]:
     tuned = [r for r in tuned if r["checkpoint"] == ckpt and r["method"] != "unroll"]
     if not tuned:
         raise SystemExit(f"smc_tune: --settings-from {args.settings_from}: no rows of {ckpt}")
-    out = [dict(r, checkpoint=ckpt, particles_k=args.particles, setting={}, validation=None,
-                test=r[head], headline=head)
-           for r in rows_for(args, done, path, ckpt, ctx, test, "unroll", {})]  # fmt: skip
+    name = headline_name(args, ctx["task"])
+    out = []
+    for r in rows_for(args, done, path, ckpt, ctx, test, "unroll", {}):
+        score, right = metric_of(args, r, head)
+        out.append(dict(r, checkpoint=ckpt, particles_k=args.particles, setting={},
+                        validation=None, test=score, correct=right, headline=name))  # fmt: skip
     for t in tuned:
         rows = rows_for(args, done, path, ckpt, ctx, test, t["method"], t["setting"])
         which = (t["method"], t["weight"], t["decoder"])
         row = next(r for r in rows if (r["method"], r["weight"], r["decoder"]) == which)
+        score, right = metric_of(args, row, head)
+        if t.get("headline", head) != name:
+            raise SystemExit(f"smc_tune: --settings-from {args.settings_from}: tuned by "
+                             f"{t.get('headline')!r}, this run scores {name!r}: pass the same "
+                             "--metric")  # fmt: skip
         out.append(dict(row, checkpoint=ckpt, particles_k=args.particles, setting=t["setting"],
-                        validation=t["validation"], tuned_at_k=t["particles_k"], test=row[head],
-                        headline=head))  # fmt: skip
+                        validation=t["validation"], tuned_at_k=t["particles_k"], test=score,
+                        correct=right, headline=name))  # fmt: skip
     return out
 
 
 def _test_split(args, task) -> Split:
     test = task.test_split()
     if args.test_rows:  # the first rows of the test split; validation stays past all of it
-        rows = slice(0, args.test_rows)
-        test = Split(test.name, test.inputs[rows], test.labels[rows], test.puzzle_ids[rows],
-                     {**test.info, "provenance": f"first {args.test_rows} test rows"})  # fmt: skip
+        test = test.rows(slice(0, args.test_rows), provenance=f"first {args.test_rows} test rows")
     return test
+
+
+def metric_of(args, row: dict, head: str) -> tuple[float, str]:
+    """(score, per-puzzle bits) of a results row by ``--metric``: the task's headline and
+    ``correct``, or ``verified`` (the share the verifier accepts) and its bits."""
+    if args.metric == "headline":
+        return row[head], row["correct"]
+    if "verified" not in row:
+        raise SystemExit(f"smc_tune: --metric verified: a {row['method']} row of --results has "
+                         "no verified bits (a run from before them, or a task without a "
+                         "verifier): use a new --results file")  # fmt: skip
+    return row["verified"].count("1") / len(row["verified"]), row["verified"]
+
+
+def headline_name(args, task) -> str:
+    return task.headline if args.metric == "headline" else "verified"
 
 
 def tune_checkpoint(args, ckpt: str, done, path) -> list[dict]:
@@ -223,7 +258,7 @@ def tune_checkpoint(args, ckpt: str, done, path) -> list[dict]:
     for kind, setting in runs:
         for r in rows_for(args, done, path, ckpt, ctx, val, kind, setting):
             scored.setdefault((r["method"], r["weight"], r["decoder"]), []).append(
-                (r[head], kind, setting)
+                (metric_of(args, r, head)[0], kind, setting)
             )
     if args.validation_only:  # exploring settings: no test split is touched
         return [dict(checkpoint=ckpt, method=m, weight=w, decoder=d, calls=0, setting=s,
@@ -236,8 +271,10 @@ def tune_checkpoint(args, ckpt: str, done, path) -> list[dict]:
         best_val, kind, best = max(tries, key=lambda t: t[0])  # max keeps the first of ties
         rows = rows_for(args, done, path, ckpt, ctx, test, kind, best)
         row = next(r for r in rows if (r["method"], r["weight"], r["decoder"]) == which)
+        score, right = metric_of(args, row, head)
         out.append(dict(row, checkpoint=ckpt, particles_k=args.particles, setting=best,
-                        validation=best_val, test=row[head], headline=head))  # fmt: skip
+                        validation=best_val, test=score, correct=right,
+                        headline=headline_name(args, ctx["task"])))  # fmt: skip
     return out
 
 
@@ -264,6 +301,10 @@ def main(argv=None) -> None:
         help="run and print the validation grid only (no tuned table written)",
     )
     p.add_argument("--validation", type=int, default=128, help="validation rows")
+    p.add_argument("--metric", choices=("headline", "verified"), default="headline",
+                   help="what tuning picks by and the table reports: the task's headline "
+                   "metric (Maze: exact, the label's own path), or the share the verifier "
+                   "accepts (Maze: any shortest path)")  # fmt: skip
     p.add_argument("--test-size", type=int, default=None)
     p.add_argument("--test-rows", type=int, default=None,
                    help="report on the first N rows of the --test-size split (the validation "

@@ -3,6 +3,7 @@ union and per-weight tuning."""
 
 from __future__ import annotations
 
+import json
 import math
 
 import pytest
@@ -83,3 +84,12 @@ def test_per_weight_tuning_gives_every_decoder_the_setting_its_best_decoder_won(
     assert out[("smc", "verifier", "best")] == [(0.5, "smc", s1)]
     assert out[("smc", "verifier", "first_verified")] == [(0.9, "smc", s1)]
     assert out[("independent", "none", "vote")] == scored[("independent", "none", "vote")]
+
+
+def test_tables_scored_by_different_metrics_are_not_mixed(tmp_path):
+    a, b = tmp_path / "a.jsonl", tmp_path / "b.jsonl"
+    a.write_text(json.dumps(dict(_row("c1", "independent", "a", 0.9, "10"), headline="exact")))
+    b.write_text(json.dumps(dict(_row("c2", "independent", "a", 0.9, "10"), headline="verified")))
+    assert "test % = exact" in summ.summary([a])
+    with pytest.raises(SystemExit, match="scored by exact and verified"):
+        summ.summary([a, b])

@@ -31,6 +31,17 @@ def test_maze_validation_rows_are_not_test_rows():
     assert len(val) == 3 and _disjoint(val, task.test_split())
 
 
+def test_maze_validation_rows_score_against_their_own_shortest_paths():
+    # the split's per-row shortest distances are cut with its rows (they were the larger
+    # split's, one per row of test + validation: scoring crashed on the length mismatch)
+    task = TASKS.build("maze", size=5, min_path=7, train_size=8, test_size=4, data_dir="",
+                       cache=False)  # fmt: skip
+    val = validation_split(task, 3)
+    assert val.info["shortest"].shape == (3,)
+    scores = task.score(val, val.labels)
+    assert scores["exact"] == 1.0 and scores["valid_optimal"] == 1.0
+
+
 def test_a_split_not_made_by_count_is_refused():
     class Fixed:
         name = "arc"

@@ -49,8 +49,8 @@ def validation_split(task, n: int) -> Split:
             f"validation: {int(shared.sum())} of the {n} rows beyond the test split repeat a "
             "test row: tune on a generated split"
         )
-    info = {**full.info, "provenance": f"validation rows {size}..{size + n - 1}, apart from test"}
-    return Split("validation", inputs, full.labels[tail], full.puzzle_ids[tail], info)
+    where = f"validation rows {size}..{size + n - 1}, apart from test"
+    return full.rows(tail, "validation", provenance=where)
 
 
 __all__ = ["validation_split"]

@@ -81,6 +81,24 @@ class Split:
     def __len__(self) -> int:
         return self.inputs.shape[0]
 
+    def rows(self, index: slice, name: str | None = None, **info: Any) -> Split:
+        """The rows ``index`` as a split of their own: every per-row tensor of ``info`` (a
+        tensor with one entry per row, e.g. a maze's shortest distances) is cut with them,
+        so a score on the slice never pairs a row with another row's facts; ``info``
+        entries given here are added.
+
+        >>> s = Split("test", torch.zeros(4, 2), torch.ones(4, 2), torch.arange(4),
+        ...           {"shortest": torch.arange(4), "provenance": "made"})
+        >>> part = s.rows(slice(1, 3), provenance="rows 1..2")
+        >>> len(part), part.info["shortest"].tolist(), part.info["provenance"]
+        (2, [1, 2], 'rows 1..2')
+        """
+        n = len(self)
+        cut = {k: v[index] if torch.is_tensor(v) and v.dim() and v.shape[0] == n else v
+               for k, v in self.info.items()}  # fmt: skip
+        return Split(name or self.name, self.inputs[index], self.labels[index],
+                     self.puzzle_ids[index], {**cut, **info})  # fmt: skip
+
 
 class Stream(Protocol):
     def draw(self, n: int, step: int, rank: int = 0) -> Batch: ...
