@@ -10,6 +10,7 @@ from __future__ import annotations
 
 import argparse
 import importlib
+import os
 import sys
 
 from rimppl import __version__
@@ -54,7 +55,31 @@ def build_parser() -> argparse.ArgumentParser:
     return parser
 
 
+# The exit status of a command whose reader stopped early (``rimppl presets | head``): what a
+# process killed by SIGPIPE reports (``yes | head``), which Python (ignoring SIGPIPE) is not.
+BROKEN_PIPE_STATUS = 128 + 13
+
+
 def main(argv: list[str] | None = None) -> int:
+    """Run one command; its exit status (0, 2: a user's mistake, 130: interrupted, 141: the
+    reader of stdout closed it early: the command stops quietly, as ``head`` expects)."""
+    try:
+        try:
+            code = _dispatch(argv)
+        except SystemExit:  # --help, --version: their text may still be in the buffer
+            sys.stdout.flush()
+            raise
+        sys.stdout.flush()  # a closed pipe raises here, not in the interpreter's flush at exit
+        return code
+    except BrokenPipeError:
+        # the buffer still holds text: point stdout at devnull so the flush at exit succeeds
+        devnull = os.open(os.devnull, os.O_WRONLY)
+        os.dup2(devnull, sys.stdout.fileno())
+        os.close(devnull)
+        return BROKEN_PIPE_STATUS
+
+
+def _dispatch(argv: list[str] | None) -> int:
     argv = sys.argv[1:] if argv is None else list(argv)
     try:
         parser = build_parser()
