@@ -73,6 +73,10 @@ OK = ["--size", "5", "--min-path", "7"]  # a data set that can be made
         ),
         ([*OK, "--train", "-3"], "argument --train: must be an integer >= 0, got -3"),
         ([*OK, "--test", "-1"], "argument --test: must be an integer >= 0, got -1"),
+        # the maze task refuses an empty train.csv or test.csv: refuse to write one
+        ([*OK, "--train", "0"], "--train 0: a data set needs at least 1 training maze"),
+        ([*OK, "--test", "0"], "--test 0: a data set needs at least 1 test maze"),
+        ([*OK, "--train", "0", "--test", "0"], "--train 0: a data set needs at least 1"),
         ([*OK, "--workers", "0"], "argument --workers: must be an integer >= 1, got 0"),
         ([*OK, "--max-minutes", "-1"], "argument --max-minutes: must be a finite number >= 0"),
         ([*OK, "--max-minutes", "nan"], "argument --max-minutes: must be a finite number >= 0"),

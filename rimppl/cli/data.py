@@ -99,9 +99,21 @@ def write_maze(args: argparse.Namespace) -> None:
 
 
 def maze_config(args: argparse.Namespace) -> MazeDataConfig:
-    """The flags' config (each flag's type refused what its field refuses), and one line
-    naming --min-path when no maze of --size can have so long a path."""
+    """The flags' config (each flag's type refused what its field refuses), one line naming
+    --train or --test when it is 0, and one naming --min-path when no maze of --size can
+    have so long a path."""
     config = from_args(MazeDataConfig, args)
+    # the generator makes 0 mazes of a split (a test split alone), but the maze task refuses
+    # an empty train.csv or test.csv, so a data set written with one would be unusable
+    for flag, count, what in (
+        ("--train", config.train, "training"),
+        ("--test", config.test, "test"),
+    ):
+        if count < 1:
+            raise UsageError(
+                f"{flag} {count}: a data set needs at least 1 {what} maze (the maze task "
+                f"refuses an empty {flag[2:]}.csv): pass {flag} 1 or more"
+            )
     try:
         check_parameters(config.size, config.min_path, config.train, config.test)
     except TaskError as err:

@@ -43,8 +43,8 @@ class MazeDataConfig:
         "(110: the Maze-Hard filter). Rare lengths take long: the progress "
         "bar counts the candidates drawn",
     )
-    train: int = setting(1000, low=0, help="training mazes")
-    test: int = setting(1000, low=0, help="test mazes")
+    train: int = setting(1000, low=0, help="training mazes (rimppl data maze: at least 1)")
+    test: int = setting(1000, low=0, help="test mazes (rimppl data maze: at least 1)")
     # numpy's seed sequences take no negative entries
     seed: int = setting(0, low=0, help="the data seed")
     workers: int = setting(1, low=1, help="generating processes (the output does not depend on it)")
