@@ -170,3 +170,52 @@ def test_particle_rows_inside_a_plain_object_are_refused_not_left_behind():
 
     m = rim.Machine(labelled, solve=lambda x, box, module: x + box.z.sum())
     assert m.run(rim.SMC(particles=K), torch.zeros(2)).values.shape == (2, K)
+
+
+@pytest.mark.parametrize(
+    "start, keep_site, where",
+    [
+        # given with one row per problem: Gibbs could not repeat it per chain (nor copy it)
+        (torch.zeros(2, 1), False, "the state given to Gibbs"),
+        # made in the sweep from chain rows: it passes no site, so only the state shows it
+        (None, False, "the state a Gibbs sweep returned"),
+        (None, True, "solve site 'keep'"),
+    ],
+)
+def test_gibbs_refuses_chain_rows_inside_a_plain_object(start, keep_site, where):
+    """A plain object in the chain state was neither repeated per chain, copied nor re-indexed:
+    resampling left its tensors on the old chains and the final state kept them flat
+    (B*C, ...), not (B, C, ...). Now the state given, its site or the state the sweep returns
+    names the attribute and the fix; the same chains as a tensor, and a plain object without
+    chain rows and a module as site arguments, still pass."""
+
+    @rim.program
+    def sweep(s, x):
+        z = rim.solve("z", x)
+        rim.reweight("w", z, z)
+        rim.generate("z", z)
+        new = Opaque(z) if isinstance(s, Opaque) else z
+        return rim.solve("keep", new) if keep_site else new
+
+    machine = rim.Machine(
+        sweep,
+        solve={"z": lambda x: rim.Gaussian(x + 1.0, 1.0), "keep": lambda s: s},
+        reweight=lambda c, p: rim.Weighted(c, -4.0 * (c[:, 0] - 2.0) ** 2),
+        generate=lambda z: z,
+    )
+    gibbs = rim.Gibbs(chains=K, burn_in=1, samples=3, resample="always")
+    x = torch.zeros(2, 1)
+    with pytest.raises(rim.SiteShapeError, match=where + r": Opaque\.z holds "):
+        machine.run(gibbs, Opaque(start), x)
+    assert machine.run(gibbs, torch.zeros(2, 1), x).state.shape == (2, K, 1)  # as a tensor
+
+    net = torch.nn.Linear(1, 1)
+
+    @rim.program
+    def labelled(s):
+        rim.generate("s", s)
+        return rim.solve("s", s, Opaque(torch.zeros(2), "per problem"), net)
+
+    m = rim.Machine(labelled, solve=lambda s, box, module: s + box.z.sum(), generate=lambda s: s)
+    res = m.run(rim.Gibbs(chains=K, burn_in=0, samples=2), torch.zeros(2, 1))
+    assert res.state.shape == (2, K, 1)

@@ -1,15 +1,17 @@
 """Gibbs: a program is one sweep of a Markov chain; the interpreter runs many chains of it.
 
 A Gibbs program takes the chain state as its first argument and returns the new state (any
-pytree of tensors, or dataclass instances holding them, of one structure); it may update the
-state in place (the interpreter hands it memory of its own and copies what it keeps). Each
-tensor input is repeated ``chains`` times along dim 0 (problem-major: row b*C + c). In a sweep,
-solve sites *sample* the full conditionals their handlers return; reweight sites give
-importance log-weights of the sweep's state (summed within a sweep, not accumulated across
-sweeps); generate sites give the estimand, a distribution contributing its mean (e.g. the
-predictive probabilities of a Bernoulli or OneHotCategorical). The last value of each generate
-site in each kept sweep is copied into ``samples`` (each generate site runs in every kept
-sweep, so that its samples line up with the sweeps' weights; a run that skips one raises).
+pytree of tensors, or dataclass instances holding them, of one structure; an object of a plain
+class holding chain rows is refused, in the state or at a site, as Gibbs could not repeat, copy
+or resample its tensors); it may update the state in place (the interpreter hands it memory of
+its own and copies what it keeps). Each tensor input is repeated ``chains`` times along dim 0
+(problem-major: row b*C + c). In a sweep, solve sites *sample* the full conditionals their
+handlers return; reweight sites give importance log-weights of the sweep's state (summed within
+a sweep, not accumulated across sweeps); generate sites give the estimand, a distribution
+contributing its mean (e.g. the predictive probabilities of a Bernoulli or OneHotCategorical).
+The last value of each generate site in each kept sweep is copied into ``samples`` (each
+generate site runs in every kept sweep, so that its samples line up with the sweeps' weights; a
+run that skips one raises).
 
 This is TabRIM's semantics: chains over P(X), each kept state reweighted by w(x) = P(e | x),
 and the self-normalised estimate of E[g(X) | e]. Folding the emission into the conditionals
@@ -85,6 +87,7 @@ from rimppl.interpreters.weighing import (
     ON_NAN,
     WeighingMessenger,
     failure_value,
+    refuse_hidden_rows,
     shift_by_max,
     weight_outside_reweight,
 )
@@ -185,6 +188,11 @@ class GibbsResult:
         return name
 
 
+_UNREPEATED = (
+    "Gibbs could not repeat them per chain, give the chains memory of their own nor resample them"
+)
+
+
 class GibbsMessenger(WeighingMessenger):
     """One sweep: samples solve sites, reads generate sites, sums the sweep's log-weights."""
 
@@ -204,6 +212,13 @@ class GibbsMessenger(WeighingMessenger):
     def problems(self) -> int:
         return self.batch
 
+    def _own(self, msg: dict, value: Any) -> Any:
+        """A site's value as it is, once no chain rows hide in a plain object among its
+        arguments and value (resampling and the kept copies could not reach them)."""
+        self._reachable(msg, msg["args"])
+        self._reachable(msg, value)
+        return value
+
     def _pyro_solve(self, msg: dict) -> None:
         value = self._call(msg)
         if type(value) is Weighted:
@@ -212,7 +227,7 @@ class GibbsMessenger(WeighingMessenger):
             not isinstance(value, torch.Tensor) and isinstance(value, Distribution)
         ):
             value = value.sample()
-        msg["value"] = value
+        msg["value"] = self._own(msg, value)
         msg["done"] = True
 
     def _pyro_generate(self, msg: dict) -> None:
@@ -223,7 +238,7 @@ class GibbsMessenger(WeighingMessenger):
             not isinstance(value, torch.Tensor) and isinstance(value, Distribution)
         ):
             value = point_value(value, "generate", msg["name"])
-        msg["value"] = value
+        msg["value"] = self._own(msg, value)
         msg["done"] = True
 
     def _pyro_post_generate(self, msg: dict) -> None:
@@ -232,7 +247,7 @@ class GibbsMessenger(WeighingMessenger):
             self.generated[msg["name"]] = map_tensors(torch.clone, value)
 
     def _pyro_reweight(self, msg: dict) -> None:
-        msg["value"] = self._split(msg, self._call(msg))
+        msg["value"] = self._own(msg, self._split(msg, self._call(msg)))
         msg["done"] = True
 
     def weigh(self, msg: dict, lw: torch.Tensor) -> None:
@@ -290,6 +305,8 @@ class Gibbs(Interpreter):
         c = self.chains
         n = batch * c
         dtype = weight_dtype((state, args, kwargs))
+        # Per-problem rows in a plain object would not be repeated per chain nor copied.
+        refuse_hidden_rows("the state given to Gibbs", state, batch, "Gibbs", "chain", _UNREPEATED)
         state, args, kwargs = expand_inputs((state, args, kwargs), c)
         # The chain state is the program's to update: give it memory of its own.
         state = map_tensors(torch.clone, state)
@@ -310,6 +327,8 @@ class Gibbs(Interpreter):
                         "argument and returns the new state of the same structure and shapes; "
                         f"got {_structure(state)} for a state of {spec}"
                     )
+                # a state that passed no site is seen only here
+                refuse_hidden_rows("the state a Gibbs sweep returned", state, n, "Gibbs", "chain")
                 if keep:
                     _check_generated(kept, messenger.generated, len(chain.rel))
                     for name, value in messenger.generated.items():

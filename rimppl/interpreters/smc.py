@@ -54,7 +54,7 @@ from torch.distributions import Distribution, Normal
 from rimppl.errors import RimError, SiteShapeError
 from rimppl.gaussian import Gaussian
 from rimppl.interpreters.batching import batch_size, expand_inputs, unflatten, weight_dtype
-from rimppl.interpreters.containers import hidden_rows, map_tensors, tensors
+from rimppl.interpreters.containers import map_tensors, tensors
 from rimppl.interpreters.memory_tracking import ParticleMemory
 from rimppl.interpreters.messenger import Interpreter
 from rimppl.interpreters.options import (
@@ -200,17 +200,6 @@ class SMCMessenger(WeighingMessenger):
             return value
         self._reachable(msg, value)
         return map_tensors(self._own_leaf, value)
-
-    def _reachable(self, msg: dict, obj: Any) -> None:
-        """Refuse particle tensors that resampling could not move: inside a plain object."""
-        hidden = hidden_rows(obj, self.state.N)
-        if hidden:
-            raise SiteShapeError(
-                f"{msg['type']} site {msg['name']!r}: {', '.join(hidden)} holds particle rows "
-                "inside an object SMC cannot look into, so resampling would leave them on the "
-                "old particles; make the class a @dataclass or a NamedTuple (or pass a dict or "
-                "the tensors themselves)"
-            )
 
     def _own_leaf(self, leaf: torch.Tensor) -> torch.Tensor:
         """A tensor of a site's value, tracked (a copy where its memory cannot be)."""

@@ -30,6 +30,7 @@ from typing import Any
 import torch
 
 from rimppl.errors import InvalidWeightError, SiteShapeError, UnsupportedSiteError
+from rimppl.interpreters.containers import hidden_rows
 from rimppl.interpreters.messenger import InterpreterMessenger
 
 ON_NAN = ("fail", "raise")
@@ -56,6 +57,12 @@ class WeighingMessenger(InterpreterMessenger):
         """Hook: what the interpreter does with a computed value (SMC tracks it)."""
         return value
 
+    def _reachable(self, msg: dict, obj: Any) -> None:
+        """Refuse rows that resampling could not move: tensors inside a plain object."""
+        refuse_hidden_rows(
+            f"{msg['type']} site {msg['name']!r}", obj, self.n_rows, self.who, self.row_kind
+        )
+
     def _pyro_sample(self, msg: dict) -> None:
         if msg["is_observed"]:
             msg["log_weight"] = msg["fn"].log_prob(msg["value"])
@@ -81,6 +88,28 @@ class WeighingMessenger(InterpreterMessenger):
     def weigh(self, msg: dict, lw: torch.Tensor) -> None:
         """Add one site's (rows,) log-weight increment to the interpreter's weights."""
         raise NotImplementedError
+
+
+def refuse_hidden_rows(
+    where: str,
+    obj: Any,
+    rows: int,
+    who: str,
+    row_kind: str,
+    harm: str | None = None,
+) -> None:
+    """Raise :class:`~rimppl.errors.SiteShapeError` naming ``where`` when ``obj`` holds (rows,
+    ...) tensors inside an object of a plain class (:func:`~rimppl.interpreters.containers.
+    hidden_rows`): the interpreter cannot reach them, so ``harm`` (default: resampling would
+    leave them on the old rows)."""
+    hidden = hidden_rows(obj, rows)
+    if hidden:
+        harm = harm or f"resampling would leave them on the old {row_kind}s"
+        raise SiteShapeError(
+            f"{where}: {', '.join(hidden)} holds {row_kind} rows inside an object {who} cannot "
+            f"look into, so {harm}; make the class a @dataclass or a NamedTuple (or pass a "
+            "dict or the tensors themselves)"
+        )
 
 
 def weight_outside_reweight(msg: dict) -> UnsupportedSiteError:
