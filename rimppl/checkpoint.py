@@ -12,10 +12,17 @@ int keys of optimizer state dicts stay ints, OrderedDicts keep their ``_metadata
 keep their dtype and shape; one tensor object saved twice comes back as one object (tied
 weights stay tied); other tensors sharing memory are saved as separate copies.
 
-The tensor payload's SHA-256 is recorded in the header (``rimppl.sha256``) and checked on
-load: safetensors itself has no checksum, so a flipped byte in the tensor data would otherwise
-load as a silently different model. Files written before the checksum (none recorded) load as
-before.
+A SHA-256 of the whole file's content is recorded in the header (``rimppl.sha256/2``) and
+checked on load: safetensors itself has no checksum, so a flipped byte would otherwise load as
+a silently different model, step, RNG state or config. It covers the header (the tensor index:
+names, dtypes, shapes, offsets; and every metadata string: format, state, meta) in a canonical
+JSON encoding (sorted keys, no spaces, the digest's own entry left out), so re-serialising the
+same header, as padding or key order may change, keeps it valid; then the tensor payload.
+Offsets are relative to the payload's start, so they do not move when the header grows.
+Files with the earlier payload-only digest (``rimppl.sha256``) are checked by that; files
+written before any checksum load as before. In a rimppl checkpoint, a metadata entry this
+rimppl does not know (``rimppl.sha256/3``, or a key name with a flipped byte) is refused, so a
+damaged digest key cannot switch the check off.
 
 Writing is atomic: a temporary file in the same directory is written, flushed and fsynced,
 then ``os.replace``-d onto ``path`` and the directory is fsynced. A crash at any point leaves
@@ -61,7 +68,9 @@ __all__ = [
 
 FORMAT = "rimppl.checkpoint/1"
 _STATE_KEY, _META_KEY, _FORMAT_KEY = "rimppl.state", "rimppl.meta", "rimppl.format"
-_SHA_KEY = "rimppl.sha256"  # of the tensor payload (the bytes after the header)
+_SHA1_KEY = "rimppl.sha256"  # of the tensor payload only (files written before _SHA_KEY)
+_SHA_KEY = "rimppl.sha256/2"  # of the canonical header (without this entry), then the payload
+_KNOWN_KEYS = {_STATE_KEY, _META_KEY, _FORMAT_KEY, _SHA1_KEY, _SHA_KEY}
 
 
 class CheckpointError(RimError, ValueError):
@@ -69,7 +78,7 @@ class CheckpointError(RimError, ValueError):
 
 
 class CorruptCheckpointError(CheckpointError):
-    """A checkpoint whose tensor payload does not match its recorded SHA-256."""
+    """A checkpoint whose content does not match its recorded SHA-256."""
 
 
 # --- the tree <-> (JSON skeleton, flat tensors) ---------------------------------------------
@@ -199,17 +208,33 @@ def save_checkpoint(path, state: dict, meta: dict | None = None) -> None:
 
 
 def _with_checksum(data: bytes) -> bytes:
-    """The safetensors file ``data`` with its payload's SHA-256 added to the header metadata.
+    """The safetensors file ``data`` with its digest (:func:`_digest`) added to the header.
 
     The payload's offsets are relative to its own start, so a longer header leaves it valid;
     the header is padded with spaces to a multiple of 8 bytes, as safetensors writes it."""
     n = int.from_bytes(data[:8], "little")
     header = json.loads(data[8 : 8 + n])
     payload = memoryview(data)[8 + n :]
-    header.setdefault("__metadata__", {})[_SHA_KEY] = hashlib.sha256(payload).hexdigest()
+    header.setdefault("__metadata__", {})[_SHA_KEY] = _digest(header, payload)
     text = json.dumps(header, separators=(",", ":")).encode()
     text += b" " * (-len(text) % 8)
     return b"".join((len(text).to_bytes(8, "little"), text, payload))
+
+
+def _digest(header: dict, payload) -> str:
+    """SHA-256 of the safetensors ``header`` (its ``_SHA_KEY`` entry left out) and ``payload``.
+
+    The header enters as canonical JSON (sorted keys, no spaces, ASCII), length-prefixed so no
+    header/payload split of the same bytes can collide; what it says, not how it was spaced."""
+    meta = {k: v for k, v in (header.get("__metadata__") or {}).items() if k != _SHA_KEY}
+    rest = {k: v for k, v in header.items() if k != "__metadata__"}
+    canonical = json.dumps(
+        {**rest, "__metadata__": meta}, sort_keys=True, separators=(",", ":"), ensure_ascii=True
+    ).encode()
+    h = hashlib.sha256(len(canonical).to_bytes(8, "little"))
+    h.update(canonical)
+    h.update(payload)
+    return h.hexdigest()
 
 
 def load_checkpoint(path, map_location="cpu") -> tuple[dict, dict]:
@@ -229,8 +254,9 @@ def load_checkpoint(path, map_location="cpu") -> tuple[dict, dict]:
     # checkpoint's header with the next one's tensors.
     with open(os.fspath(path), "rb") as f:
         data = f.read()
-    header = _safetensors_metadata(data, path)
-    _verify_checksum(data, header, path)
+    full = _safetensors_header(data, path)
+    header = full.get("__metadata__") or {}
+    _verify_checksum(data, full, path)
     try:
         tensors = {k: v.to(map_location) for k, v in safetensors.torch.load(data).items()}
     except Exception as err:  # safetensors raises its own error types for torn files
@@ -249,13 +275,27 @@ def load_checkpoint(path, map_location="cpu") -> tuple[dict, dict]:
     return state, meta
 
 
-def _verify_checksum(data: bytes, header: dict, path) -> None:
-    """Raise :class:`CorruptCheckpointError` when the payload's SHA-256 is not the recorded one
-    (a file without one, written before the checksum, passes)."""
-    if _SHA_KEY not in header:
-        return
+def _verify_checksum(data: bytes, full: dict, path) -> None:
+    """Raise :class:`CorruptCheckpointError` when the file's content is not what its recorded
+    digest says: ``rimppl.sha256/2`` (header and payload) or else the earlier payload-only
+    ``rimppl.sha256``; a file with neither, written before the checksum, passes. ``full`` is
+    the parsed safetensors header."""
+    meta = full.get("__metadata__") or {}
+    if _FORMAT_KEY in meta or _STATE_KEY in meta:  # a rimppl checkpoint: no unknown entries
+        unknown = sorted(set(meta) - _KNOWN_KEYS)
+        if unknown:
+            raise CorruptCheckpointError(
+                f"{path}: unknown header entries {unknown}: the file is corrupt or from a newer "
+                "rimppl; retrain or restore it, or upgrade rimppl"
+            )
     payload = memoryview(data)[8 + int.from_bytes(data[:8], "little") :]
-    if hashlib.sha256(payload).hexdigest() != header[_SHA_KEY]:
+    if _SHA_KEY in meta:
+        ok = _digest(full, payload) == meta[_SHA_KEY]
+    elif _SHA1_KEY in meta:
+        ok = hashlib.sha256(payload).hexdigest() == meta[_SHA1_KEY]
+    else:
+        return
+    if not ok:
         raise CorruptCheckpointError(
             f"{path}: checksum mismatch: the file is corrupt; retrain or restore it"
         )
@@ -263,6 +303,9 @@ def _verify_checksum(data: bytes, header: dict, path) -> None:
 
 def read_meta(path) -> dict:
     """The ``meta`` of a checkpoint, from its header alone (the tensors are not read).
+
+    Nothing is verified: the checksum covers the payload too, which is not read here, so a
+    corrupt file's meta may come back as it stands; :func:`load_checkpoint` checks it.
 
     >>> import os, tempfile, torch
     >>> path = os.path.join(tempfile.mkdtemp(), "ckpt.safetensors")
@@ -273,14 +316,14 @@ def read_meta(path) -> dict:
     with open(os.fspath(path), "rb") as f:
         head = f.read(8)
         n = int.from_bytes(head, "little") if len(head) == 8 else 0
-        header = _safetensors_metadata(head + f.read(n), path)
+        header = _safetensors_header(head + f.read(n), path).get("__metadata__") or {}
     try:
         return json.loads(header.get(_META_KEY, "{}"))
     except ValueError:
         raise CheckpointError(f"{path}: the checkpoint's meta is malformed") from None
 
 
-def _safetensors_metadata(data: bytes, path) -> dict:
+def _safetensors_header(data: bytes, path) -> dict:
     # The format: an 8-byte little-endian header length, then the JSON header whose optional
     # "__metadata__" entry holds the str -> str metadata.
     if len(data) < 8:
@@ -292,7 +335,7 @@ def _safetensors_metadata(data: bytes, path) -> dict:
         raise CheckpointError(f"{path}: not a safetensors file (unreadable header)") from None
     if not isinstance(header, dict):
         raise CheckpointError(f"{path}: not a safetensors file (header is not a JSON object)")
-    return header.get("__metadata__") or {}
+    return header
 
 
 def rng_state() -> dict:

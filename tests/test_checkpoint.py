@@ -372,7 +372,7 @@ def test_a_checkpoint_without_a_checksum_still_loads(path):
     save_checkpoint(path, {"model": {"w": torch.arange(6.0)}, "step": 2}, meta={"a": 1})
     with safetensors.safe_open(path, framework="pt") as f:
         header = f.metadata()
-    assert len(header.pop("rimppl.sha256")) == 64
+    assert len(header.pop("rimppl.sha256/2")) == 64
     old = path.with_name("old.safetensors")
     old.write_bytes(safetensors.torch.save({"model/w": torch.arange(6.0)}, metadata=header))
     state, meta = load_checkpoint(old)
@@ -382,4 +382,76 @@ def test_a_checkpoint_without_a_checksum_still_loads(path):
 def test_a_corrupt_training_checkpoint_is_one_line(trained_run, tmp_path, capsys):
     bad = tmp_path / "checkpoint.safetensors"
     _flip_payload_byte(trained_run, bad, back=100)
+    _eval_fails(capsys, bad, f"{bad}: checksum mismatch: the file is corrupt; retrain or restore")
+
+
+def _flip_header_byte(src, dst, inside: bytes, at: bytes, bit: int):
+    """``src`` copied to ``dst`` with ``bit`` flipped in the first byte of ``at`` that follows
+    ``inside``, both in the safetensors header (where the rimppl metadata strings sit)."""
+    data = bytearray(src.read_bytes())
+    n = int.from_bytes(data[:8], "little")
+    i = data.index(at, data.index(inside, 8, 8 + n), 8 + n)
+    data[i] ^= bit
+    dst.write_bytes(bytes(data))
+    return dst
+
+
+def test_a_flipped_byte_in_the_header_metadata_is_refused(path, tmp_path):
+    """The digest covers the header's state and meta JSON and the tensor index, not only the
+    payload: each flip below still parses (safetensors and JSON alike), so only it stops them."""
+    w = torch.arange(6.0)
+    save_checkpoint(path, {"model": {"w": w}, "step": 17}, meta={"config": {"lr": 0.25}})
+    flips = {  # (after what, which byte, its bit): lr 0.25 -> 0.75, step 17 -> 57, F32 -> I32
+        "meta": (b"rimppl.meta", b"25", 0x05),
+        "state": (b"rimppl.state", b"17", 0x04),
+        "dtype": (b'"dtype"', b"F32", 0x0F),
+    }
+    expected = "checksum mismatch: the file is corrupt; retrain or restore it"
+    for name, (inside, at, bit) in flips.items():
+        bad = _flip_header_byte(path, tmp_path / f"{name}.safetensors", inside, at, bit)
+        safetensors.torch.load(bad.read_bytes())  # still a readable safetensors file
+        with pytest.raises(checkpoint.CorruptCheckpointError) as err:
+            load_checkpoint(bad)
+        assert str(err.value) == f"{bad}: {expected}", name
+    # read_meta reads the header only and does not verify (its docstring says so)
+    assert checkpoint.read_meta(tmp_path / "meta.safetensors") == {"config": {"lr": 0.75}}
+    state, meta = load_checkpoint(path)
+    assert_same(state, {"model": {"w": w}, "step": 17}) and meta == {"config": {"lr": 0.25}}
+
+
+def test_a_flipped_digest_key_is_refused_not_skipped(path, tmp_path):
+    """``rimppl.sha256/2`` flipped into ``/3`` would otherwise load as a file with no digest."""
+    save_checkpoint(path, {"step": 1, "w": torch.ones(2)}, meta={"a": 1})
+    bad = _flip_header_byte(path, tmp_path / "key.safetensors", b"rimppl.sha256/", b"2", 0x01)
+    with pytest.raises(checkpoint.CorruptCheckpointError, match=r"unknown header entries \['rim"):
+        load_checkpoint(bad)
+
+
+def test_a_checkpoint_with_the_payload_only_checksum_still_loads_and_is_checked(path, tmp_path):
+    """A file as save_checkpoint wrote it with the first digest: ``rimppl.sha256``, the SHA-256
+    of the payload alone (the bytes after the header)."""
+    import hashlib
+
+    w = torch.arange(6.0)
+    save_checkpoint(path, {"model": {"w": w}, "step": 2}, meta={"a": 1})
+    with safetensors.safe_open(path, framework="pt") as f:
+        header = f.metadata()
+    del header["rimppl.sha256/2"]
+    plain = safetensors.torch.save({"model/w": w}, metadata=header)
+    payload = plain[8 + int.from_bytes(plain[:8], "little") :]
+    header["rimppl.sha256"] = hashlib.sha256(payload).hexdigest()
+    old = tmp_path / "v1.safetensors"
+    old.write_bytes(safetensors.torch.save({"model/w": w}, metadata=header))
+    state, meta = load_checkpoint(old)
+    assert_same(state, {"model": {"w": w}, "step": 2}) and meta == {"a": 1}
+    bad = tmp_path / "v1-bad.safetensors"
+    _flip_payload_byte(old, bad)
+    with pytest.raises(checkpoint.CorruptCheckpointError, match="checksum mismatch"):
+        load_checkpoint(bad)
+
+
+def test_a_flipped_config_byte_in_a_training_checkpoint_is_one_line(trained_run, tmp_path, capsys):
+    # the config is a JSON string inside the state JSON: train_steps 1 -> 3, still valid JSON
+    bad = _flip_header_byte(trained_run, tmp_path / "checkpoint.safetensors",
+                            b"train_steps", b"1", 0x02)  # fmt: skip
     _eval_fails(capsys, bad, f"{bad}: checksum mismatch: the file is corrupt; retrain or restore")
