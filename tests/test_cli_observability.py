@@ -143,7 +143,13 @@ def test_an_interrupt_names_the_last_checkpoint_and_the_resume_command(
     monkeypatch.setattr(trainer_mod.Trainer, "train_step", interrupted_at_5)
     argv = ["train", "--out", str(out), "--preset", "tiny", "--set", "train_steps=8",
             "checkpoint_every=2", "eval_every=0"]  # fmt: skip
-    err = _error(capsys, argv, status=130)
+    # Ctrl-C's own handler: a test run started in the background inherits SIGINT ignored, and
+    # the kill above would then do nothing (the run finished with status 0).
+    previous = signal.signal(signal.SIGINT, signal.default_int_handler)
+    try:
+        err = _error(capsys, argv, status=130)
+    finally:
+        signal.signal(signal.SIGINT, previous)
     ckpt = out / "checkpoint.safetensors"
     assert "interrupted" in err and "step 4" in err
     command = err.split("continue with: ")[1]
