@@ -123,26 +123,22 @@ def decode(decoders, answers, q, lw, defects, record, b, K, *, independent=None,
         independent = record is not None
     out = {}
     weights = torch.nan_to_num(lw.exp(), nan=0.0)  # a failed problem: all weights 0
-    big = torch.finfo(torch.float32).max
+    # lex_argmax ranks NaN below every number (a failed problem's weights, a NaN logit)
     for d in decoders:
         if d == "best":
-            idx = torch.nan_to_num(lw, nan=-big).argmax(1)
-        elif d == "verified":
-            ok = defects == 0
-            score = torch.where(ok, torch.nan_to_num(lw, nan=-big), torch.full_like(lw, -big))
-            idx = torch.where(ok.any(1), score.argmax(1), torch.nan_to_num(lw, nan=-big).argmax(1))
+            idx = lex_argmax([lw])
+        elif d == "verified":  # a verified particle of weight 0 is still verified
+            idx = lex_argmax([lw], mask=defects == 0)
         elif d == "vote":
             w = torch.ones_like(weights) if independent else weights
             idx = vote(answers, w)
         elif d == "verifier":
-            # fewest defects; ties by the halting head
-            key = -defects.double() * 1e6 + q.double().clamp(-1e5, 1e5)
-            idx = key.argmax(1)
+            idx = lex_argmax([-defects.double(), q])  # fewest defects; ties by the halting head
         elif d == "qhalt":
-            idx = q.argmax(1)
+            idx = lex_argmax([q])
         elif d == "top1":
             top1 = torch.stack(record["top1"]).mean(0).view(b, K)  # (b, K) mean over steps
-            idx = top1.argmax(1)
+            idx = lex_argmax([top1])
         elif d == "halt_first":
             out[d] = halt_first(record, answers, q, b, K)
             continue
@@ -166,8 +162,7 @@ def halt_first(record, answers, q, b, K):
     first = torch.where(halted.any(0), halted.float().argmax(0), steps_)  # (b, K)
     # earliest step, ties by the q_halt at that step
     q_at = qs.gather(0, first.clamp(max=steps_ - 1)[None]).squeeze(0)
-    key = -first.double() * 1e6 + q_at.double().clamp(-1e5, 1e5)
-    idx = key.argmax(1)  # (b,)
+    idx = lex_argmax([-first.double(), q_at])  # (b,)
     step = first.gather(1, idx[:, None]).squeeze(1).clamp(max=steps_ - 1)  # (b,)
     all_answers = torch.stack(record["answers"]).view(steps_, b, K, -1)  # (S, b, K, L)
     rows = torch.arange(b, device=idx.device)
