@@ -328,18 +328,26 @@ def _run_unroll(args, trained, split, kinds, device, out, compute) -> None:
 def _alignment(task, split, preds, q_halt, value) -> dict:
     """AUROC per supervision step of q_halt (and the value head's logit) against whether the
     row's final answer (the last step's) is exactly right; None (JSON null, not NaN) where
-    the rows hold one class only, with ``na`` saying why."""
+    the rows hold one class only, or where a step's signal is NaN on some row (a diverged
+    head ranks nothing), with ``na`` saying why."""
     correct = exact_rows(split, preds[-1], task.meta.ignore_label)
     signals = {"q_halt": q_halt} if value is None else {"value": value, "q_halt": q_halt}
-    out = {
-        name: [None if math.isnan(a) else a for a in per_step]
-        for name, per_step in alignment(signals, correct).items()
-    }
+    out, why = {}, []
+    for name, per_step in signals.items():
+        nan = torch.isnan(per_step.double()).sum(-1).tolist()  # (S,) NaN rows per step
+        why += [f"{name} is NaN on {k} of {len(correct)} rows at step {s + 1}"
+                for s, k in enumerate(nan) if k]  # fmt: skip
+        finite = {name: torch.nan_to_num(per_step.double(), nan=0.0)}  # NaN steps: None below
+        aurocs = alignment(finite, correct)[f"{name}_auroc"]
+        cells = zip(aurocs, nan, strict=True)
+        out[f"{name}_auroc"] = [None if k or math.isnan(a) else a for a, k in cells]
     right = int(correct.sum())
     out["final_exact_rows"] = right
     if right in (0, len(correct)):
         which = "no row's final answer is right" if right == 0 else "every row's is right"
-        out["na"] = f"{which}: an AUROC ranks right rows against wrong ones, and needs both"
+        why.insert(0, f"{which}: an AUROC ranks right rows against wrong ones, and needs both")
+    if why:
+        out["na"] = "; ".join(why)
     return out
 
 
