@@ -42,21 +42,29 @@ class _WideLinear(torch.autograd.Function):
     @staticmethod
     def forward(ctx, x, weight, bias):
         x2d = x.reshape(-1, x.shape[-1])  # a copy when x is a transposed view (MLP-T)
+        out = F.linear(x2d, weight, bias)  # under autocast: in its dtype (e.g. bf16)
+        # backward runs outside autocast, so it casts the operands to the dtype the forward
+        # computed in itself (as F.linear's own backward does through autocast's casts) and
+        # hands each gradient back in its input's dtype
+        ctx.compute_dtype = out.dtype
+        ctx.dtypes = (x.dtype, weight.dtype, None if bias is None else bias.dtype)
         ctx.save_for_backward(x2d, weight)
-        ctx.has_bias = bias is not None
-        return F.linear(x2d, weight, bias).view(*x.shape[:-1], weight.shape[0])
+        return out.view(*x.shape[:-1], weight.shape[0])
 
     @staticmethod
     def backward(ctx, grad):
         x2d, weight = ctx.saved_tensors
-        g2d = grad.reshape(-1, grad.shape[-1])
+        dt = ctx.compute_dtype
+        x_dtype, w_dtype, b_dtype = ctx.dtypes
+        g2d = grad.reshape(-1, grad.shape[-1]).to(dt)
         grad_x = grad_w = grad_b = None
         if ctx.needs_input_grad[0]:
-            grad_x = (g2d @ weight).view(*grad.shape[:-1], weight.shape[1])
+            grad_x = (g2d @ weight.to(dt)).to(x_dtype).view(*grad.shape[:-1], weight.shape[1])
         if ctx.needs_input_grad[1]:
-            grad_w = (x2d.T @ g2d).T  # the (in, out) product: fewer rows than (out, in)
-        if ctx.has_bias and ctx.needs_input_grad[2]:
-            grad_b = g2d.sum(0)
+            # the (in, out) product: fewer rows than (out, in)
+            grad_w = (x2d.to(dt).T @ g2d).T.to(w_dtype)
+        if b_dtype is not None and ctx.needs_input_grad[2]:
+            grad_b = g2d.sum(0).to(b_dtype)
         return grad_x, grad_w, grad_b
 
 

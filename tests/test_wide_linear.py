@@ -81,3 +81,28 @@ def test_no_grad_calls_are_plain_f_linear_and_compile_without_a_break():
     mlp(y).square().sum().backward()
     torch.testing.assert_close(x.grad, y.grad)
     torch.testing.assert_close(compiled(h), plain)
+
+
+@pytest.mark.parametrize("with_bias", [False, True])
+def test_under_bf16_autocast_it_gives_f_linears_numbers_and_gradient_dtypes(with_bias):
+    # training with bf16=auto on a CPU with bf16 units runs the layers under autocast; the
+    # backward then ran outside it and multiplied a bf16 gradient by the fp32 weight (crash)
+    gen = torch.Generator().manual_seed(1)
+    x = torch.randn(4, 5, 3, generator=gen).requires_grad_()
+    w = torch.randn(7, 3, generator=gen).requires_grad_()
+    b = torch.randn(7, generator=gen).requires_grad_() if with_bias else None
+    g = torch.randn(4, 5, 7, generator=gen)
+    results = []
+    for fn in (F.linear, wide_linear):
+        with torch.autocast("cpu", dtype=torch.bfloat16):
+            y = fn(x, w, b)
+        leaves = [x, w] + ([b] if with_bias else [])
+        grads = torch.autograd.grad(y, leaves, g.to(y.dtype))
+        results.append((y, grads))
+    (y_ref, g_ref), (y, grads) = results
+    assert y.dtype == y_ref.dtype == torch.bfloat16
+    torch.testing.assert_close(y, y_ref)
+    for ours, ref, leaf in zip(grads, g_ref, [x, w, b], strict=False):
+        assert ours.dtype == ref.dtype == leaf.dtype == torch.float32
+        # only the weight gradient's summation order differs, in bf16 arithmetic
+        torch.testing.assert_close(ours, ref, rtol=2e-2, atol=2e-2)
