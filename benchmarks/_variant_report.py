@@ -36,7 +36,19 @@ def _shared(record: dict) -> dict:
     # read through TrainConfig, so a field added after a record was written compares at its
     # default (a record made before training under noise existed is a noise-0 run)
     config = TrainConfig.from_dict(record["config"], where=record.get("_file", "record")).to_dict()
-    return {k: v for k, v in config.items() if k not in VARIANT_FIELDS}
+    shared = {k: v for k, v in config.items() if k not in VARIANT_FIELDS}
+    shared["bf16"] = precision(record)  # what ran, not the setting: auto and off can be fp32
+    return shared
+
+
+def precision(record: dict) -> str:
+    """``bf16`` or ``fp32``: what the run computed in. A record without the field was made
+    before runs recorded it, with bf16=auto, and ran in fp32: until that commit every bf16
+    training step crashed (wide_linear's backward mixed bf16 and fp32), so none could be bf16."""
+    used = record.get("bf16")
+    if used is None:
+        return "fp32"
+    return "bf16" if str(used).startswith("on") else "fp32"
 
 
 def _runs(records: list[dict]) -> dict[tuple[str, int], dict]:

@@ -69,11 +69,16 @@ BASELINE = "trm"
 def base_config(preset: str, steps: int, overrides: list[str]):
     """The preset with ``--set`` overrides and ``steps`` optimizer steps (0: the preset's),
     evaluated CURVE_POINTS times (the learning curve) unless ``eval_every`` is set, one
-    thread, no checkpoints."""
+    thread, no checkpoints, fp32 unless ``bf16`` is set: ``bf16=auto`` picks bf16 on a CPU with
+    bf16 units and fp32 elsewhere, so slices of one table run on two machines would mix
+    precisions (and the time ratios with them)."""
     cfg = apply_overrides(PRESETS.build(preset), overrides)
     steps = steps or cfg.train_steps
-    if not any(o.split("=", 1)[0].strip() == "eval_every" for o in overrides):
+    given = {o.split("=", 1)[0].strip() for o in overrides}
+    if "eval_every" not in given:
         cfg = replace(cfg, eval_every=max(steps // CURVE_POINTS, 1))
+    if "bf16" not in given:
+        cfg = replace(cfg, bf16="off")
     return replace(cfg, train_steps=steps, progress=False, threads=1, checkpoint_every=0)
 
 
@@ -147,6 +152,7 @@ def run_one(key: dict, runs_root: str | None, keep: Path | None = None) -> dict:
         "metrics": ev["metrics"],
         "final": {m: ev[m][-1] for m in ev["metrics"]},
         "weights": summary["weights"],
+        "bf16": summary["bf16"],  # the precision the run used, e.g. "off (off: fp32)"
         "curve": points,
         "wall_s": wall,  # the whole run: data, set-up, training, evaluations
         "eval_s": sum(p["eval_s"] for p in points),

@@ -48,7 +48,9 @@ VARIANTS = {
 
 
 def run_config(variant: str, seed: int, steps: int):
-    sets = [f"seed={seed}", f"train_steps={steps}", "threads=1", "progress=false",
+    # fp32 on every machine: bf16=auto would pick bf16 where the CPU has bf16 units, and
+    # seeds trained on two machines would then differ in precision, not only in seed
+    sets = [f"seed={seed}", f"train_steps={steps}", "threads=1", "progress=false", "bf16=off",
             *VARIANTS[variant]]  # fmt: skip
     return apply_overrides(PRESETS.build("sudoku6-cpu"), sets).validate()
 

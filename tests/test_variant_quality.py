@@ -261,3 +261,21 @@ def test_pool_workers_end_when_the_benchmark_is_killed(tmp_path):
         time.sleep(0.1)
     os.kill(worker, signal.SIGKILL)
     pytest.fail(f"worker {worker} still running 20 s after its benchmark was killed")
+
+
+def test_runs_are_fp32_on_every_machine_and_a_bf16_run_is_another_table(tmp_path):
+    # bf16=auto picks bf16 on a CPU with bf16 units: slices of one table run on two machines
+    # would mix precisions without a word
+    assert base_config("sudoku6-cpu", 450, []).bf16 == "off"
+    assert base_config("sudoku6-cpu", 450, ["bf16=on"]).bf16 == "on"
+    _store_all(tmp_path / "a", RUNS)
+    auto_fp32 = _record("trm", 3, 0.5)
+    auto_fp32["config"]["bf16"] = "auto"  # a record from before runs pinned fp32 or said it
+    path = tmp_path / "c" / "trm-s3.json"
+    path.parent.mkdir()
+    path.write_text(json.dumps(auto_fp32))
+    assert "| trm | 4 |" in report(load_records([tmp_path / "a", path]))
+    ran_bf16 = auto_fp32 | {"bf16": "on (auto: bf16 matmul 3.00x faster than fp32)"}
+    path.write_text(json.dumps(ran_bf16))
+    with pytest.raises(RecordError, match=r"configs differ in \['bf16'\]"):
+        report(load_records([tmp_path / "a", path]))
