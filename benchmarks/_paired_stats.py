@@ -1,8 +1,9 @@
 """Paired statistics over seeds: mean ± standard error, the paired t-test, seeds needed.
 
 Student's t distribution is written here with ``math`` alone (the regularised incomplete beta
-function by its continued fraction), so the benchmark needs nothing beyond the project's own
-dependencies; tests/test_variant_quality.py checks it against scipy.
+function by its continued fraction), and so is the t-test's exact power (the noncentral t, by
+quadrature), so the benchmark needs nothing beyond the project's own dependencies;
+tests/test_variant_quality.py checks both against scipy.
 
 >>> round(t_two_sided_p(2.776445, 4), 4)        # the 5% critical value of t with 4 d.o.f.
 0.05
@@ -100,13 +101,48 @@ def paired(a: list[float], b: list[float]) -> Paired:
     return Paired(mean, se, sd, len(d), t, t_two_sided_p(t, len(d) - 1))
 
 
+def _phi(x: float) -> float:
+    """The standard normal CDF."""
+    return 0.5 * math.erfc(-x / math.sqrt(2.0))
+
+
+def t_power(effect: float, n: int, alpha: float = 0.05, intervals: int = 2000) -> float:
+    """The exact power of the two-sided one-sample (paired) t-test at ``alpha`` with ``n``
+    values, for a true mean ``effect`` sds from 0 (normal differences): P(|T'| > t_crit),
+    T' = (Z + effect sqrt(n)) / U with U = sqrt(chi2_df / df), df = n - 1, integrated over
+    U's density (Simpson) -- scipy's noncentral t, without scipy.
+
+    >>> round(t_power(1.0, 10), 4)        # G*Power's figure for d = 1, n = 10
+    0.8031
+    """
+    df = n - 1
+    if df < 1:
+        raise ValueError(f"t_power needs n >= 2 values, got {n}")
+    c = t_quantile(1 - alpha / 2, df)
+    delta = abs(effect) * math.sqrt(n)
+    half = df / 2.0
+    log_norm = math.log(2.0) + half * math.log(half) - math.lgamma(half)
+    spread = 1.0 / math.sqrt(df)  # U's mass lies within a few of these of 1
+    lo, hi = max(0.0, 1.0 - 12.0 * spread), 1.0 + 14.0 * spread
+    h = (hi - lo) / intervals
+    total = 0.0
+    for i in range(intervals + 1):
+        u = lo + i * h
+        if u > 0.0:
+            density = math.exp(log_norm + (df - 1) * math.log(u) - df * u * u / 2.0)
+        else:
+            density = math.exp(log_norm) if df == 1 else 0.0
+        weight = 1 if i in (0, intervals) else (4 if i % 2 else 2)
+        total += weight * density * (_phi(delta - c * u) + _phi(-delta - c * u))
+    return total * h / 3.0
+
+
 def seeds_needed(diff: float, sd: float, alpha: float = 0.05, power: float = 0.8,
                  limit: int = 100_000) -> int | None:  # fmt: skip
-    """The fewest seeds for a two-sided paired t-test at ``alpha`` to detect a true difference
-    ``diff`` with probability ``power``, given the per-seed sd of the differences:
-    the smallest n with n >= ((t_{1-alpha/2, n-1} + z_power) sd / diff)^2 (the normal
-    approximation to the power, with the t quantile for the test). None: no difference
-    (diff = 0) or more than ``limit``.
+    """The fewest seeds (>= 2) for a two-sided paired t-test at ``alpha`` to detect a true
+    difference ``diff`` with probability ``power``, given the per-seed sd of the
+    differences: the smallest n whose exact power (:func:`t_power`) reaches ``power``. None:
+    no difference (diff = 0) or more than ``limit``; 2 when the differences have no spread.
 
     >>> seeds_needed(0.02, 0.02)      # a difference as large as its spread: 10 seeds
     10
@@ -115,8 +151,16 @@ def seeds_needed(diff: float, sd: float, alpha: float = 0.05, power: float = 0.8
         return None
     if sd == 0.0:
         return 2
-    z = statistics.NormalDist().inv_cdf(power)
-    for n in range(2, limit + 1):
-        if n >= ((t_quantile(1 - alpha / 2, n - 1) + z) * sd / diff) ** 2:
-            return n
-    return None
+    effect = abs(diff) / sd
+    z = statistics.NormalDist().inv_cdf
+    # the normal approximation is a lower bound to start from (t's tails only add seeds)
+    n = max(2, math.ceil(((z(1 - alpha / 2) + z(power)) / effect) ** 2))
+    if n > limit:
+        return None
+    while n > 2 and t_power(effect, n - 1, alpha) >= power:
+        n -= 1
+    while t_power(effect, n, alpha) < power:
+        n += 1
+        if n > limit:
+            return None
+    return n

@@ -118,7 +118,7 @@ def table(records: list[dict]) -> str:
             f"held-out metrics in %, weights {records[0]['weights']}, mean ± s.e. over seeds; "
             f"Δ = paired difference to {BASELINE} on the seeds both have, p = two-sided paired "
             "t-test, seeds = seeds for 80% power at 5% for a true difference of the measured Δ "
-            "and spread (-: no spread yet, one seed); time = seconds in optimizer steps per run "
+            "and spread (-: one seed, or Δ = 0); time = seconds in optimizer steps per run "
             "(no set-up, no evaluations) / TRM's, same seeds")  # fmt: skip
     cols = ["variant", "seeds", *metrics]
     for m in tested:

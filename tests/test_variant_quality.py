@@ -10,13 +10,20 @@ import math
 import random
 import shutil
 import sys
+import time
 from pathlib import Path
 
 import pytest
 
 sys.path.insert(0, str(Path(__file__).resolve().parents[1] / "benchmarks"))
 import variant_quality as vq  # noqa: E402
-from _paired_stats import paired, seeds_needed, t_quantile, t_two_sided_p  # noqa: E402
+from _paired_stats import (  # noqa: E402
+    paired,
+    seeds_needed,
+    t_power,
+    t_quantile,
+    t_two_sided_p,
+)
 from _variant_report import RecordError, curves, report  # noqa: E402
 from _variant_runs import (  # noqa: E402
     base_config,
@@ -80,6 +87,40 @@ def test_seeds_needed_gives_about_80_percent_power(effect):
     assert 0.77 < power(n) < 0.85
     assert power(n - 1) < 0.8
     assert seeds_needed(0.0, 0.02) is None
+
+
+def _scipy_power(effect: float, n: int) -> float:
+    crit = stats.t.ppf(0.975, n - 1)
+    nc = effect * math.sqrt(n)
+    return stats.nct.sf(crit, n - 1, nc) + stats.nct.cdf(-crit, n - 1, nc)
+
+
+def test_t_power_is_scipys_noncentral_t():
+    for effect in (0.0, 0.1, 0.5, 1.0, 2.0, 3.0):
+        for n in (2, 3, 5, 12, 40):
+            want = _scipy_power(effect, n)
+            if math.isfinite(want):
+                assert t_power(effect, n) == pytest.approx(want, abs=1e-6), (effect, n)
+    assert t_power(0.0, 7) == pytest.approx(0.05, abs=1e-6)  # no effect: the test's size
+
+
+@pytest.mark.parametrize("effect", [0.3, 0.8, 1.5, 2.5, 3.0, 4.0])
+def test_seeds_needed_is_the_fewest_seeds_with_80_percent_exact_power(effect):
+    """The table's "seeds" figure: the smallest n whose exact power (noncentral t) is >= 80%
+    (the normal approximation said 3 for an effect of 3 sds, where 3 seeds have 74.5%)."""
+    n = seeds_needed(0.02 * effect, 0.02)
+    assert _scipy_power(effect, n) >= 0.8
+    assert n == 2 or _scipy_power(effect, n - 1) < 0.8
+    assert seeds_needed(-0.02 * effect, 0.02) == n  # the sign of the difference is no matter
+
+
+def test_seeds_needed_edge_cases_answer_at_once():
+    assert seeds_needed(0.01, 0.0) == 2  # no spread: the fewest a t-test takes
+    assert seeds_needed(0.0, 0.0) is None
+    start = time.perf_counter()
+    assert seeds_needed(1e-6, 0.02) is None  # beyond the limit: said, not searched seed by seed
+    assert seeds_needed(0.02, 0.02 * math.sqrt(50_000)) is None
+    assert time.perf_counter() - start < 2.0
 
 
 def test_runs_evaluate_six_times_unless_eval_every_is_set():
