@@ -2,7 +2,8 @@
 
 Reads the ``tuned-K<K>*.jsonl`` files of ``benchmarks/smc_tune.py`` (one row per checkpoint x
 (method, weight, decoder), each at its setting chosen on validation, with the test puzzles
-it solved; files of the same K are joined) and prints, as markdown:
+it solved; files of the same K are joined: a row found twice counts once, rows of different
+smc_tune setups are refused) and prints, as markdown:
 
 - per row: test accuracy as mean over checkpoints +- standard error, each checkpoint's value,
   the settings chosen, distinct final answers, mean ESS, resampling events, and coverage
@@ -248,11 +249,48 @@ def cross_k_table(small: list[dict], large: list[dict]) -> list[str]:
     return out
 
 
-def summary(files: list[Path]) -> str:
-    tables: dict[int, list[dict]] = {}
+def _join(files: list[Path]) -> dict[int, list[dict]]:
+    """{K: rows} of the files: a row found twice (a file given twice, a copy) counts once if
+    equal and is refused if not; rows of one K from different ``setup``s (task overrides,
+    test rows, supervision steps: smc_tune records it) are refused, never pooled."""
+    tables: dict[int, dict[tuple, tuple[dict, Path]]] = {}
     for f in files:  # files of one K (e.g. one per checkpoint) are joined
         for r in load(f):
-            tables.setdefault(r["particles_k"], []).append(r)
+            which = (r["checkpoint"], r["method"], r["weight"], r["decoder"])
+            old = tables.setdefault(r["particles_k"], {}).get(which)
+            if old is not None and old[0] != r:
+                k = r["particles_k"]
+                raise SystemExit(f"smc_summary: {old[1]} and {f} hold two different K={k} "
+                                 f"rows of {' / '.join(which)}: keep one")  # fmt: skip
+            tables[r["particles_k"]].setdefault(which, (r, f))
+    out = {}
+    for k, rows in tables.items():
+        _one_setup([(r, f) for r, f in rows.values()], f"the K={k} rows")
+        out[k] = [r for r, _ in rows.values()]
+    return out
+
+
+def _one_setup(rows: list[tuple[dict, Path]], what: str) -> None:
+    """Refuse rows whose recorded setups differ (rows from before smc_tune recorded one
+    join any)."""
+    seen: dict[str, Path] = {}
+    for r, f in rows:
+        if r.get("setup") is not None:
+            seen.setdefault(json.dumps(r["setup"], sort_keys=True), f)
+    if len(seen) > 1:
+        (a, fa), (b, fb) = list(seen.items())[:2]
+        raise SystemExit(f"smc_summary: {what} come from different smc_tune setups ({fa}: "
+                         f"{a}; {fb}: {b}): summarise one setup at a time")  # fmt: skip
+
+
+def summary(files: list[Path]) -> str:
+    tables = _join(files)
+    ks = sorted(tables)
+    for small in ks:  # the cross-K tables pair the same puzzles
+        for large in ks:
+            if small < large:
+                both = [(r, Path(f"K={k}")) for k in (small, large) for r in tables[k]]
+                _one_setup(both, f"the K={small} and K={large} rows")
     lines = []
     for k, rows in sorted(tables.items()):
         ckpts = list(_by_checkpoint(rows))
@@ -265,7 +303,6 @@ def summary(files: list[Path]) -> str:
                   ""]  # fmt: skip
         lines += method_table(rows) + [""]
         lines += paired_table(rows) + [""]
-    ks = sorted(tables)
     for small in ks:
         for large in ks:
             if small < large:

@@ -19,8 +19,10 @@ For every (method, weight, decoder) row the setting with the best headline metri
 validation (ties: the first in grid order) is then run on the test split. Runs are kept in
 ``--results`` (JSON lines, one per (checkpoint, task overrides, split, K, kind, setting)) and
 skipped when already there, so an interrupted run resumes and slices of a grid run apart
-merge into one file; the tuned rows go to ``--table`` (JSON lines, rewritten per call for
-the checkpoints given).
+merge into one file (a line also keeps a fingerprint of its split's puzzles: one found for
+other puzzles, e.g. validation rows moved by another ``--test-size``, is refused); the tuned
+rows go to ``--table`` (JSON lines, rewritten per call for the checkpoints given), each with
+the ``setup`` that fixes its test puzzles.
 
     python benchmarks/smc_tune.py --checkpoints runs/a runs/b --task-set task.num_blanks=24 \\
         --validation 128 --test-size 256 --particles 16 --independent-grid noise=0.1,0.3 \\
@@ -32,6 +34,7 @@ from __future__ import annotations
 
 import argparse
 import dataclasses
+import hashlib
 import itertools
 import json
 import math
@@ -93,13 +96,29 @@ def key(args, checkpoint: str, split, kind: str, setting: dict) -> str:
 
 
 def load_results(path: Path) -> dict[str, list[dict]]:
+    """{key: rows} of a results file; the rows know the split they ran on (``_rows_sha``)
+    where the line recorded it."""
     done = {}
     if path.exists():
         for line in path.read_text().splitlines():
             if line.strip():
                 rec = json.loads(line)
-                done[rec["key"]] = rec["rows"]
+                done[rec["key"]] = [{**r, "_rows_sha": rec.get("rows_sha")} for r in rec["rows"]]
     return done
+
+
+def rows_sha(split) -> str:
+    """A fingerprint of a split's puzzles: the validation rows lie past ``--test-size``, so
+    one key (split name and length) can name other rows under another --test-size."""
+    data = torch.cat([split.inputs.long().flatten(), split.labels.long().flatten()])
+    return hashlib.sha256(data.numpy().tobytes()).hexdigest()[:16]
+
+
+def setup(args) -> dict:
+    """What fixes a tuned row's test puzzles and compute (rows of different setups never
+    go into one table: smc_summary refuses them)."""
+    return dict(task_set=sorted(args.task_set), test_size=args.test_size,
+                test_rows=args.test_rows, sup_steps=args.sup_steps)  # fmt: skip
 
 
 def bits(mask: torch.Tensor) -> str:
@@ -154,17 +173,24 @@ def _particle_rows(args, ctx, split, kind: str, setting: dict) -> list[dict]:
 
 def rows_for(args, done, path, ckpt, ctx, split, kind, setting) -> list[dict]:
     """The rows of one (checkpoint, split, kind, setting), from the results file or run now."""
-    k = key(args, ckpt, split, kind, setting)
-    if k not in done:
+    k, sha = key(args, ckpt, split, kind, setting), rows_sha(split)
+    if k in done:
+        ran_on = done[k][0].get("_rows_sha") if done[k] else None
+        if ran_on is not None and ran_on != sha:
+            raise SystemExit(f"smc_tune: --results {path}: {kind} {json.dumps(setting)} on "
+                             f"{split.name} ran on other puzzles than these (another "
+                             "--test-size moves the validation rows): use another --results "
+                             "file")  # fmt: skip
+    else:
         if kind == "unroll":
             rows = _unroll_rows(args, ctx, split)
         else:
             rows = _particle_rows(args, ctx, split, kind, setting)
         done[k] = rows
         with path.open("a") as f:
-            f.write(json.dumps({"key": k, "rows": rows}) + "\n")
+            f.write(json.dumps({"key": k, "rows": rows, "rows_sha": sha}) + "\n")
         print(f"  ran {ckpt} {split.name} {kind} {json.dumps(setting)}", flush=True)
-    return done[k]
+    return [{f: v for f, v in r.items() if f != "_rows_sha"} for r in done[k]]
 
 
 def load_context(args, ckpt: str) -> dict:
@@ -210,7 +236,8 @@ def reuse_checkpoint(args, ckpt: str, done, path) -> list[dict]:
     for r in rows_for(args, done, path, ckpt, ctx, test, "unroll", {}):
         score, right = metric_of(args, r, head)
         out.append(dict(r, checkpoint=ckpt, particles_k=args.particles, setting={},
-                        validation=None, test=score, correct=right, headline=name))  # fmt: skip
+                        validation=None, test=score, correct=right, headline=name,
+                        setup=setup(args)))  # fmt: skip
     for t in tuned:
         rows = rows_for(args, done, path, ckpt, ctx, test, t["method"], t["setting"])
         which = (t["method"], t["weight"], t["decoder"])
@@ -222,7 +249,7 @@ def reuse_checkpoint(args, ckpt: str, done, path) -> list[dict]:
                              "--metric")  # fmt: skip
         out.append(dict(row, checkpoint=ckpt, particles_k=args.particles, setting=t["setting"],
                         validation=t["validation"], tuned_at_k=t["particles_k"], test=score,
-                        correct=right, headline=name))  # fmt: skip
+                        correct=right, headline=name, setup=setup(args)))  # fmt: skip
     return out
 
 
@@ -274,7 +301,7 @@ def tune_checkpoint(args, ckpt: str, done, path) -> list[dict]:
         score, right = metric_of(args, row, head)
         out.append(dict(row, checkpoint=ckpt, particles_k=args.particles, setting=best,
                         validation=best_val, test=score, correct=right,
-                        headline=headline_name(args, ctx["task"])))  # fmt: skip
+                        headline=headline_name(args, ctx["task"]), setup=setup(args)))  # fmt: skip
     return out
 
 

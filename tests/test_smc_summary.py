@@ -93,3 +93,48 @@ def test_tables_scored_by_different_metrics_are_not_mixed(tmp_path):
     assert "test % = exact" in summ.summary([a])
     with pytest.raises(SystemExit, match="scored by exact and verified"):
         summ.summary([a, b])
+
+
+def _write(path, rows) -> None:
+    path.write_text("".join(json.dumps(r) + "\n" for r in rows))
+
+
+def _rows(ckpts=("c1", "c2", "c3"), **extra) -> list[dict]:
+    rows = []
+    for i, c in enumerate(ckpts):
+        rows += [dict(_row(c, "independent", "a", 0.9, "1100" if i else "1000"), **extra),
+                 dict(_row(c, "smc", "best", 0.8, "1110", weight="verifier"), **extra)]  # fmt: skip
+    return rows
+
+
+def test_a_file_given_twice_counts_once_and_a_conflicting_copy_is_refused(tmp_path):
+    """Rows found twice (a glob that also matched a copy) must not double the checkpoints:
+    the SE over checkpoints shrank by sqrt(2) when they did."""
+    a = tmp_path / "a.jsonl"
+    _write(a, _rows())
+    once = summ.summary([a])
+    assert summ.summary([a, a]) == once
+    assert "| independent / a | 64 | 41.7 ± 8.3 |" in once  # 25, 50, 50 over 3 checkpoints
+    other = _rows()
+    other[0]["test"] = 0.5
+    b = tmp_path / "b.jsonl"
+    _write(b, other)
+    with pytest.raises(SystemExit, match="two different K=4 rows of c1 / independent"):
+        summ.summary([a, b])
+
+
+def test_rows_of_different_tune_setups_are_never_pooled(tmp_path):
+    """Two tuned files of one K from different task overrides (smc_tune records each row's
+    setup) are refused; rows from before the setup was recorded still join."""
+    a, b, old = tmp_path / "a.jsonl", tmp_path / "b.jsonl", tmp_path / "old.jsonl"
+    setup = dict(task_set=["task.num_blanks=24"], test_size=256, test_rows=128, sup_steps=None)
+    _write(a, _rows(("c1",), setup=setup))
+    _write(b, _rows(("c2",), setup=dict(setup, task_set=["task.num_blanks=18"])))
+    _write(old, _rows(("c3",)))
+    assert "2 checkpoints: c1, c3" in summ.summary([a, old])
+    with pytest.raises(SystemExit, match="different smc_tune setups"):
+        summ.summary([a, b])
+    big = tmp_path / "k16.jsonl"  # the cross-K table pairs the same puzzles too
+    _write(big, [dict(r, particles_k=16) for r in _rows(("c1",), setup=dict(setup, test_rows=64))])
+    with pytest.raises(SystemExit, match="K=4 and K=16 rows come from different"):
+        summ.summary([a, big])

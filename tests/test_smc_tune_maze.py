@@ -78,3 +78,16 @@ def test_the_headline_metric_stays_exact_match(maze_run, tmp_path):
     for r in rows:
         assert r["headline"] == "exact" and r["test"] == pytest.approx(r["exact"])
         assert r["test"] == r["correct"].count("1") / 4
+
+
+def test_a_results_file_never_hands_runs_on_other_puzzles_to_another_test_size(maze_run, tmp_path):
+    """The validation rows lie past --test-size, so the same key (split name and length)
+    names other puzzles under another --test-size: reusing those runs would tune on rows
+    that are now test rows. The rerun of the same command reuses every run."""
+    runs, rows = _run(maze_run, tmp_path)  # the trained task's 6 test rows: validation 6..8
+    assert all(r["setup"] == dict(task_set=[], test_size=None, test_rows=4, sup_steps=None)
+               for r in rows)  # fmt: skip
+    again, _ = _run(maze_run, tmp_path)
+    assert len(again) == len(runs)  # nothing ran twice
+    with pytest.raises(SystemExit, match="ran on other puzzles than these"):
+        _run(maze_run, tmp_path, "--test-size", "8")
