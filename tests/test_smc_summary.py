@@ -5,6 +5,7 @@ from __future__ import annotations
 
 import json
 import math
+import random
 
 import pytest
 from benchmark_modules import load
@@ -138,3 +139,15 @@ def test_rows_of_different_tune_setups_are_never_pooled(tmp_path):
     _write(big, [dict(r, particles_k=16) for r in _rows(("c1",), setup=dict(setup, test_rows=64))])
     with pytest.raises(SystemExit, match="K=4 and K=16 rows come from different"):
         summ.summary([a, big])
+
+
+def test_mcnemar_equals_scipys_exact_binomial_test():
+    binomtest = pytest.importorskip("scipy.stats").binomtest
+    rng = random.Random(0)
+    for _ in range(100):
+        n = rng.randint(1, 40)
+        a = "".join(rng.choice("01") for _ in range(n))
+        b = "".join(rng.choice("01") for _ in range(n))
+        x, y = summ.discordant(a, b)
+        want = 1.0 if x + y == 0 else binomtest(x, x + y, 0.5).pvalue
+        assert summ.mcnemar_exact(a, b) == pytest.approx(want, abs=1e-12)

@@ -30,7 +30,8 @@ decoder: how one answer per problem is picked from its K particles: best = the h
   step; vote_all_steps = the vote over every step's answers; best_value = the answer at the
   step with the highest learned value (no verifier); unroll: its number of supervision steps
 K: particles per problem; calls: network calls per problem (K x supervision steps x
-  recursions x (latent updates + 1)): rows with equal calls cost the same
+  recursions x (latent updates + 1), + K x move_steps per weighing with --move-steps): rows
+  with equal calls cost the same
 some_particle_verified: share of problems where some particle's answer verifies (blank: n/a)
 results.json holds every row in full: its weight, every metric, distinct_answers (distinct
   final answers among the K), mean_ess (mean ESS after each weighing), resampled_steps, and
