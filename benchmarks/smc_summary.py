@@ -176,9 +176,12 @@ def paired_table(rows: list[dict]) -> list[str]:
     smc = {c: [r for r in rs if r["method"] == "smc"] for c, rs in by.items()}
     weights = list(dict.fromkeys(r["weight"] for rs in smc.values() for r in rs))
     # the post-hoc baseline: one independent decoder, the best mean test over checkpoints
-    decoders = list(dict.fromkeys(r["decoder"] for rs in indep.values() for r in rs))
-    strongest = max(decoders, key=lambda d: sum(r["test"] for rs in indep.values()
-                                                for r in rs if r["decoder"] == d))  # fmt: skip
+    # among the decoders every checkpoint has (a sum over fewer checkpoints is no mean)
+    present = [{r["decoder"] for r in rs} for rs in indep.values() if rs]
+    decoders = [d for d in dict.fromkeys(r["decoder"] for rs in indep.values() for r in rs)
+                if all(d in p for p in present)]  # fmt: skip
+    strongest = max(decoders, default=None, key=lambda d: sum(
+        r["test"] for rs in indep.values() for r in rs if r["decoder"] == d))  # fmt: skip
     out = [
         "| SMC minus | per checkpoint (points) | mean ± SE over checkpoints | pooled puzzles, "
         "bootstrap 95% | only SMC : only other | McNemar p | bootstrap p | rows paired |",
@@ -186,7 +189,7 @@ def paired_table(rows: list[dict]) -> list[str]:
     ]
     for w in [*weights, "any"]:
         chosen = {c: [r for r in rs if w in ("any", r["weight"])] for c, rs in smc.items()}
-        for base in ("validation", "test"):
+        for base in ("validation", "test") if strongest else ("validation",):
             pairs = []
             for c in by:
                 if not chosen[c] or not indep[c]:

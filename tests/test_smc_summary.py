@@ -151,3 +151,20 @@ def test_mcnemar_equals_scipys_exact_binomial_test():
         x, y = summ.discordant(a, b)
         want = 1.0 if x + y == 0 else binomtest(x, x + y, 0.5).pvalue
         assert summ.mcnemar_exact(a, b) == pytest.approx(want, abs=1e-12)
+
+
+def test_the_post_hoc_baseline_is_a_decoder_every_checkpoint_has():
+    # c2 lacks decoder "b" (a partial tune): its sum over one checkpoint is no mean, and the
+    # lookup of "b" at c2 raised StopIteration
+    rows = [_row("c1", "independent", "a", 0.9, "1100"),
+            _row("c1", "independent", "b", 0.5, "1111"),
+            _row("c2", "independent", "a", 0.9, "1110")]  # fmt: skip
+    rows += [_row(c, "smc", "best", 0.8, "1111", weight="verifier") for c in ("c1", "c2")]
+    post_hoc = [line for line in summ.paired_table(rows) if "post hoc" in line]
+    assert post_hoc and all("independent / a (best mean test" in line for line in post_hoc)
+    only_b = [_row("c1", "independent", "b", 0.5, "1111"),
+              _row("c2", "independent", "a", 0.9, "1110"),
+              _row("c1", "smc", "best", 0.8, "1111", weight="verifier")]  # fmt: skip
+    table = summ.paired_table(only_b)  # no decoder on both: no post-hoc line, no crash
+    assert not [line for line in table if "post hoc" in line]
+    assert [line for line in table if "chosen on validation" in line]
