@@ -73,3 +73,24 @@ def test_zero_weight_particles_are_never_chosen():
 def test_unknown_scheme_is_named():
     with pytest.raises(Exception, match="'bogus'.*multinomial"):
         get_resampler("bogus")
+
+
+@pytest.mark.parametrize("scheme", [systematic, stratified])
+def test_a_cdf_short_of_one_never_resurrects_a_weight_0_last_particle(scheme):
+    """Softmax weights with the last particle impossible (log-weight -inf): their float32
+    cumulative sum ends short of 1, and a uniform in that gap was clamped to K-1, the
+    impossible particle (about K * 1e-7 of resamplings in practice). It takes the last particle
+    of positive weight instead."""
+    k = 64
+    gen = torch.Generator().manual_seed(1)
+    for _ in range(100):
+        logits = torch.randn(1, k, generator=gen) * 3
+        logits[0, -3:] = -float("inf")  # the last three particles are impossible
+        w = torch.softmax(logits, -1)
+        if w.cumsum(-1)[0, -1] < 1.0:
+            break
+    assert w.cumsum(-1)[0, -1] < 1.0 and (w[0, -3:] == 0).all()  # the premise holds
+    u_top = torch.nextafter(torch.tensor(1.0), torch.tensor(0.0)).reshape(1, 1)
+    idx = scheme(w, u=u_top if scheme is systematic else u_top.expand(1, k))
+    assert idx.max() == k - 4  # the last possible particle
+    assert (w.gather(1, idx) > 0).all()

@@ -18,8 +18,9 @@ How. Schemes are chosen by name from ``RESAMPLERS`` (a :class:`rimppl.registry.R
 scheme gives each particle an expected number of offspring K * W_k. Multinomial draws K
 independent ancestors; stratified draws one uniform per stratum [k/K, (k+1)/K); systematic one
 uniform shared by all strata; residual keeps floor(K W_k) copies and draws the rest
-multinomially from the remainders. The inverse-CDF schemes clamp the index to K-1: with float32
-weights whose cumulative sum ends just below 1 a uniform near 1 would otherwise land on K.
+multinomially from the remainders. The inverse-CDF schemes clamp the index to the last particle
+of positive weight: with float32 weights whose cumulative sum ends just below 1 a uniform near 1
+would otherwise land on K, or (clamped to K-1) on a last particle of weight 0, an impossible one.
 
 >>> w = torch.tensor([[0.5, 0.25, 0.25, 0.0]])
 >>> systematic(w, u=torch.tensor([[0.1]]))
@@ -74,10 +75,20 @@ class ResampleRule:
 
 
 def _inverse_cdf(weights: torch.Tensor, u: torch.Tensor) -> torch.Tensor:
-    """Ancestors for sorted uniforms u (B, K) in [0, 1) under the weights' CDF."""
+    """Ancestors for sorted uniforms u (B, K) in [0, 1) under the weights' CDF.
+
+    A uniform beyond the CDF's float sum (just below 1) takes the last particle of positive
+    weight, never one of weight 0 after it:
+
+    >>> w = torch.tensor([[0.5, 0.5 - 2**-20, 0.0]])
+    >>> _inverse_cdf(w, torch.tensor([[0.25, 0.75, 0.9999999]])).tolist()
+    [[0, 1, 1]]
+    """
     cdf = weights.cumsum(-1)
     idx = torch.searchsorted(cdf, u.contiguous(), right=True)
-    return idx.clamp_(max=weights.shape[-1] - 1)
+    slots = torch.arange(weights.shape[-1], device=weights.device)
+    last = torch.where(weights > 0, slots, 0).amax(-1, keepdim=True)  # (B, 1)
+    return torch.minimum(idx, last)
 
 
 def _strata(weights: torch.Tensor) -> torch.Tensor:
