@@ -5,6 +5,7 @@ reports for that particle. Gibbs oracle: the same sweeps with the state in a pla
 
 from __future__ import annotations
 
+import re
 from dataclasses import dataclass
 from typing import NamedTuple
 
@@ -12,6 +13,7 @@ import pytest
 import torch
 
 import rimppl as rim
+from rimppl.interpreters.containers import hidden_rows
 
 K = 8
 
@@ -219,3 +221,100 @@ def test_gibbs_refuses_chain_rows_inside_a_plain_object(start, keep_site, where)
     m = rim.Machine(labelled, solve=lambda s, box, module: s + box.z.sum(), generate=lambda s: s)
     res = m.run(rim.Gibbs(chains=K, burn_in=0, samples=2), torch.zeros(2, 1))
     assert res.state.shape == (2, K, 1)
+
+
+class History(list):
+    """A list subclass: torch's pytrees take it for a leaf, so SMC never saw inside."""
+
+
+class Record(dict):
+    pass
+
+
+class Row(tuple):
+    pass
+
+
+class Slotted:
+    __slots__ = ("z", "label")
+
+    def __init__(self, z: torch.Tensor) -> None:
+        self.z, self.label = z, "slots"
+
+
+class Mixed(Slotted):
+    """Slots inherited, and a __dict__ of its own: both are searched."""
+
+    def __init__(self, z: torch.Tensor) -> None:
+        super().__init__(torch.zeros(1))
+        self.history = [torch.zeros(2), z]
+
+
+# (make(z) -> an object holding the particle tensor z out of SMC's sight, its path)
+HIDDEN = {
+    "list subclass": (lambda z: History([z]), "History[0]"),
+    "dict subclass": (lambda z: Record(z=z), "Record['z']"),
+    "tuple subclass": (lambda z: Row((1, z)), "Row[1]"),
+    "set": (lambda z: {z}, "set item"),
+    "slots": (Slotted, "Slotted.z"),
+    "list in an attribute": (lambda z: Opaque([torch.zeros(2), z]), "Opaque.z"),
+    "dict of tuples in an attribute": (lambda z: Opaque({"a": (1, z)}), "Opaque.z"),
+    "plain object in a plain object": (lambda z: Opaque(Opaque(z)), "Opaque.z.z"),
+    "slots and a __dict__": (Mixed, "Mixed.history"),
+    "in a dataclass in a list subclass": (lambda z: History([State(z, z)]), "History[0]"),
+}
+
+
+@pytest.mark.parametrize("kind", list(HIDDEN))
+def test_rows_hidden_in_subclasses_slots_and_nested_plain_objects_are_refused(kind):
+    """The object passes its site once and is kept while the particles are resampled; a twin
+    of its tensor that SMC does track ended on other particles than the hidden copy (a silent
+    wrong answer for every holder here: hidden_rows looked only at __dict__ tensors directly).
+    Now the site names the path and the fix."""
+    make, path = HIDDEN[kind]
+
+    @rim.program
+    def walk(x):
+        z = rim.solve("z", x)
+        held = rim.solve("keep", make(z * 1.0))  # the copy of z is only inside ``held``
+        twin = rim.solve("twin", z)
+        for _ in range(3):
+            rim.reweight("w", rim.solve("z", x), z)
+        return held, twin
+
+    machine = rim.Machine(
+        walk,
+        solve={"z": lambda x: rim.Gaussian(x + 1.0, 1.0), "keep": lambda h: h, "twin": torch.clone},
+        reweight=lambda c, p: rim.Weighted(c, -4.0 * (p - 2.0) ** 2),
+    )
+    with pytest.raises(rim.SiteShapeError, match=r"solve site 'keep': " + re.escape(path) + " "):
+        machine.run(rim.SMC(particles=K, resample="always"), torch.zeros(2))
+
+
+def test_hidden_rows_ends_on_reference_cycles_and_ignores_what_is_no_state():
+    a, b = Opaque(None), Opaque(None)
+    a.z, b.z = b, a  # a cycle without particle rows
+    assert hidden_rows(a, 3) == []
+    loop = History()
+    loop.append(loop)
+    loop.append(torch.zeros(3))
+    assert hidden_rows(loop, 3) == ["History[1]"]
+    shared = Opaque(torch.zeros(3))
+    assert hidden_rows([Opaque(shared), Opaque(shared)], 3) == ["Opaque.z.z"]  # once
+    # Modules, classes, functions and Python modules hold no state of a run.
+    held = Opaque([torch.nn.Linear(3, 3), Opaque, torch, lambda: None, torch.zeros(2, 3)])
+    assert hidden_rows(held, 3) == []
+    assert hidden_rows((History([torch.zeros(2)]), Slotted(torch.zeros(2))), 3) == []
+
+
+def test_gibbs_refuses_a_slots_state():
+    """A __slots__ state was neither repeated per chain nor copied: the given state is refused."""
+
+    @rim.program
+    def sweep(s, x):
+        rim.generate("z", s.z)
+        return s
+
+    m = rim.Machine(sweep, generate=lambda z: z)
+    with pytest.raises(rim.SiteShapeError, match=r"the state given to Gibbs: Slotted\.z holds"):
+        m.run(rim.Gibbs(chains=K, burn_in=0, samples=1), Slotted(torch.zeros(2, 1)), torch.zeros(2))

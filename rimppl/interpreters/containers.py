@@ -24,6 +24,7 @@ from __future__ import annotations
 
 import copy
 import dataclasses
+import types
 from collections.abc import Callable
 from typing import Any
 
@@ -67,27 +68,73 @@ def leaves(obj: Any) -> list:
 
 
 def hidden_rows(obj: Any, rows: int) -> list[str]:
-    """Where ``obj`` holds (rows, ...) tensors that :func:`tensors` cannot reach: attributes of
-    objects that are neither tensors, pytree containers nor dataclasses (a plain class), as
-    ``"Type.attribute"``. Modules are left out (their tensors are weights, not state).
+    """Where ``obj`` holds (rows, ...) tensors that :func:`tensors` cannot reach: inside
+    objects that are neither tensors, pytree containers nor dataclasses. That is the
+    attributes (``__dict__`` and ``__slots__``) of a plain class, the items of a subclass of
+    list, tuple or dict (torch's pytrees take those for leaves) and of a set, at any depth:
+    containers and plain objects inside them are searched too, each object once (reference
+    cycles end). Each place is named by its path, ``"Type.attribute"``, ``"Type[index]"``.
+    Modules are left out (their tensors are weights, not state), and so are classes,
+    functions and Python modules.
 
     >>> class Box:
     ...     def __init__(self, z):
     ...         self.z = z
     >>> hidden_rows((Box(torch.zeros(3, 2)), torch.zeros(3)), 3), hidden_rows(Box(1.0), 3)
     (['Box.z'], [])
+    >>> hidden_rows(Box([torch.zeros(1), Box({"h": torch.zeros(3)})]), 3)
+    ['Box.z.z']
     """
-    found = []
+    found: list[str] = []
+    seen: set[int] = set()
     for leaf in leaves(obj):
-        if isinstance(leaf, (torch.Tensor, torch.nn.Module)):
-            continue
-        attrs = getattr(leaf, "__dict__", None)
-        if not isinstance(attrs, dict):
-            continue
-        for name, value in attrs.items():
-            if isinstance(value, torch.Tensor) and value.dim() and value.shape[0] == rows:
-                found.append(f"{type(leaf).__name__}.{name}")
+        _search(leaf, rows, type(leaf).__name__, found, seen)
     return found
+
+
+# Objects whose attributes are no state of a run (and may be huge: a Python module's).
+_NOT_STATE = (torch.nn.Module, type, types.ModuleType, types.FunctionType, types.MethodType)
+_NO_CHILDREN = (str, bytes, bytearray, int, float, complex, bool, type(None))
+
+
+def _search(leaf: Any, rows: int, path: str, found: list[str], seen: set[int]) -> None:
+    """Report the (rows, ...) tensors inside an opaque ``leaf`` (named ``path``) in ``found``."""
+    if isinstance(leaf, (torch.Tensor, *_NO_CHILDREN, *_NOT_STATE)) or id(leaf) in seen:
+        return
+    seen.add(id(leaf))
+    for label, value in _children(leaf):
+        where = path + label
+        hidden = False
+        for inner in leaves(value):
+            if isinstance(inner, torch.Tensor):
+                hidden = hidden or bool(inner.dim() and inner.shape[0] == rows)
+            else:
+                _search(inner, rows, where, found, seen)
+        if hidden and where not in found:
+            found.append(where)
+
+
+def _children(obj: Any) -> list[tuple[str, Any]]:
+    """(label, value) of what an opaque object holds: its items and attributes."""
+    out: list[tuple[str, Any]] = []
+    if isinstance(obj, dict):
+        out += [(f"[{key!r}]", value) for key, value in list(obj.items())]
+    elif isinstance(obj, (list, tuple)):
+        out += [(f"[{i}]", value) for i, value in enumerate(obj)]
+    elif isinstance(obj, (set, frozenset)):
+        out += [(" item", value) for value in list(obj)]
+    attrs = getattr(obj, "__dict__", None)
+    if isinstance(attrs, dict):
+        out += [(f".{name}", value) for name, value in list(attrs.items())]
+    for cls in type(obj).__mro__:
+        slots = cls.__dict__.get("__slots__", ())
+        for name in (slots,) if isinstance(slots, str) else slots:
+            if name in ("__dict__", "__weakref__"):
+                continue
+            value = getattr(obj, name, _MISSING)
+            if value is not _MISSING:
+                out.append((f".{name}", value))
+    return out
 
 
 def map_tensors(fn: Callable[[torch.Tensor], torch.Tensor], obj: Any) -> Any:

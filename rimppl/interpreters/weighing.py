@@ -108,7 +108,7 @@ def refuse_hidden_rows(
         raise SiteShapeError(
             f"{where}: {', '.join(hidden)} holds {row_kind} rows inside an object {who} cannot "
             f"look into, so {harm}; make the class a @dataclass or a NamedTuple (or pass a "
-            "dict or the tensors themselves)"
+            "plain dict, list or tuple, or the tensors themselves)"
         )
 
 
