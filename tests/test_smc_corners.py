@@ -614,3 +614,52 @@ def test_one_particles_input_row_updated_in_place_with_one_problem_changes_only_
         expected = torch.zeros(1, rows, 2)
         expected[0, 0] = 1.0  # only the first particle's (chain's) input moved
         assert torch.equal(values.reshape(1, rows, 2), expected), interpreter
+
+
+class _Starts(torch.nn.Module):
+    """A handler whose (N, 1) buffer of starting points is returned as the site's value."""
+
+    def __init__(self, rows):
+        super().__init__()
+        self.register_buffer("starts", torch.arange(float(rows))[:, None])
+
+    def forward(self, x):
+        return self.starts
+
+
+@pytest.mark.parametrize("kind", ["requires-grad leaf", "handler buffer"])
+def test_a_site_value_on_parameter_memory_is_particle_state(kind):
+    """A handler may return a tensor on memory the run treats as no particle's: a leaf that
+    requires grad (``z.requires_grad_()``, as a gradient-based proposal makes it) or its own
+    buffer. That value was left out of resampling, so the program's copy of it stayed on the
+    old particles while its twin (a plain copy through a site) moved. Now it is copied into
+    particle memory: the twin ends equal to it, and the buffer is never re-indexed."""
+    problems, k = 2, 8
+    starts = _Starts(problems * k)
+
+    def init(x):  # the draw of a gradient-based proposal, handed back as a leaf
+        return (x + torch.randn_like(x)).requires_grad_(True)
+
+    @rim.program
+    def walk(x):
+        z = rim.solve("init", x)
+        twin = rim.solve("twin", z)
+        for _ in range(3):
+            rim.reweight("w", rim.solve("step", twin), twin)
+        return z, twin
+
+    m = rim.Machine(
+        walk,
+        solve={
+            "init": starts if kind == "handler buffer" else init,
+            "twin": torch.clone,
+            "step": lambda t: t + 0.0,
+        },
+        reweight=lambda c, p: rim.Weighted(c, -3.0 * c.detach()[:, 0] ** 2),
+    )
+    torch.manual_seed(0)
+    res = m.run(rim.SMC(particles=k, resample="always"), torch.zeros(problems, 1))
+    z, twin = res.values
+    assert not torch.equal(res.ancestors, torch.arange(k).expand(problems, k))  # it resampled
+    assert torch.equal(z.detach(), twin)
+    assert torch.equal(starts.starts, torch.arange(float(problems * k))[:, None])

@@ -10,9 +10,11 @@ full rows of the tensor's base, so that a slice passed through a site (``s[:, 0]
 (N, D) state ``s``) moves the whole state row with it. A tensor whose dim 0 has stride 0
 (expanded) is the same for every particle and is left alone, as are the run's inputs (the
 same within a problem), the constants the interpreter declares (the machine's parameters and
-buffers), leaf tensors that require grad (parameters: a run never makes one) and tensors
-sharing their memory. Regions hold their tensors by weak
-reference: memory the program dropped is forgotten, so nothing grows with the run's length.
+buffers), leaf tensors that require grad (parameters) and tensors sharing their memory; a
+site *value* on the memory of a parameter or weight is copied first (:meth:`ParticleMemory.
+foreign`): a handler may hand back such a tensor as particle state. Regions hold their tensors
+by weak reference: memory the program dropped is forgotten, so nothing grows with the run's
+length.
 
 >>> import torch
 >>> mem = ParticleMemory(4)
@@ -101,14 +103,35 @@ class ParticleMemory:
         self.plain: dict[int, weakref.ref] = {}
         self.seen: dict[int, Region | int | None] = {}  # id -> region, plain ptr, None: constant
         self.constant_ptrs: set[int] = set()
+        self.weight_ptrs: set[int] = set()  # the constants that are weights, not inputs
 
-    def constant(self, t: torch.Tensor) -> None:
-        """An input: the same for all particles of a problem, so never re-indexed."""
+    def constant(self, t: torch.Tensor, weight: bool = False) -> None:
+        """An input (the same for all particles of a problem) or, with ``weight``, a weight
+        of the handlers: never re-indexed."""
         self.seen[id(t)] = None
         if t._base is not None:  # its views' base: views of the input skip straight away
             self.seen[id(t._base)] = None
         if t.numel():
-            self.constant_ptrs.add(t.untyped_storage().data_ptr())
+            ptr = t.untyped_storage().data_ptr()
+            self.constant_ptrs.add(ptr)
+            if weight:
+                self.weight_ptrs.add(ptr)
+
+    def foreign(self, t: torch.Tensor) -> bool:
+        """Whether ``t`` has N rows in memory that is no particle's: a leaf that requires grad
+        (a parameter) or a declared weight. :meth:`track` leaves such memory alone, so a site
+        *value* on it must be copied to be particle state (a handler that returns
+        ``z.requires_grad_()``, or its own (N, ...) buffer, would otherwise never resample)."""
+        if not t.shape or t.shape[0] != self.n:
+            return False
+        root = t if t._base is None else t._base
+        if root.requires_grad and root.is_leaf:
+            return True
+        return (
+            bool(self.weight_ptrs)
+            and bool(t.numel())
+            and (t.untyped_storage().data_ptr() in self.weight_ptrs)
+        )
         # Constants live for the whole run (the interpreter holds the inputs): no weakref.
 
     def track(self, t: torch.Tensor) -> bool:

@@ -192,7 +192,7 @@ class SMCMessenger(WeighingMessenger):
                     if not memory.track(leaf):
                         raise _shared_layout(msg)
         if isinstance(value, torch.Tensor):
-            if id(value) not in seen and not memory.track(value):
+            if memory.foreign(value) or (id(value) not in seen and not memory.track(value)):
                 value = value.clone()  # a value is ours to give its own memory
                 memory.track(value)
             return value
@@ -204,7 +204,7 @@ class SMCMessenger(WeighingMessenger):
     def _own_leaf(self, leaf: torch.Tensor) -> torch.Tensor:
         """A tensor of a site's value, tracked (a copy where its memory cannot be)."""
         memory = self.state.memory
-        if memory.track(leaf):
+        if not memory.foreign(leaf) and memory.track(leaf):
             return leaf
         leaf = leaf.clone()
         memory.track(leaf)
@@ -478,7 +478,7 @@ class SMC(Interpreter):
         # So are the handlers' weights, whatever their shape: a parameter or buffer with B*K
         # rows passed to a site must not be re-indexed as if it were particle state.
         for t in _module_tensors(execute):
-            state.memory.constant(t)
+            state.memory.constant(t, weight=True)
         with torch.set_grad_enabled(self.grad), SMCMessenger(self, state):
             out = execute(*args, **kwargs)
         s = len(state.sum_sq)
