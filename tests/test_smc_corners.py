@@ -663,3 +663,24 @@ def test_a_site_value_on_parameter_memory_is_particle_state(kind):
     assert not torch.equal(res.ancestors, torch.arange(k).expand(problems, k))  # it resampled
     assert torch.equal(z.detach(), twin)
     assert torch.equal(starts.starts, torch.arange(float(problems * k))[:, None])
+
+
+def test_a_0_dim_input_updated_in_place_is_the_runs_copy():
+    """A 0-dim input (shared by every row: a step counter, a temperature) was handed to the
+    program as the caller's own tensor, so a program that counted in it (``t.add_(1)``)
+    changed the caller's tensor and a second run from it started elsewhere."""
+
+    @rim.program
+    def count(s, t):
+        t.add_(1.0)
+        return rim.solve("s", s + t)
+
+    m = rim.Machine(count, solve=lambda v: v)
+    for interpreter in (rim.SMC(particles=3), rim.Gibbs(chains=3, burn_in=0, samples=1)):
+        t0 = torch.tensor(0.0)
+        first = m.run(interpreter, torch.zeros(2), t0)
+        again = m.run(interpreter, torch.zeros(2), t0)
+        assert t0.item() == 0.0, interpreter
+        values = first.values if isinstance(first, rim.SMCResult) else first.state
+        repeat = again.values if isinstance(again, rim.SMCResult) else again.state
+        assert torch.equal(values, torch.ones(2, 3)) and torch.equal(repeat, values)

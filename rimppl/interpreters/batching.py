@@ -61,10 +61,12 @@ def weight_dtype(args: Any) -> torch.dtype:
 def expand_inputs(args: Any, copies: int) -> Any:
     """Repeat every batched tensor ``copies`` times along dim 0, problem-major (b*copies + k).
 
-    The result is always the run's own copy. The reshape alone would be a view of the
-    caller's tensor at K = 1 and, with one problem, a stride-0 view: a program that updates
-    one particle's input row in place (``x[0].add_(1)``) would then change the caller's tensor
-    and every particle at once, where with two problems only that particle changes.
+    The result is always the run's own copy, 0-dim tensors (shared by every row) too. The
+    reshape alone would be a view of the caller's tensor at K = 1 and, with one problem, a
+    stride-0 view: a program that updates one particle's input row in place (``x[0].add_(1)``)
+    would then change the caller's tensor and every particle at once, where with two problems
+    only that particle changes; a 0-dim input updated in place (a step counter) would change
+    the caller's, and a second run from it would start elsewhere.
     """
 
     def rep(t: Any) -> Any:
@@ -72,7 +74,7 @@ def expand_inputs(args: Any, copies: int) -> Any:
             b, rest = t.shape[0], t.shape[1:]
             out = t.unsqueeze(1).expand(b, copies, *rest).reshape(b * copies, *rest)
             return out if out.data_ptr() != t.data_ptr() or out.numel() == 0 else out.clone()
-        return t
+        return t.clone()
 
     return map_tensors(rep, args)
 
