@@ -684,3 +684,40 @@ def test_a_0_dim_input_updated_in_place_is_the_runs_copy():
         values = first.values if isinstance(first, rim.SMCResult) else first.state
         repeat = again.values if isinstance(again, rim.SMCResult) else again.state
         assert torch.equal(values, torch.ones(2, 3)) and torch.equal(repeat, values)
+
+
+def test_an_impossible_particles_nan_value_does_not_poison_the_estimate():
+    """A particle marked impossible (log-weight -inf) because its value is undefined (log z of
+    a z <= 0) has weight 0 and must count nothing: 0 * NaN made the estimate of a problem that
+    did not fail NaN, under SMC and Gibbs alike. Oracle: z ~ N(0, 1) given z > 0 has
+    E[log z] = -(Euler's gamma + log 2) / 2."""
+    exact = -(0.5772156649015329 + math.log(2.0)) / 2
+
+    @rim.program
+    def positive(x):
+        z = rim.solve("z", x)
+        v = rim.generate("v", z.log())
+        return rim.reweight("ok", v, v, z)
+
+    m = rim.Machine(
+        positive,
+        solve=lambda x: Normal(torch.zeros_like(x), 1.0),
+        generate=lambda v: v,
+        reweight=lambda c, p, z: rim.Weighted(c, torch.where(z > 0, 0.0, -math.inf)),
+    )
+    torch.manual_seed(0)
+    res = m.run(rim.SMC(particles=20000, resample="never"), torch.zeros(2))
+    assert not res.failed.any() and torch.allclose(
+        res.estimate(), torch.full((2,), exact), atol=0.05
+    )
+    gibbs = m.run(rim.Gibbs(chains=5000, burn_in=0, samples=4), torch.zeros(2))
+    assert not gibbs.failed.any()
+    assert torch.allclose(gibbs.estimate("v"), torch.full((2,), exact), atol=0.05)
+    # A failed problem's estimate stays NaN.
+    none = rim.Machine(
+        positive,
+        solve=lambda x: Normal(torch.zeros_like(x), 1.0),
+        generate=lambda v: v,
+        reweight=lambda c, p, z: rim.Weighted(c, torch.full_like(z, -math.inf)),
+    )
+    assert none.run(rim.SMC(particles=4), torch.zeros(2)).estimate().isnan().all()

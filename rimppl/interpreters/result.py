@@ -40,8 +40,14 @@ class WeightedResult(Protocol):
 
 def weighted_mean(weights: torch.Tensor, values: torch.Tensor, dims: tuple[int, ...]):
     """sum over ``dims`` of weights * values, weights (..) broadcast over the values' event
-    dims; integer values are averaged in the weights' dtype."""
+    dims; integer values are averaged in the weights' dtype. A row of weight 0 counts nothing
+    whatever its value (an impossible row's NaN or inf would make 0 * value NaN); a NaN
+    weight (a failed problem) stays NaN.
+
+    >>> weighted_mean(torch.tensor([[1.0, 0.0]]), torch.tensor([[2.0, float("nan")]]), (1,))
+    tensor([2.])
+    """
     if not values.is_floating_point() and not values.is_complex():
         values = values.to(weights.dtype)
     w = weights.reshape(weights.shape + (1,) * (values.dim() - weights.dim())).to(values.dtype)
-    return (w * values).sum(dims)
+    return torch.where(w == 0, 0.0, w * values).sum(dims)
