@@ -614,3 +614,110 @@ def test_one_particles_input_row_updated_in_place_with_one_problem_changes_only_
         expected = torch.zeros(1, rows, 2)
         expected[0, 0] = 1.0  # only the first particle's (chain's) input moved
         assert torch.equal(values.reshape(1, rows, 2), expected), interpreter
+
+
+class _Starts(torch.nn.Module):
+    """A handler whose (N, 1) buffer of starting points is returned as the site's value."""
+
+    def __init__(self, rows):
+        super().__init__()
+        self.register_buffer("starts", torch.arange(float(rows))[:, None])
+
+    def forward(self, x):
+        return self.starts
+
+
+@pytest.mark.parametrize("kind", ["requires-grad leaf", "handler buffer"])
+def test_a_site_value_on_parameter_memory_is_particle_state(kind):
+    """A handler may return a tensor on memory the run treats as no particle's: a leaf that
+    requires grad (``z.requires_grad_()``, as a gradient-based proposal makes it) or its own
+    buffer. That value was left out of resampling, so the program's copy of it stayed on the
+    old particles while its twin (a plain copy through a site) moved. Now it is copied into
+    particle memory: the twin ends equal to it, and the buffer is never re-indexed."""
+    problems, k = 2, 8
+    starts = _Starts(problems * k)
+
+    def init(x):  # the draw of a gradient-based proposal, handed back as a leaf
+        return (x + torch.randn_like(x)).requires_grad_(True)
+
+    @rim.program
+    def walk(x):
+        z = rim.solve("init", x)
+        twin = rim.solve("twin", z)
+        for _ in range(3):
+            rim.reweight("w", rim.solve("step", twin), twin)
+        return z, twin
+
+    m = rim.Machine(
+        walk,
+        solve={
+            "init": starts if kind == "handler buffer" else init,
+            "twin": torch.clone,
+            "step": lambda t: t + 0.0,
+        },
+        reweight=lambda c, p: rim.Weighted(c, -3.0 * c.detach()[:, 0] ** 2),
+    )
+    torch.manual_seed(0)
+    res = m.run(rim.SMC(particles=k, resample="always"), torch.zeros(problems, 1))
+    z, twin = res.values
+    assert not torch.equal(res.ancestors, torch.arange(k).expand(problems, k))  # it resampled
+    assert torch.equal(z.detach(), twin)
+    assert torch.equal(starts.starts, torch.arange(float(problems * k))[:, None])
+
+
+def test_a_0_dim_input_updated_in_place_is_the_runs_copy():
+    """A 0-dim input (shared by every row: a step counter, a temperature) was handed to the
+    program as the caller's own tensor, so a program that counted in it (``t.add_(1)``)
+    changed the caller's tensor and a second run from it started elsewhere."""
+
+    @rim.program
+    def count(s, t):
+        t.add_(1.0)
+        return rim.solve("s", s + t)
+
+    m = rim.Machine(count, solve=lambda v: v)
+    for interpreter in (rim.SMC(particles=3), rim.Gibbs(chains=3, burn_in=0, samples=1)):
+        t0 = torch.tensor(0.0)
+        first = m.run(interpreter, torch.zeros(2), t0)
+        again = m.run(interpreter, torch.zeros(2), t0)
+        assert t0.item() == 0.0, interpreter
+        values = first.values if isinstance(first, rim.SMCResult) else first.state
+        repeat = again.values if isinstance(again, rim.SMCResult) else again.state
+        assert torch.equal(values, torch.ones(2, 3)) and torch.equal(repeat, values)
+
+
+def test_an_impossible_particles_nan_value_does_not_poison_the_estimate():
+    """A particle marked impossible (log-weight -inf) because its value is undefined (log z of
+    a z <= 0) has weight 0 and must count nothing: 0 * NaN made the estimate of a problem that
+    did not fail NaN, under SMC and Gibbs alike. Oracle: z ~ N(0, 1) given z > 0 has
+    E[log z] = -(Euler's gamma + log 2) / 2."""
+    exact = -(0.5772156649015329 + math.log(2.0)) / 2
+
+    @rim.program
+    def positive(x):
+        z = rim.solve("z", x)
+        v = rim.generate("v", z.log())
+        return rim.reweight("ok", v, v, z)
+
+    m = rim.Machine(
+        positive,
+        solve=lambda x: Normal(torch.zeros_like(x), 1.0),
+        generate=lambda v: v,
+        reweight=lambda c, p, z: rim.Weighted(c, torch.where(z > 0, 0.0, -math.inf)),
+    )
+    torch.manual_seed(0)
+    res = m.run(rim.SMC(particles=20000, resample="never"), torch.zeros(2))
+    assert not res.failed.any() and torch.allclose(
+        res.estimate(), torch.full((2,), exact), atol=0.05
+    )
+    gibbs = m.run(rim.Gibbs(chains=5000, burn_in=0, samples=4), torch.zeros(2))
+    assert not gibbs.failed.any()
+    assert torch.allclose(gibbs.estimate("v"), torch.full((2,), exact), atol=0.05)
+    # A failed problem's estimate stays NaN.
+    none = rim.Machine(
+        positive,
+        solve=lambda x: Normal(torch.zeros_like(x), 1.0),
+        generate=lambda v: v,
+        reweight=lambda c, p, z: rim.Weighted(c, torch.full_like(z, -math.inf)),
+    )
+    assert none.run(rim.SMC(particles=4), torch.zeros(2)).estimate().isnan().all()
