@@ -41,7 +41,6 @@ from rimppl.tabrim.data.table import (
     DataWarning,
     Table,
     column_warnings,
-    declare_missing,
 )
 from rimppl.tabrim.data.uci import DataFormatError
 from rimppl.tasks.base import TaskError
@@ -171,15 +170,16 @@ def parse_csv(text: str, spec: ColumnSpec, *, origin: str = "<csv>") -> Table:
         raise TaskError(f"{origin}: no feature columns left besides the target")
     kinds, categories, columns = [], [], []
     for name in features:  # a loop over columns, not rows
-        kind = _kind(name, cells[name], spec, na)
-        col, cats = _column(cells[name], kind, name, na, origin, lines)
+        sentinels = spec.missing.get(name, [])
+        values = _sentinels_out(cells[name], sentinels, name, na, origin, name in spec.categorical)
+        kind = _kind(name, values, spec, na, origin, lines)
+        col, cats = _column(values, kind, name, na, origin, lines)
         kinds.append(kind)
         categories.append(cats)
         columns.append(col)
-    table = Table(
+    return Table(
         tuple(features), tuple(kinds), tuple(categories), np.stack(columns, 1), y, target, classes
     )
-    return declare_missing(table, spec.missing) if spec.missing else table
 
 
 def parse_target(target: str) -> tuple[str, str | None, str | None]:
@@ -212,6 +212,11 @@ def _target(values, op, value, name, na, origin, lines) -> tuple[np.ndarray, tup
             )
     if op is None:
         distinct = _sorted_labels(set(values))
+        if len(distinct) == 1:
+            raise TaskError(
+                f"target column {name!r} holds one value, {distinct[0]!r}, in every row: the "
+                "protocol needs rows of both classes"
+            )
         if len(distinct) != 2:
             raise TaskError(
                 f"target column {name!r} has {len(distinct)} values; define the positive class, "
@@ -244,35 +249,91 @@ def _compare(v: str, op: str, value: str, name: str, origin: str, line: int) -> 
     return {">": a > b, ">=": a >= b, "<": a < b, "<=": a <= b}[op]
 
 
-def _kind(name: str, values: Sequence[str], spec: ColumnSpec, na: set) -> str:
+def _sentinels_out(values: list, sentinels: list, name, na: set, origin: str, labels: bool) -> list:
+    """The column's cells with its declared sentinels (``missing``) as ``None`` (missing).
+
+    Done before the column is typed, so a sentinel is never a category (the noise would
+    draw it as a value of the feature's domain) and a text sentinel of a numeric column
+    (``--missing age=unknown``) reads as missing. A cell matches as a label does: the same
+    text, or the same number ("0" and "0.0"). A sentinel that matches no cell is refused
+    (a typo would do nothing) unless it is a number and the column is not declared
+    categorical (``labels``): a numeric sentinel may simply not occur, as ``chol=0``.
+    """
+    if not sentinels:
+        return values
+    out = list(values)
+    for s in sentinels:  # a loop over the declared sentinels, not rows
+        hit = [i for i, v in enumerate(out) if v is not None and v not in na and _same(v, s)]
+        if not hit and (labels or _number(str(s)) is None):
+            seen = _sorted_labels({_label(v) for v in out if v is not None and v not in na})
+            shown = seen if len(seen) <= 10 else seen[:10] + ["..."]
+            raise TaskError(f"{origin}: column {name!r}: sentinel {s!r} (--missing) is not one of "
+                            f"its values {shown}")  # fmt: skip
+        for i in hit:
+            out[i] = None
+    return out
+
+
+def _same(cell: str, sentinel) -> bool:
+    """Whether a cell is written as the sentinel: the same text or the same number."""
+    if cell == str(sentinel):
+        return True
+    a, b = _number(cell), _number(str(sentinel))
+    return a is not None and b is not None and a == b
+
+
+def _kind(name: str, values: Sequence, spec: ColumnSpec, na: set, origin: str, lines) -> str:
+    """The declared kind, or numeric if every observed value is a number, else categorical.
+
+    A column whose observed values are mostly numbers but not all is refused, naming the first
+    other value: typed categorical it would become a category per distinct number (a typo or
+    an undeclared missing marker is far likelier than a categorical written in numbers).
+    """
     if name in spec.categorical:
         return CATEGORICAL
     if name in spec.numeric:
         return NUMERIC
-    observed = [v for v in values if v not in na]
-    return NUMERIC if observed and all(_number(v) is not None for v in observed) else CATEGORICAL
+    observed = [(v, line) for v, line in zip(values, lines, strict=True) if v is not None
+                and v not in na]  # fmt: skip
+    others = [(v, line) for v, line in observed if _number(v) is None]
+    if not others:
+        return NUMERIC if observed else CATEGORICAL
+    if 2 * len(others) < len(observed):
+        (v, line), k = others[0], len(observed) - len(others)
+        more = f" ({len(others)} such cells)" if len(others) > 1 else ""
+        raise DataFormatError(
+            origin,
+            f"{v!r} is not a number, though {k} of the column's {len(observed)} values are"
+            f"{more}: if it means missing, declare it (--missing {name}={v}); if the column "
+            f"is categorical, declare it (--categorical {name})",
+            line=line,
+            column=name,
+        )
+    return CATEGORICAL
 
 
 def _column(values, kind, name, na, origin, lines) -> tuple[np.ndarray, tuple[str, ...] | None]:
     if kind == NUMERIC:
         out = np.empty(len(values))
         for i, (v, line) in enumerate(zip(values, lines, strict=True)):
-            number = np.nan if v in na else _number(v)
+            number = np.nan if v is None or v in na else _number(v)
             if number is None or np.isinf(number):
                 raise DataFormatError(
                     origin,
-                    f"{v!r} is not a finite number (declare the column categorical, or add the "
-                    "string to na_values if it means missing)",
+                    f"{v!r} is not a finite number: if it means missing, declare it (--missing "
+                    f"{name}={v}); else declare the column categorical (--categorical {name})",
                     line=line,
                     column=name,
                 )
             out[i] = number
         return out, None
-    labels = _sorted_labels({_label(v) for v in values if v not in na})
+    missing = [v is None or v in na for v in values]
+    labels = _sorted_labels({_label(v) for v, m in zip(values, missing, strict=True) if not m})
     if len(labels) < 2:
         labels = labels + [f"<unseen {k}>" for k in range(2 - len(labels))]  # a domain of 2
     code = {label: k for k, label in enumerate(labels)}
-    return np.array([np.nan if v in na else code[_label(v)] for v in values]), tuple(labels)
+    codes = [np.nan if m else code[_label(v)] for v, m in zip(values, missing, strict=True)]
+    return np.array(codes, dtype=np.float64), tuple(labels)
 
 
 def _number(v: str) -> float | None:
