@@ -5,12 +5,15 @@ count or computation) or fails before any seed with one line naming the problem 
 
 from __future__ import annotations
 
+import re
+
 import numpy as np
 import pytest
 
+from rimppl.cli import main
 from rimppl.tabrim.data.csvtable import ColumnSpec, parse_csv
 from rimppl.tabrim.data.table import corrupt
-from rimppl.tabrim.data.uci import DataFormatError
+from rimppl.tabrim.data.uci import DataFormatError, load_breast_cancer
 from rimppl.tasks.base import TaskError
 
 
@@ -61,3 +64,86 @@ def test_a_one_value_target_says_the_table_needs_both_classes():
     with pytest.raises(TaskError, match=r"holds one value, 'yes', in every row: the protocol "
                        "needs rows of both classes"):  # fmt: skip
         parse_csv("a,y\n1,yes\n2,yes\n", ColumnSpec(target="y"))
+
+
+# -- UCI-layout files ----------------------------------------------------------------------------
+NAMES = """7. Attribute Information:
+   1. Class: neg, pos
+   2. colour: red, green, blue
+   3. size: small, large
+
+8. Missing Attribute Values: (denoted by "?")
+"""
+ROWS = ["neg,red,small", "pos,green,large", "neg,?,small", "pos,blue,large"] * 3
+
+
+def uci_files(tmp_path, rows=ROWS, names=NAMES, prefix="", name="toy.data"):
+    (tmp_path / "toy.names").write_text(names)
+    path = tmp_path / name
+    path.write_bytes((prefix + "\r\n".join(rows) + "\r\n").encode("utf-8"))
+    return path
+
+
+def test_a_uci_file_with_a_bom_or_quoted_fields_reads_as_the_plain_file(tmp_path):
+    """A byte-order mark glued onto the first field and quotes were 'not a declared category'."""
+    plain = load_breast_cancer(uci_files(tmp_path), names=tmp_path / "toy.names", verify=False)
+    quoted = [", ".join(f'"{v}"' for v in r.split(",")) for r in ROWS]
+    for kw in (dict(prefix="\ufeff", name="bom.data"), dict(rows=quoted, name="q.data")):
+        t = load_breast_cancer(uci_files(tmp_path, **kw), names=tmp_path / "toy.names",
+                               verify=False)  # fmt: skip
+        assert np.array_equal(t.x, plain.x, equal_nan=True) and t.y.tolist() == plain.y.tolist()
+    assert plain.y.tolist() == [0, 1, 0, 1] * 3 and np.isnan(plain.x[2, 0])
+
+
+def test_a_header_row_or_an_empty_field_in_a_uci_file_is_named_with_its_fix(tmp_path):
+    path = uci_files(tmp_path, rows=["Class,colour,size"] + ROWS)
+    with pytest.raises(DataFormatError, match="line 1, column 1 .*names the columns, a header "
+                       "row; the data file has none .*remove it"):  # fmt: skip
+        load_breast_cancer(path, names=tmp_path / "toy.names", verify=False)
+    path = uci_files(tmp_path, rows=ROWS[:2] + ["neg,,small"])
+    problem = (r"line 3, column 2 \(colour\): '' is not one of the declared categories red, "
+               r"green, blue \(missing values are written '\?'\)")  # fmt: skip
+    with pytest.raises(DataFormatError, match=problem):
+        load_breast_cancer(path, names=tmp_path / "toy.names", verify=False)
+
+
+def run_cli(args, capsys):
+    fast = ["--seeds", "2", "--chains", "1", "--burn-in", "0", "--samples", "1", "--levels",
+            "0.25", "--no-plot", "--no-progress", "--baselines", "none"]  # fmt: skip
+    rc = main(["tabular", *args, *fast])
+    out = capsys.readouterr()
+    return rc, out.out, out.err
+
+
+@pytest.mark.parametrize(
+    "case, problem",
+    [
+        ("three", r"the target 'Class' has 3 classes \{'neg': 6, 'pos': 3, 'mid': 3\}: the "
+                  "protocol scores a two-class target"),
+        ("one", r"the table's 12 rows hold \{'neg': 12, 'pos': 0\}: .* leaves no row of class "
+                "'pos' in the training rows"),
+        ("tiny", r"the table's 3 rows hold \{'n': 2, 'p': 1\}: its 75% / 25% split \(the same "
+                 r"class counts for every seed\) leaves no row of class 'p' in the test rows"),
+    ],
+)  # fmt: skip
+def test_a_table_the_protocol_cannot_score_is_refused_before_any_seed(case, problem, tmp_path,
+                                                                     capsys):  # fmt: skip
+    """They used to lose every seed (a 3-class target to sklearn's 'multi_class must be in
+    ('ovo', 'ovr')'), writing a .lost file per seed, before the same error at the end."""
+    if case == "tiny":
+        data = tmp_path / "t.csv"
+        data.write_text("a,y\n1,p\n2,n\n3,n\n")
+        args = ["--data", str(data), "--target", "y"]
+    else:
+        names = NAMES.replace("Class: neg, pos", "Class: neg, pos, mid")
+        if case == "three":
+            rows = [("mid" + r[3:]) if i % 4 == 3 else r for i, r in enumerate(ROWS)]
+        else:
+            names, rows = NAMES, ["neg" + r[3:] for r in ROWS]
+        data = uci_files(tmp_path, rows=rows, names=names)
+        args = ["--data", str(data), "--names", str(tmp_path / "toy.names"), "--no-verify"]
+    out = tmp_path / "run"
+    rc, stdout, err = run_cli(args + ["--out", str(out)], capsys)
+    assert rc == 2 and len(err.strip().splitlines()) == 1
+    assert re.search(problem, err), err
+    assert "lost" not in stdout and not list(out.glob("seed-*"))

@@ -372,21 +372,37 @@ def stratified_split(
     ({'n': 3, 'p': 2}, {'n': 3, 'p': 2})
     """
     n = len(table)
+    _, test_counts = split_counts(table, test_size)
+    gen = np.random.default_rng(seed)
+    test_rows = []
+    for c, take in enumerate(test_counts):  # a loop over classes, not rows
+        rows = np.flatnonzero(table.y == c)
+        test_rows.append(gen.permutation(rows)[:take])
+    test_idx = np.sort(np.concatenate(test_rows))
+    train_idx = np.setdiff1d(np.arange(n), test_idx)
+    return table.take(train_idx), table.take(test_idx)
+
+
+def split_counts(table: Table, test_size: float | int = 0.25) -> tuple[np.ndarray, np.ndarray]:
+    """(training rows, test rows) per class of :func:`stratified_split`: the same for every
+    seed, so a split that cannot hold a class can be refused before any work.
+
+    >>> import numpy as np
+    >>> t = Table(("a",), ("numeric",), (None,), np.zeros((5, 1)), np.array([0, 0, 0, 0, 1]),
+    ...           "y", ("n", "p"))
+    >>> [c.tolist() for c in split_counts(t, 0.25)]   # the one positive stays in training
+    [[3, 1], [1, 0]]
+    """
+    n = len(table)
     if isinstance(test_size, numbers.Integral):
         n_test = int(test_size)
     else:
         n_test = math.floor(test_size * n + 0.5)
     if not 0 < n_test < n:
         raise ValueError(f"test_size={test_size} leaves no rows in train or test (N={n})")
-    gen = np.random.default_rng(seed)
     sizes = np.bincount(table.y, minlength=len(table.classes))
-    test_rows = []
-    for c, take in enumerate(_allocate(n_test, sizes)):  # a loop over classes, not rows
-        rows = np.flatnonzero(table.y == c)
-        test_rows.append(gen.permutation(rows)[:take])
-    test_idx = np.sort(np.concatenate(test_rows))
-    train_idx = np.setdiff1d(np.arange(n), test_idx)
-    return table.take(train_idx), table.take(test_idx)
+    test = _allocate(n_test, sizes)
+    return sizes - test, test
 
 
 def _allocate(total: int, sizes: np.ndarray) -> np.ndarray:

@@ -19,6 +19,7 @@ The parsers work on text, so they run without files:
 
 from __future__ import annotations
 
+import csv
 import hashlib
 import os
 import re
@@ -344,7 +345,8 @@ def _rows(text: str, origin: str, n_fields: int) -> list[tuple[int, list[str]]]:
     for line_no, line in enumerate(text.split("\n"), start=1):  # not splitlines: keep numbering
         if not line.strip():
             continue
-        fields = [field.strip() for field in line.rstrip("\r").split(",")]
+        # csv: a quoted field ("left-up", "a,b") is its text, as in the CSV reader
+        fields = [f.strip() for f in next(csv.reader([line.rstrip("\r")], skipinitialspace=True))]
         if len(fields) != n_fields:
             raise DataFormatError(
                 origin,
@@ -376,8 +378,20 @@ def _decode(
                 out[i, j] = np.nan if value == MISSING else decode(value)
             except ValueError as e:
                 column = f"{j + 1} ({columns[j]})"
-                raise DataFormatError(origin, str(e), line=line_no, column=column) from None
+                problem = str(e)
+                if i == 0 and _names_columns(fields, columns):
+                    problem = (
+                        f"{value!r}: this line names the columns, a header row; the "
+                        "data file has none (the .names file names them): remove it"
+                    )
+                raise DataFormatError(origin, problem, line=line_no, column=column) from None
     return out
+
+
+def _names_columns(fields: Sequence[str], columns: Sequence[str]) -> bool:
+    """Whether a row's fields are mostly the column names (a header row)."""
+    same = sum(f.lower() == c.lower() for f, c in zip(fields, columns, strict=True))
+    return same >= max(1, len(columns) // 2)
 
 
 def _parse_number(value: str) -> float:
@@ -404,7 +418,8 @@ def _category_decoder(
     def decode(value: str) -> float:
         k = codes.get(_parse_number(value) if numeric else value)
         if k is None:
-            raise ValueError(f"{value!r} is not one of the declared categories {declared}")
+            raise ValueError(f"{value!r} is not one of the declared categories {declared} "
+                             f"(missing values are written {MISSING!r})")  # fmt: skip
         return float(k)
 
     return decode
@@ -429,7 +444,9 @@ def _read_pair(
                     DataWarning,
                     stacklevel=3,
                 )
-    return data.decode("utf-8"), names_bytes.decode("utf-8"), str(data_at), str(names_at)
+    # utf-8-sig: a byte-order mark (as some editors save) would glue onto the first field
+    text, names_text = data.decode("utf-8-sig"), names_bytes.decode("utf-8-sig")
+    return text, names_text, str(data_at), str(names_at)
 
 
 def _locate(source: Source, names: Source | None, files: _Files) -> tuple[Source, Source]:

@@ -27,7 +27,7 @@ import torch
 from rimppl.models.tabular.emission import Emission
 from rimppl.models.tabular.extras import require
 from rimppl.tabrim import baselines
-from rimppl.tabrim.data.table import Table, corrupt, stratified_split
+from rimppl.tabrim.data.table import Table, corrupt, split_counts, stratified_split
 from rimppl.tabrim.machine import EM_SWEEPS, direct_predict, estimate_rate, tabrim_predict
 from rimppl.tabrim.protocol.config import TEST_SIZE, Config
 from rimppl.tabrim.select import FOLDS, RATE_SCALES, choose
@@ -244,6 +244,42 @@ class _Seed:
         ess = float(res.ess.median()) if cfg.form == "weighted" else NAN
         auc = scores(self.test.y, p[:, 1])
         self.add(level, "tabrim", auc, time.perf_counter() - t0, rate, ess, label)
+
+
+def check_table(table: Table) -> None:
+    """Refuse, before any seed, a table the protocol cannot score: a target that is not two
+    classes, or one whose stratified split (the same class counts for every seed) leaves a
+    class out of the training or the test rows.
+
+    >>> import numpy as np
+    >>> t = Table(("a",), ("numeric",), (None,), np.zeros((6, 1)), np.array([0] * 5 + [1]),
+    ...           "y", ("n", "p"))
+    >>> check_table(t)  # doctest: +ELLIPSIS
+    Traceback (most recent call last):
+    ...
+    rimppl.tasks.base.TaskError: the table's 6 rows hold {'n': 5, 'p': 1}: its 75% / 25% split ...
+    """
+    counts = table.class_counts()
+    if len(table.classes) != 2:
+        raise TaskError(
+            f"the target {table.target!r} has {len(table.classes)} classes {counts}: the protocol "
+            "scores a two-class target (AUC of the second class); make it two (a CSV: --target "
+            "'COLUMN=VALUE' names the positive class; a UCI-layout file: merge the classes in "
+            "the data and .names files)"
+        )
+    try:
+        train, test = split_counts(table, TEST_SIZE)
+    except ValueError:
+        train, test = np.zeros(2, int), np.zeros(2, int)
+    for part, got in (("training", train), ("test", test)):
+        empty = [c for c, n in zip(table.classes, got, strict=True) if n == 0]
+        if empty:
+            raise TaskError(
+                f"the table's {len(table)} rows hold {counts}: its {1 - TEST_SIZE:.0%} / "
+                f"{TEST_SIZE:.0%} split (the same class counts for every seed) leaves no row of "
+                f"class {empty[0]!r} in the {part} rows; the protocol needs both classes in "
+                "both: give a table with more rows of each class"
+            )
 
 
 def _two_classes(table: Table, train: Table, test: Table, seed: int) -> None:
