@@ -11,9 +11,11 @@ import numpy as np
 import pytest
 
 from rimppl.cli import main
+from rimppl.models.tabular.conditionals import get_backend
 from rimppl.tabrim.data.csvtable import ColumnSpec, parse_csv
-from rimppl.tabrim.data.table import corrupt
+from rimppl.tabrim.data.table import Table, corrupt, stratified_split
 from rimppl.tabrim.data.uci import DataFormatError, load_breast_cancer
+from rimppl.tabrim.protocol import Config, run_seed
 from rimppl.tasks.base import TaskError
 
 
@@ -147,3 +149,43 @@ def test_a_table_the_protocol_cannot_score_is_refused_before_any_seed(case, prob
     assert rc == 2 and len(err.strip().splitlines()) == 1
     assert re.search(problem, err), err
     assert "lost" not in stdout and not list(out.glob("seed-*"))
+
+
+# -- sparse columns ------------------------------------------------------------------------------
+def sparse_table(n=48, seed=0):
+    """A learnable table whose numeric 'rare' is observed in the first row only."""
+    rng = np.random.default_rng(seed)
+    y = rng.integers(0, 2, n)
+    a = (y ^ (rng.random(n) < 0.2)).astype(float)
+    rare = np.full(n, np.nan)
+    rare[0] = 3.5
+    return Table(("a", "u", "rare"), ("categorical", "numeric", "numeric"), (("0", "1"), None,
+                 None), np.c_[a, y + rng.normal(0, 1, n), rare], y, "y", ("n", "p"))  # fmt: skip
+
+
+def test_a_numeric_feature_with_one_training_value_is_dropped_for_the_seed_and_said():
+    """KFold(1) used to lose the seed ('n_splits=2 or more, got n_splits=1')."""
+    t = sparse_table()
+    seed = next(s for s in range(20) if 0 in split_rows(t, s))  # the one value in training
+    for select in (False, True):
+        cfg = Config(seeds=1, levels=(0.25,), chains=1, burn_in=0, samples=1, plot=False,
+                     baselines=("logreg",), select=select)  # fmt: skip
+        rows, notes = run_seed(cfg, t, get_backend("sklearn"), seed)
+        assert {r["dropped"] for r in rows} == {"rare"}
+        assert any("dropped ['rare']" in n for n in notes)
+        assert all(np.isfinite(r["auc_roc"]) for r in rows)
+
+
+def test_the_sklearn_backend_names_a_numeric_feature_with_one_observed_value():
+    with pytest.raises(TaskError, match=r"numeric feature\(s\) \['rare'\] have a single observed "
+                       "training value: .* drop them"):  # fmt: skip
+        get_backend("sklearn").fit(sparse_table())
+
+
+def split_rows(table, seed):
+    """The row indices of the training split (an independent reading: rows by content)."""
+    tagged = Table(table.features + ("row",), table.kinds + ("numeric",),
+                   table.categories + (None,), np.c_[table.x, np.arange(len(table))], table.y,
+                   table.target, table.classes)  # fmt: skip
+    train, _ = stratified_split(tagged, 0.25, seed)
+    return set(train.x[:, -1].astype(int).tolist())

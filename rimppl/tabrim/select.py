@@ -121,7 +121,7 @@ def choose(
 
     for k, (tr, va) in enumerate(split.split(train.x, train.y)):  # folds, not rows
         inner, val = train.take(tr), train.take(va)
-        empty = inner.unobserved_features()
+        empty = inner.unfittable_features()
         if empty:  # as the protocol does for its training split
             inner, val = inner.drop_features(empty), val.drop_features(empty)
         fitted = backend.fit(inner)

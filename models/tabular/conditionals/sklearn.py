@@ -51,6 +51,7 @@ from torch import Tensor  # noqa: E402
 from torch.distributions import Distribution, Normal  # noqa: E402
 
 from rimppl.tabrim.data.table import CATEGORICAL, Table  # noqa: E402
+from rimppl.tasks.base import TaskError  # noqa: E402
 
 from .base import (  # noqa: E402
     TableConditionals,
@@ -312,6 +313,14 @@ class SklearnConditionals(TableConditionals):
         f = len(self.kinds)
         sub = fit_subset(len(table), backend.fit_rows, backend.seed)
         part, zp = table.take(sub), z[sub]  # the rows of the feature conditionals
+        sparse = [f for f in part.unfittable_features() if f not in table.unobserved_features()]
+        if sparse:  # (unobserved ones: column_fill above names them)
+            rows = "" if len(sub) == len(table) else f" (of the {len(sub)} fit rows)"
+            raise TaskError(
+                f"SklearnBackend: numeric feature(s) {sparse} have a single observed training "
+                f"value{rows}: a Gaussian conditional needs two to estimate its spread; drop "
+                "them (Table.drop_features)"
+            )
         ridges = self._fit_ridges(backend, part, zp) if backend.model == "logistic" else {}
         self.chosen: dict[str, float] = {}  # the C of each logistic model fitted with "cv"
         self.heads = []

@@ -156,6 +156,21 @@ class Table:
         empty = np.isnan(self.x).all(axis=0) if len(self) else np.ones(self.n_features, bool)
         return [f for f, e in zip(self.features, empty, strict=True) if e]
 
+    def unfittable_features(self) -> list[str]:
+        """Features too sparse to model in this table: no observed value, or a numeric one with
+        a single observed value (a regression's residual spread needs two).
+
+        >>> import numpy as np
+        >>> t = Table(("a", "b", "c"), ("numeric", "categorical", "numeric"),
+        ...           (None, ("x", "y"), None), np.array([[1.0, 0, np.nan], [np.nan, np.nan, 2],
+        ...           [3, np.nan, 4]]), np.array([0, 1, 0]), "y", ("n", "p"))
+        >>> t.unfittable_features(), t.take([0, 1]).unfittable_features()  # b: one code will do
+        ([], ['a', 'c'])
+        """
+        counts = (~np.isnan(self.x)).sum(axis=0)
+        least = [2 if kind == NUMERIC else 1 for kind in self.kinds]
+        return [f for f, n, k in zip(self.features, counts, least, strict=True) if n < k]
+
     def missing_counts(self) -> dict[str, int]:
         """Number of missing (NaN) values per feature."""
         return dict(zip(self.features, np.isnan(self.x).sum(axis=0).tolist(), strict=True))

@@ -25,7 +25,7 @@ from rimppl.tabrim.data.sources import load
 from rimppl.tabrim.machine import DegenerateWeightsError
 from rimppl.tabrim.protocol.config import Config
 from rimppl.tabrim.protocol.report import markdown, plot, read_rows, write_aggregates, write_rows
-from rimppl.tabrim.protocol.seed import check_table, run_seed
+from rimppl.tabrim.protocol.seed import check_table, dropped_note, run_seed
 from rimppl.tasks.base import TaskError
 
 # More (or fewer) seeds extend (or show part of) the same run: each seed stands alone;
@@ -135,8 +135,4 @@ def _one_seed(cfg, folder, table, backend, seed, rows, lost, notes, step) -> str
 
 def _seed_notes(rows: list[dict], seed: int) -> list[str]:
     dropped = next((r["dropped"] for r in rows if r["seed"] == seed and r["dropped"]), "")
-    return (
-        [f"seed {seed}: dropped {dropped.split(';')}: no observed training value"]
-        if dropped
-        else []
-    )
+    return [dropped_note(seed, dropped.split(";"))] if dropped else []

@@ -113,12 +113,19 @@ def scores(y: np.ndarray, p1: np.ndarray | torch.Tensor) -> tuple[float, float]:
 
 
 def split(table: Table, seed: int) -> tuple[Table, Table, list[str]]:
-    """(train, test, dropped): features with no observed training value are dropped."""
+    """(train, test, dropped): features too sparse in the training rows to model (no observed
+    value, or a numeric one with a single value: :meth:`Table.unfittable_features`) are
+    dropped."""
     train, test = stratified_split(table, TEST_SIZE, seed)
-    dropped = train.unobserved_features()
+    dropped = train.unfittable_features()
     if dropped:
         train, test = train.drop_features(dropped), test.drop_features(dropped)
     return train, test, dropped
+
+
+def dropped_note(seed: int, dropped: list[str]) -> str:
+    return (f"seed {seed}: dropped {dropped}: no observed training value (a numeric feature: "
+            "fewer than 2)")  # fmt: skip
 
 
 def run_seed(
@@ -138,7 +145,7 @@ def run_seed(
 def _run_seed(cfg: Config, table: Table, backend, seed: int, progress) -> tuple[list, list]:
     train, test, dropped = split(table, seed)
     _two_classes(table, train, test, seed)
-    notes = [f"seed {seed}: dropped {dropped}: no observed training value"] if dropped else []
+    notes = [dropped_note(seed, dropped)] if dropped else []
     if train.n_features == 0:
         raise TaskError("no feature has an observed training value")
     fit_steps, level_steps = plan(cfg, train.n_features)
