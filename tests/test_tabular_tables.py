@@ -5,6 +5,7 @@ count or computation) or fails before any seed with one line naming the problem 
 
 from __future__ import annotations
 
+import json
 import re
 
 import numpy as np
@@ -189,3 +190,24 @@ def split_rows(table, seed):
                    table.target, table.classes)  # fmt: skip
     train, _ = stratified_split(tagged, 0.25, seed)
     return set(train.x[:, -1].astype(int).tolist())
+
+
+def test_the_run_says_how_many_rows_it_read_fitted_and_scored(tmp_path, capsys):
+    """Counted independently: the file's data lines (missing cells and all) and the 25% split."""
+    rng = np.random.default_rng(0)
+    lines = ["a,c,y"] + [f"{'?' if i % 9 == 0 else round(rng.normal(), 2)},"
+                         f"{'xyz'[i % 3]},{'pn'[i % 5 == 0]}" for i in range(50)]  # fmt: skip
+    data = tmp_path / "t.csv"
+    data.write_text("\r\n".join(lines) + "\r\n")
+    n = len(lines) - 1
+    positives = sum(line.endswith(",p") for line in lines)
+    n_test = int(np.floor(n * 0.25 + 0.5))
+    rc, stdout, _ = run_cli(["--data", str(data), "--target", "y=p", "--out", str(tmp_path / "r")],
+                            capsys)  # fmt: skip
+    assert rc == 0
+    summary = json.loads((tmp_path / "r" / "summary.json").read_text())
+    (note,) = [m for m in summary["notes"] if m.startswith("the table:")]
+    assert note.startswith(f"the table: {n} rows {{'y!=p': {n - positives}, 'y=p': {positives}}}, "
+                           "2 features (1 numeric, 1 categorical); each seed fits "
+                           f"{n - n_test} training rows and scores {n_test} test rows")  # fmt: skip
+    assert note in stdout

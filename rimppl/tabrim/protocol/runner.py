@@ -25,7 +25,7 @@ from rimppl.tabrim.data.sources import load
 from rimppl.tabrim.machine import DegenerateWeightsError
 from rimppl.tabrim.protocol.config import Config
 from rimppl.tabrim.protocol.report import markdown, plot, read_rows, write_aggregates, write_rows
-from rimppl.tabrim.protocol.seed import check_table, dropped_note, run_seed
+from rimppl.tabrim.protocol.seed import check_table, dropped_note, rows_note, run_seed
 from rimppl.tasks.base import TaskError
 
 # More (or fewer) seeds extend (or show part of) the same run: each seed stands alone;
@@ -75,6 +75,7 @@ def run(cfg: Config, progress: Callable[[Progress], None] | None = None) -> Resu
     backend = get_backend(cfg.backend, **cfg.backend_options)
     table, name, digest, notes = load(cfg.source)
     check_table(table)  # before the run folder: a table no seed can score writes nothing
+    notes = notes + [rows_note(table)]
     record = cfg.record() | {"dataset": name, "data_sha256": digest}
     if hasattr(backend, "settings"):  # its defaults too: a changed default is a changed run
         record["backend_settings"] = backend.settings()

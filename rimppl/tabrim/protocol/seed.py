@@ -27,7 +27,14 @@ import torch
 from rimppl.models.tabular.emission import Emission
 from rimppl.models.tabular.extras import require
 from rimppl.tabrim import baselines
-from rimppl.tabrim.data.table import Table, corrupt, split_counts, stratified_split
+from rimppl.tabrim.data.table import (
+    CATEGORICAL,
+    NUMERIC,
+    Table,
+    corrupt,
+    split_counts,
+    stratified_split,
+)
 from rimppl.tabrim.machine import EM_SWEEPS, direct_predict, estimate_rate, tabrim_predict
 from rimppl.tabrim.protocol.config import TEST_SIZE, Config
 from rimppl.tabrim.select import FOLDS, RATE_SCALES, choose
@@ -287,6 +294,24 @@ def check_table(table: Table) -> None:
                 f"class {empty[0]!r} in the {part} rows; the protocol needs both classes in "
                 "both: give a table with more rows of each class"
             )
+
+
+def rows_note(table: Table) -> str:
+    """What a run reads and scores, in rows: a reader can check nothing was left out.
+
+    >>> import numpy as np
+    >>> t = Table(("a",), ("numeric",), (None,), np.zeros((10, 1)), np.array([0] * 6 + [1] * 4),
+    ...           "y", ("n", "p"))
+    >>> rows_note(t)
+    "the table: 10 rows {'n': 6, 'p': 4}, 1 features (1 numeric); each seed fits 7 training rows and scores 3 test rows {'n': 2, 'p': 1}"
+    """  # noqa: E501
+    train, test = split_counts(table, TEST_SIZE)
+    kinds = {k: table.kinds.count(k) for k in (NUMERIC, CATEGORICAL) if k in table.kinds}
+    shown = ", ".join(f"{n} {k}" for k, n in kinds.items())
+    per_class = dict(zip(table.classes, test.tolist(), strict=True))
+    return (f"the table: {len(table)} rows {table.class_counts()}, {table.n_features} features "
+            f"({shown}); each seed fits {int(train.sum())} training rows and scores "
+            f"{int(test.sum())} test rows {per_class}")  # fmt: skip
 
 
 def _two_classes(table: Table, train: Table, test: Table, seed: int) -> None:
