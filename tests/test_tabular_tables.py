@@ -14,7 +14,7 @@ import pytest
 from rimppl.cli import main
 from rimppl.models.tabular.conditionals import get_backend
 from rimppl.tabrim.data.csvtable import ColumnSpec, parse_csv
-from rimppl.tabrim.data.table import Table, corrupt, stratified_split
+from rimppl.tabrim.data.table import Table, column_warnings, corrupt, stratified_split
 from rimppl.tabrim.data.uci import DataFormatError, load_breast_cancer
 from rimppl.tabrim.protocol import Config, run_seed
 from rimppl.tasks.base import TaskError
@@ -211,3 +211,12 @@ def test_the_run_says_how_many_rows_it_read_fitted_and_scored(tmp_path, capsys):
                            "2 features (1 numeric, 1 categorical); each seed fits "
                            f"{n - n_test} training rows and scores {n_test} test rows")  # fmt: skip
     assert note in stdout
+
+
+def test_a_zero_one_indicator_is_not_warned_about_as_a_sentinel():
+    """'38 of 80 values are 0, the others 1..1: if 0 means missing, declare it' was said of
+    every 0/1 column a CSV reader types numeric."""
+    x = np.array([[0.0, 0, 0.1], [1, 230, 0], [0, 250, 2.5], [1, 0, 9]])
+    t = Table(("flag", "chol", "n"), ("numeric",) * 3, (None,) * 3, x, np.array([0, 1, 0, 1]),
+              "y", ("n", "p"))  # fmt: skip
+    assert [w.split(":")[0] for w in column_warnings(t)] == ["column 'chol'"]

@@ -307,7 +307,11 @@ def column_warnings(table: Table, physiological: Sequence[str] = PHYSIOLOGICAL) 
         if table.kinds[j] == NUMERIC:
             zeros, others = int((col == 0).sum()), col[col != 0]
             sentinel = zeros and others.size and others.min() > 0
-            sentinel = sentinel and (name in physiological or others.min() >= np.median(others) / 4)
+            # a 0/1 (0/x) indicator is two values, not a sentinel among measurements
+            spread = sentinel and others.min() >= np.median(others) / 4
+            sentinel = sentinel and (
+                name in physiological or (spread and np.unique(others).size > 1)
+            )
             if sentinel:
                 out.append(
                     f"column {name!r}: {zeros} of {col.size} values are 0, the others "
