@@ -156,6 +156,21 @@ class Table:
         empty = np.isnan(self.x).all(axis=0) if len(self) else np.ones(self.n_features, bool)
         return [f for f, e in zip(self.features, empty, strict=True) if e]
 
+    def unfittable_features(self) -> list[str]:
+        """Features too sparse to model in this table: no observed value, or a numeric one with
+        a single observed value (a regression's residual spread needs two).
+
+        >>> import numpy as np
+        >>> t = Table(("a", "b", "c"), ("numeric", "categorical", "numeric"),
+        ...           (None, ("x", "y"), None), np.array([[1.0, 0, np.nan], [np.nan, np.nan, 2],
+        ...           [3, np.nan, 4]]), np.array([0, 1, 0]), "y", ("n", "p"))
+        >>> t.unfittable_features(), t.take([0, 1]).unfittable_features()  # b: one code will do
+        ([], ['a', 'c'])
+        """
+        counts = (~np.isnan(self.x)).sum(axis=0)
+        least = [2 if kind == NUMERIC else 1 for kind in self.kinds]
+        return [f for f, n, k in zip(self.features, counts, least, strict=True) if n < k]
+
     def missing_counts(self) -> dict[str, int]:
         """Number of missing (NaN) values per feature."""
         return dict(zip(self.features, np.isnan(self.x).sum(axis=0).tolist(), strict=True))
@@ -292,7 +307,11 @@ def column_warnings(table: Table, physiological: Sequence[str] = PHYSIOLOGICAL) 
         if table.kinds[j] == NUMERIC:
             zeros, others = int((col == 0).sum()), col[col != 0]
             sentinel = zeros and others.size and others.min() > 0
-            sentinel = sentinel and (name in physiological or others.min() >= np.median(others) / 4)
+            # a 0/1 (0/x) indicator is two values, not a sentinel among measurements
+            spread = sentinel and others.min() >= np.median(others) / 4
+            sentinel = sentinel and (
+                name in physiological or (spread and np.unique(others).size > 1)
+            )
             if sentinel:
                 out.append(
                     f"column {name!r}: {zeros} of {col.size} values are 0, the others "
@@ -372,21 +391,37 @@ def stratified_split(
     ({'n': 3, 'p': 2}, {'n': 3, 'p': 2})
     """
     n = len(table)
+    _, test_counts = split_counts(table, test_size)
+    gen = np.random.default_rng(seed)
+    test_rows = []
+    for c, take in enumerate(test_counts):  # a loop over classes, not rows
+        rows = np.flatnonzero(table.y == c)
+        test_rows.append(gen.permutation(rows)[:take])
+    test_idx = np.sort(np.concatenate(test_rows))
+    train_idx = np.setdiff1d(np.arange(n), test_idx)
+    return table.take(train_idx), table.take(test_idx)
+
+
+def split_counts(table: Table, test_size: float | int = 0.25) -> tuple[np.ndarray, np.ndarray]:
+    """(training rows, test rows) per class of :func:`stratified_split`: the same for every
+    seed, so a split that cannot hold a class can be refused before any work.
+
+    >>> import numpy as np
+    >>> t = Table(("a",), ("numeric",), (None,), np.zeros((5, 1)), np.array([0, 0, 0, 0, 1]),
+    ...           "y", ("n", "p"))
+    >>> [c.tolist() for c in split_counts(t, 0.25)]   # the one positive stays in training
+    [[3, 1], [1, 0]]
+    """
+    n = len(table)
     if isinstance(test_size, numbers.Integral):
         n_test = int(test_size)
     else:
         n_test = math.floor(test_size * n + 0.5)
     if not 0 < n_test < n:
         raise ValueError(f"test_size={test_size} leaves no rows in train or test (N={n})")
-    gen = np.random.default_rng(seed)
     sizes = np.bincount(table.y, minlength=len(table.classes))
-    test_rows = []
-    for c, take in enumerate(_allocate(n_test, sizes)):  # a loop over classes, not rows
-        rows = np.flatnonzero(table.y == c)
-        test_rows.append(gen.permutation(rows)[:take])
-    test_idx = np.sort(np.concatenate(test_rows))
-    train_idx = np.setdiff1d(np.arange(n), test_idx)
-    return table.take(train_idx), table.take(test_idx)
+    test = _allocate(n_test, sizes)
+    return sizes - test, test
 
 
 def _allocate(total: int, sizes: np.ndarray) -> np.ndarray:

@@ -27,7 +27,14 @@ import torch
 from rimppl.models.tabular.emission import Emission
 from rimppl.models.tabular.extras import require
 from rimppl.tabrim import baselines
-from rimppl.tabrim.data.table import Table, corrupt, stratified_split
+from rimppl.tabrim.data.table import (
+    CATEGORICAL,
+    NUMERIC,
+    Table,
+    corrupt,
+    split_counts,
+    stratified_split,
+)
 from rimppl.tabrim.machine import EM_SWEEPS, direct_predict, estimate_rate, tabrim_predict
 from rimppl.tabrim.protocol.config import TEST_SIZE, Config
 from rimppl.tabrim.select import FOLDS, RATE_SCALES, choose
@@ -113,12 +120,19 @@ def scores(y: np.ndarray, p1: np.ndarray | torch.Tensor) -> tuple[float, float]:
 
 
 def split(table: Table, seed: int) -> tuple[Table, Table, list[str]]:
-    """(train, test, dropped): features with no observed training value are dropped."""
+    """(train, test, dropped): features too sparse in the training rows to model (no observed
+    value, or a numeric one with a single value: :meth:`Table.unfittable_features`) are
+    dropped."""
     train, test = stratified_split(table, TEST_SIZE, seed)
-    dropped = train.unobserved_features()
+    dropped = train.unfittable_features()
     if dropped:
         train, test = train.drop_features(dropped), test.drop_features(dropped)
     return train, test, dropped
+
+
+def dropped_note(seed: int, dropped: list[str]) -> str:
+    return (f"seed {seed}: dropped {dropped}: no observed training value (a numeric feature: "
+            "fewer than 2)")  # fmt: skip
 
 
 def run_seed(
@@ -138,7 +152,7 @@ def run_seed(
 def _run_seed(cfg: Config, table: Table, backend, seed: int, progress) -> tuple[list, list]:
     train, test, dropped = split(table, seed)
     _two_classes(table, train, test, seed)
-    notes = [f"seed {seed}: dropped {dropped}: no observed training value"] if dropped else []
+    notes = [dropped_note(seed, dropped)] if dropped else []
     if train.n_features == 0:
         raise TaskError("no feature has an observed training value")
     fit_steps, level_steps = plan(cfg, train.n_features)
@@ -244,6 +258,60 @@ class _Seed:
         ess = float(res.ess.median()) if cfg.form == "weighted" else NAN
         auc = scores(self.test.y, p[:, 1])
         self.add(level, "tabrim", auc, time.perf_counter() - t0, rate, ess, label)
+
+
+def check_table(table: Table) -> None:
+    """Refuse, before any seed, a table the protocol cannot score: a target that is not two
+    classes, or one whose stratified split (the same class counts for every seed) leaves a
+    class out of the training or the test rows.
+
+    >>> import numpy as np
+    >>> t = Table(("a",), ("numeric",), (None,), np.zeros((6, 1)), np.array([0] * 5 + [1]),
+    ...           "y", ("n", "p"))
+    >>> check_table(t)  # doctest: +ELLIPSIS
+    Traceback (most recent call last):
+    ...
+    rimppl.tasks.base.TaskError: the table's 6 rows hold {'n': 5, 'p': 1}: its 75% / 25% split ...
+    """
+    counts = table.class_counts()
+    if len(table.classes) != 2:
+        raise TaskError(
+            f"the target {table.target!r} has {len(table.classes)} classes {counts}: the protocol "
+            "scores a two-class target (AUC of the second class); make it two (a CSV: --target "
+            "'COLUMN=VALUE' names the positive class; a UCI-layout file: merge the classes in "
+            "the data and .names files)"
+        )
+    try:
+        train, test = split_counts(table, TEST_SIZE)
+    except ValueError:
+        train, test = np.zeros(2, int), np.zeros(2, int)
+    for part, got in (("training", train), ("test", test)):
+        empty = [c for c, n in zip(table.classes, got, strict=True) if n == 0]
+        if empty:
+            raise TaskError(
+                f"the table's {len(table)} rows hold {counts}: its {1 - TEST_SIZE:.0%} / "
+                f"{TEST_SIZE:.0%} split (the same class counts for every seed) leaves no row of "
+                f"class {empty[0]!r} in the {part} rows; the protocol needs both classes in "
+                "both: give a table with more rows of each class"
+            )
+
+
+def rows_note(table: Table) -> str:
+    """What a run reads and scores, in rows: a reader can check nothing was left out.
+
+    >>> import numpy as np
+    >>> t = Table(("a",), ("numeric",), (None,), np.zeros((10, 1)), np.array([0] * 6 + [1] * 4),
+    ...           "y", ("n", "p"))
+    >>> rows_note(t)
+    "the table: 10 rows {'n': 6, 'p': 4}, 1 features (1 numeric); each seed fits 7 training rows and scores 3 test rows {'n': 2, 'p': 1}"
+    """  # noqa: E501
+    train, test = split_counts(table, TEST_SIZE)
+    kinds = {k: table.kinds.count(k) for k in (NUMERIC, CATEGORICAL) if k in table.kinds}
+    shown = ", ".join(f"{n} {k}" for k, n in kinds.items())
+    per_class = dict(zip(table.classes, test.tolist(), strict=True))
+    return (f"the table: {len(table)} rows {table.class_counts()}, {table.n_features} features "
+            f"({shown}); each seed fits {int(train.sum())} training rows and scores "
+            f"{int(test.sum())} test rows {per_class}")  # fmt: skip
 
 
 def _two_classes(table: Table, train: Table, test: Table, seed: int) -> None:
