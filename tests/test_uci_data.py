@@ -214,7 +214,11 @@ def test_altered_copy_fails_the_hash_check_with_an_explanation(tmp_path):
     (tmp_path / CLEVELAND_FILES.data).write_text(",".join(CLEVELAND_COLUMNS) + "\n" + original)
     with pytest.raises(ChecksumError, match="altered.*header row added.*verify=False"):
         load_cleveland(tmp_path)
-    with pytest.raises(DataFormatError, match=r"line 1, column 1 \(age\): 'age' is not a number"):
+    with pytest.raises(
+        DataFormatError,
+        match=r"line 1, column 1 \(age\): 'age': this line names "
+        "the columns, a header row",
+    ):
         load_cleveland(tmp_path, verify=False)
 
 
