@@ -21,6 +21,7 @@ import json
 from pathlib import Path
 from typing import Any
 
+from rimppl.files import atomic_write
 from rimppl.tasks.arc.io import ARCFormatError, parse_grid, read_json
 from rimppl.tasks.arc.vote import Votes
 
@@ -39,9 +40,11 @@ def make_submission(votes: Votes, task_ids: list[str], group_task) -> dict[str, 
 
 
 def write_submission(submission: dict, path: str | Path) -> Path:
+    """Write ``submission`` to ``path`` atomically (a crash leaves the old file or the new
+    one, never a torn one); returns the path."""
     path = Path(path)
     path.parent.mkdir(parents=True, exist_ok=True)
-    path.write_text(json.dumps(submission, separators=(",", ":")))
+    atomic_write(path, json.dumps(submission, separators=(",", ":")).encode())
     return path
 
 
