@@ -43,7 +43,7 @@ from rimppl.evaluation.particles import NO_VALUE_HEAD, ParticleConfig
 from rimppl.evaluation.unroll import predict, score_steps
 from rimppl.evaluation.validation import validation_split
 from rimppl.files import FolderLock, atomic_write, check_writable
-from rimppl.folderkind import claim
+from rimppl.folderkind import claim, refuse_foreign
 from rimppl.settings import NOT_GIVEN, add_arguments, from_args
 from rimppl.training.compiling import compile_for_eval
 from rimppl.training.config import TrainConfig, resolve_device
@@ -217,7 +217,7 @@ def _run(args, held) -> None:
             raise UsageError(f"--weight value {NO_VALUE_HEAD}")
         # a decoder that needs the value head is refused here too, before any work
         particles.chosen_decoders(trained.task, independent=False, value=trained.config.value)
-    out = _results_folder(args, trained.step, particles, held)
+    out = _results_folder(args, trained, particles, held)
     threads = args.threads if args.threads is not None else config.threads
     if threads:
         torch.set_num_threads(threads)
@@ -232,20 +232,22 @@ def _run(args, held) -> None:
     _run_unroll(args, trained, split, kinds, device, out, (sup_steps, cycles, latent_steps))
 
 
-def _results_folder(args, step: int, particles, held) -> Path:
+def _results_folder(args, trained, particles, held) -> Path:
     """--out (or a folder named after the step beside the checkpoint), checked writable,
-    locked for the eval, claimed as an eval folder, its results.json kept without
-    --overwrite."""
-    name = f"eval-step{step}"
+    locked for the eval, its results.json and the task's reports (ARC's submission.json, also
+    in ema/ and raw/) kept without --overwrite, then claimed as an eval folder."""
+    name = f"eval-step{trained.step}"
     if particles is not None:  # its own folder: an unroll eval of the same step stays
         name += f"-smc-K{particles.particles}-{particles.weight}"
     out = Path(args.out) if args.out else Path(args.checkpoint).resolve().parent / name
-    results_path = out / "results.json"
     check_writable(out, "results folder")
     held.enter_context(FolderLock(out))  # a second eval into this folder is refused
-    claim(out, "eval")  # never into a run folder or a data set
-    if results_path.exists() and not args.overwrite:
-        raise UsageError(f"{results_path} exists: pass --overwrite or another --out")
+    refuse_foreign(out, "eval")  # never into a run folder or a data set
+    reports = [out / sub / f for f in trained.task.report_files for sub in ("", "ema", "raw")]
+    kept = [p for p in [out / "results.json", *reports] if p.exists()]
+    if kept and not args.overwrite:  # before the mark: a refused folder is left unmarked
+        raise UsageError(f"{kept[0]} exists: pass --overwrite or another --out")
+    claim(out, "eval")
     return out
 
 

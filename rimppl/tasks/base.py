@@ -149,6 +149,10 @@ class Task:
         verifier raise."""
         raise TaskError(f"task {self.name!r} has no verifier")
 
+    # The names of the files ``report`` writes into its folder: an evaluation folder that
+    # holds one already is refused without --overwrite, as its results.json is.
+    report_files: ClassVar[tuple[str, ...]] = ()
+
     def report(
         self, split: Split, predictions: torch.Tensor, q_halt: torch.Tensor | None, out_dir: Path
     ) -> list[Path]:

@@ -73,6 +73,7 @@ class ARCTask(Task):
     Options = ARCOptions
     headline = "pass@2"
     has_verifier = False
+    report_files = ("submission.json",)
 
     def __init__(self, options=None, **overrides):
         super().__init__(options, **overrides)
