@@ -274,6 +274,7 @@ def _header(args, trained, split, kinds, device, compute) -> str:
         + f"\n  {task.describe_split(split)}, {sup_steps} supervision steps x "
         f"{cycles} recursions x {latent_steps} "
         f"latent updates; device {device}\n  held-out split: {split.info['provenance']}"
+        + (f"\n  {note}" if (note := task.data_note()) else "")
     )
 
 

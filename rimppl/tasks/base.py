@@ -178,6 +178,11 @@ class Task:
         their splits say whether the run's stream could have drawn any of its rows."""
         return self.whose_split(trained)
 
+    def data_note(self) -> str:
+        """One line for run and evaluation headers on what the task's data left out (e.g.
+        ARC tasks too large for the canvas); "" when there is nothing to say."""
+        return ""
+
     def describe_split(self, split: Split) -> str:
         """What an evaluation header says the held-out split holds."""
         return f"{len(split)} held-out rows"

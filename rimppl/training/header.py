@@ -35,6 +35,7 @@ def header_rows(trainer, origin: str | None = None) -> list[tuple[str, str]]:
         ("task", f"{cfg.task}" + (f" ({options})" if options else "")),
         ("data", f"{len(trainer.test):,} held-out rows of {meta.seq_len} tokens "
                  f"(vocabulary {meta.vocab_size}, {_n(meta.num_puzzle_identifiers, 'puzzle id')})"),
+        *([("selection", note)] if (note := trainer.task.data_note()) else []),
         ("config", origin or "given by the caller"),
         ("model", f"{cfg.program}, {cfg.mixer} dim {cfg.dim} x {cfg.layers} layers, "
                   f"T={cfg.cycles} n={cfg.latent_steps}, N_sup={cfg.max_sup_steps}"),

@@ -41,7 +41,7 @@ from __future__ import annotations
 
 import hashlib
 import warnings
-from dataclasses import dataclass
+from dataclasses import dataclass, field, replace
 from pathlib import Path
 
 import numpy as np
@@ -106,7 +106,8 @@ class ARCBuild:
     ``is_test[i]`` marks the test subset's puzzles, whose test outputs are held out;
     ``excluded`` lists the (puzzle, training pair) positions left out because the pair equals a
     held-out test pair of another task; ``dropped`` counts, per subset, the puzzles a
-    selection left out.
+    selection left out, ``oversized`` those of them left out because a grid exceeds the size
+    (the others were cut by ``max_tasks``).
     """
 
     puzzles: tuple[io.Puzzle, ...]
@@ -115,6 +116,7 @@ class ARCBuild:
     test_subset: str
     dropped: dict[str, int]
     excluded: frozenset[tuple[int, int]] = frozenset()
+    oversized: dict[str, int] = field(default_factory=dict)
 
     def _all_training_pairs(self, i: int) -> tuple[io.Pair, ...]:
         p = self.puzzles[i]
@@ -145,6 +147,30 @@ class ARCBuild:
             c = out.setdefault(s, [0, 0, 0])
             c[0], c[1], c[2] = c[0] + 1, c[1] + len(p.train), c[2] + len(p.test)
         return {s: tuple(c) for s, c in out.items()}
+
+
+def selection_note(build: ARCBuild, size: int, max_tasks: int) -> str:
+    """Per subset, the tasks a build keeps of those read and why it left the others out
+    ("" when it keeps them all).
+
+    >>> from rimppl.tasks.arc.io import Pair, Puzzle
+    >>> p = Puzzle("t", (Pair(np.zeros((1, 1), np.uint8), np.zeros((1, 1), np.uint8)),), (), "-")
+    >>> b = ARCBuild((p,), ("a",), (True,), "a", {"a": 3}, oversized={"a": 2})
+    >>> selection_note(b, 10, 2)
+    'tasks kept: a 1 of 4 (2 have a grid over 10x10, 1 cut by max_tasks=2)'
+    """
+    if not any(build.dropped.values()):
+        return ""
+    kept = {s: c[0] for s, c in build.counts().items()}
+    parts = []
+    for name, dropped in build.dropped.items():
+        big = build.oversized.get(name, 0)
+        why = [f"{big} {'has' if big == 1 else 'have'} a grid over {size}x{size}"] if big else []
+        if dropped > big:
+            why.append(f"{dropped - big} cut by max_tasks={max_tasks}")
+        n = kept.get(name, 0)
+        parts.append(f"{name} {n} of {n + dropped}" + (f" ({', '.join(why)})" if why else ""))
+    return "tasks kept: " + ", ".join(parts)
 
 
 def fits(puzzle: io.Puzzle, size: int) -> bool:
@@ -198,14 +224,17 @@ def compose(
         raise TaskError(f"the ARC test subset {test!r} is not among the subsets {names}")
     if len(set(names)) != len(names):
         raise TaskError(f"ARC subsets must be distinct, got {names}")
-    puzzles, subset_of, is_test, dropped = [], [], [], {}
+    puzzles, subset_of, is_test, dropped, oversized = [], [], [], {}, {}
     for s in subsets:
         kept = select(s, max_size, max_tasks)
         dropped[s.name] = len(s) - len(kept)
+        oversized[s.name] = sum(not fits(p, max_size) for p in s.puzzles) if max_size else 0
         puzzles += kept
         subset_of += [s.name] * len(kept)
         is_test += [s.name == test] * len(kept)
-    build = ARCBuild(tuple(puzzles), tuple(subset_of), tuple(is_test), test, dropped)
+    build = ARCBuild(
+        tuple(puzzles), tuple(subset_of), tuple(is_test), test, dropped, oversized=oversized
+    )
     if not build.test_indices:
         raise TaskError(
             f"the ARC test subset {test!r} has no puzzle left after the selection "
@@ -213,10 +242,7 @@ def compose(
         )
     excluded = check_no_leak(build, leaks)
     if leaks == "drop" and excluded:
-        build = ARCBuild(
-            *(getattr(build, f) for f in ARCBuild.__dataclass_fields__ if f != "excluded"),
-            excluded=frozenset(excluded),
-        )
+        build = replace(build, excluded=frozenset(excluded))
     return build
 
 

@@ -149,6 +149,12 @@ class ARCTask(Task):
             f"input{'s' * (inputs != 1)} x their augmentations)"
         )
 
+    def data_note(self) -> str:
+        """Which tasks of each subset the selection (max_size, max_tasks) kept, and why it
+        left the others out ("" when it keeps them all)."""
+        o = self.options
+        return B.selection_note(self.build, o.max_size or o.canvas, o.max_tasks)
+
     def votes(self, split: Split, predictions: torch.Tensor, q_halt=None) -> Votes:
         """The ranked answers of every (task, test input) of ``split``."""
         if predictions.shape != split.labels.shape:
