@@ -131,8 +131,11 @@ def _show(value: Any) -> str:
     return text if len(text) <= 40 else text[:37] + "..."
 
 
-def _pairs(entries: Any, where: str, kind: str, need_outputs: bool) -> tuple[Pair, ...]:
-    """The ``kind`` ("train" or "test") pairs of one task."""
+def _pairs(
+    entries: Any, where: str, kind: str, need_outputs: bool, fix: str = ""
+) -> tuple[Pair, ...]:
+    """The ``kind`` ("train" or "test") pairs of one task; ``fix`` says where a missing test
+    output belongs."""
     if not isinstance(entries, list) or (kind == "test" and not entries):
         raise ARCFormatError(f"{where}: '{kind}' must be a non-empty list of pairs")
     if kind == "train" and not entries:
@@ -149,8 +152,8 @@ def _pairs(entries: Any, where: str, kind: str, need_outputs: bool) -> tuple[Pai
         if output is None and need_outputs:
             raise ARCFormatError(
                 f"{at} has no output (a solution is needed here: test pairs of a training "
-                "subset are training data); give the solutions file, or use the subset only "
-                "as the test set"
+                f"subset are training data); {fix or 'give its output'}, or use the subset "
+                "only as the test set"
             )
         out.append(
             Pair(
@@ -161,13 +164,21 @@ def _pairs(entries: Any, where: str, kind: str, need_outputs: bool) -> tuple[Pai
     return tuple(out)
 
 
-def parse_task(data: Any, task_id: str, source: str, need_solutions: bool = True) -> Puzzle:
-    """A :class:`Puzzle` from one task's JSON object ({"train": [...], "test": [...]})."""
+def parse_task(
+    data: Any, task_id: str, source: str, need_solutions: bool = True, fix: str = ""
+) -> Puzzle:
+    """A :class:`Puzzle` from one task's JSON object ({"train": [...], "test": [...]});
+    ``fix`` says where a missing test output belongs."""
     where = f"{source}: task {task_id}"
     if not isinstance(data, dict) or "train" not in data or "test" not in data:
-        raise ARCFormatError(f"{where}: expected an object with 'train' and 'test' lists")
+        missing = [k for k in ("train", "test") if k not in data] if isinstance(data, dict) else []
+        what = f"no {' and no '.join(repr(k) for k in missing)} key" if missing else _show(data)
+        raise ARCFormatError(
+            f"{where}: expected an object with 'train' and 'test' lists of {{'input', 'output'}} "
+            f"pairs, got {what}"
+        )
     train = _pairs(data["train"], where, "train", need_outputs=True)
-    test = _pairs(data["test"], where, "test", need_outputs=need_solutions)
+    test = _pairs(data["test"], where, "test", need_outputs=need_solutions, fix=fix)
     return Puzzle(task_id, train, test, source)
 
 
@@ -230,7 +241,8 @@ def _task_near(text: str, pos: int) -> str:
 def load_task_file(path: str | Path, need_solutions: bool = True) -> Puzzle:
     """One task from its own JSON file (the task id is the file name without ``.json``)."""
     path = Path(path)
-    return parse_task(read_json(path, path.stem), path.stem, str(path), need_solutions)
+    fix = "add the output to the test pair in the file"
+    return parse_task(read_json(path, path.stem), path.stem, str(path), need_solutions, fix)
 
 
 def load_task_dir(
@@ -246,7 +258,10 @@ def load_task_dir(
         raise ARCFormatError(f"{directory}: no such folder of ARC task files")
     files = sorted(directory.glob("*.json"))
     if not files:
-        raise ARCFormatError(f"{directory}: the folder holds no *.json task files")
+        raise ARCFormatError(
+            f"{directory}: the folder holds no *.json task files: give a folder of ARC tasks, "
+            "one <task id>.json each (ARC-AGI's data/training), or a *_challenges.json file"
+        )
     listing = directory.with_suffix(".txt")
     if listing.is_file():
         listed = {line.strip() for line in listing.read_text().splitlines() if line.strip()}
@@ -298,12 +313,21 @@ def load_challenges(
                 f"{solutions}: task {which}: the solutions disagree with {challenges.name} "
                 f"({len(extra)} tasks without a challenge, {len(missing)} without solutions)"
             )
+    fix = ""
+    if answers is None:  # where the solutions file would have been found
+        expected = solutions_path(challenges)
+        fix = (
+            f"put its solutions file beside it as {expected.name}"
+            if expected != challenges
+            else "name it <set>_challenges.json and put <set>_solutions.json beside it "
+            "(the Kaggle naming, how the solutions file is found)"
+        )
     puzzles = []
     for task_id in sorted(tasks):
         data = tasks[task_id]
         if answers is not None:
             data = _with_solutions(data, answers[task_id], task_id, challenges, solutions)
-        puzzles.append(parse_task(data, task_id, str(challenges), need_solutions))
+        puzzles.append(parse_task(data, task_id, str(challenges), need_solutions, fix))
     name = name or challenges.stem.replace("_challenges", "")
     return Subset(name, tuple(puzzles), str(challenges))
 
