@@ -157,6 +157,18 @@ def test_resume_refuses_changes_to_what_it_trains(run_dir, capsys):
     _fails(capsys, ["train", "--resume", ckpt, "--set", "task.num_blanks=5"], "task_options")
 
 
+def test_resume_with_nothing_left_to_train_is_refused_and_writes_nothing(run_dir, capsys):
+    # The run is at step 2 of train_steps=2: resuming it as it is, or to fewer steps, used to
+    # print "step 2/1", append a second evaluation of step 2 to eval.csv and metrics.jsonl
+    # and end 0, as though it had trained.
+    ckpt = str(run_dir / "checkpoint.safetensors")
+    before = {p.name: p.read_bytes() for p in run_dir.iterdir() if p.is_file()}
+    for argv in ([], ["--set", "train_steps=1"]):
+        _fails(capsys, ["train", "--resume", ckpt, *argv], "at step 2 already",
+               "train_steps=N with N > 2")  # fmt: skip
+    assert {p.name: p.read_bytes() for p in run_dir.iterdir() if p.is_file()} == before
+
+
 def test_a_non_finite_loss_stops_and_keeps_the_last_good_checkpoint(tmp_path, capsys, monkeypatch):
     out = tmp_path / "nan"
     assert main(["train", "--out", str(out), *TINY]) == 0

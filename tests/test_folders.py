@@ -4,6 +4,7 @@ never write one folder at once; a full disk is one line that keeps what was save
 
 import errno
 import json
+import shlex
 import shutil
 
 import pytest
@@ -206,7 +207,8 @@ def test_a_full_disk_during_a_checkpoint_keeps_the_last_one(tmp_path, monkeypatc
 
     monkeypatch.setattr(checkpoint_mod, "atomic_write", checkpoint_on_a_full_disk)
     resume = ["train", "--resume", str(ckpt), "--set", "train_steps=4"]
-    _fails(capsys, resume, str(out), "disk is full", "step 2", f"rimppl train --resume {ckpt}")
+    err = _fails(capsys, resume, str(out), "disk is full", "step 2",
+                 f"rimppl train --resume {ckpt} --set train_steps=4")  # fmt: skip
     assert ckpt.read_bytes() == before and not _temporaries(out)
     assert (out / "metrics.jsonl").exists()
     fresh = tmp_path / "fresh"
@@ -214,7 +216,12 @@ def test_a_full_disk_during_a_checkpoint_keeps_the_last_one(tmp_path, monkeypatc
            "no checkpoint was saved", "--overwrite")  # fmt: skip
     assert not _temporaries(fresh)
     monkeypatch.undo()
-    assert main(["train", "--resume", str(ckpt)]) == 0  # the command the message gave
+    # The command the message gave: the checkpoint on disk is the one the session resumed,
+    # whose config still says train_steps=2, so the command names the session's 4 (without
+    # it the run stayed at step 2; now that would be refused as nothing to train).
+    assert main(shlex.split(err.split("free space, then ")[1])[1:]) == 0
+    steps = [json.loads(line)["step"] for line in (out / "metrics.jsonl").read_text().splitlines()]
+    assert max(steps) == 4
     assert main(["train", "--out", str(fresh), *TINY, "--overwrite"]) == 0
 
 

@@ -36,8 +36,9 @@ def last_checkpoint(out: Path, resume: str | None) -> tuple[Path, object] | None
         return None
 
 
-def resume_hint(out: Path, resume: str | None) -> str:
-    """The last saved step and the command that resumes from it (one line)."""
+def resume_hint(out: Path, resume: str | None, train_steps: int | None = None) -> str:
+    """The last saved step and the command that resumes from it (one line); ``train_steps``:
+    the session's target, named in the command (see :func:`resume_command`)."""
     found = last_checkpoint(out, resume)
     if found is None:
         if (Path(out) / "config.json").exists():  # the run had begun writing its files
@@ -47,17 +48,24 @@ def resume_hint(out: Path, resume: str | None) -> str:
             )
         return "no checkpoint was saved yet: run the same command again"
     ckpt, step = found
-    command = resume_command(ckpt, out)
+    command = resume_command(ckpt, out, train_steps)
     return f"the last checkpoint, step {step}, is saved in {ckpt}; continue with: {command}"
 
 
-def resume_command(ckpt: Path, out: Path) -> str:
-    """``rimppl train --resume CKPT`` (with ``--out`` when the run writes elsewhere).
+def resume_command(ckpt: Path, out: Path, train_steps: int | None = None) -> str:
+    """``rimppl train --resume CKPT`` (with ``--out`` when the run writes elsewhere, and
+    ``--set train_steps=N`` when given: a session that resumed a run to train it longer may
+    stop before saving a checkpoint of its own, and the one on disk still holds the shorter
+    target).
 
     >>> resume_command(Path("runs/a/checkpoint.safetensors"), Path("runs/b"))
     'rimppl train --resume runs/a/checkpoint.safetensors --out runs/b'
+    >>> resume_command(Path("runs/a/checkpoint.safetensors"), Path("runs/a"), 900)
+    'rimppl train --resume runs/a/checkpoint.safetensors --set train_steps=900'
     """
     command = f"rimppl train --resume {shlex.quote(str(ckpt))}"
     if Path(ckpt).resolve().parent != Path(out).resolve():
         command += f" --out {shlex.quote(str(out))}"
+    if train_steps is not None:
+        command += f" --set train_steps={train_steps}"
     return command

@@ -219,6 +219,9 @@ def run(args) -> None:
         return
     check_device(config.device)
     out = default_out(args, config)
+    # A resumed session's target is named in the command that goes on: the checkpoint on
+    # disk may be the one it resumed, whose config holds the shorter target.
+    target = config.train_steps if args.resume else None
     try:
         summary = train(
             config,
@@ -229,11 +232,11 @@ def run(args) -> None:
             origin=config_origin(args),
         )
     except KeyboardInterrupt:
-        raise Interrupted(resume_hint(out, args.resume)) from None
+        raise Interrupted(resume_hint(out, args.resume, target)) from None
     except OSError as err:
         if not is_disk_full(err):
             raise
-        raise DiskFullError(disk_full_message(out, args.resume, err)) from None
+        raise DiskFullError(disk_full_message(out, args.resume, err, target)) from None
     if summary is not None and _is_main():
         ev = summary["eval"]
         line = {"step": summary["step"], "weights": summary["weights"]}
@@ -245,7 +248,9 @@ def run(args) -> None:
                 print(message)
 
 
-def disk_full_message(out: Path, resume: str | None, err: OSError) -> str:
+def disk_full_message(
+    out: Path, resume: str | None, err: OSError, train_steps: int | None = None
+) -> str:
     """What a full disk left (the last checkpoint on disk, intact: writes are atomic) and the
     exact command that continues from it."""
     head = f"{out}: the disk is full (writing {err.filename or 'the run files'})"
@@ -256,7 +261,7 @@ def disk_full_message(out: Path, resume: str | None, err: OSError) -> str:
             "space, then run the same command again with --overwrite"
         )
     ckpt, step = found
-    command = resume_command(ckpt, out)
+    command = resume_command(ckpt, out, train_steps)
     return f"{head}; the last checkpoint, step {step}, is intact: free space, then {command}"
 
 

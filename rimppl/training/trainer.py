@@ -433,6 +433,15 @@ class Trainer:
                 "run-length and logging settings may change (start a new run to change the "
                 "rest)"
             )
+        if config.train_steps <= checkpoint.step:
+            # It would log a second evaluation of the same step into the run's files and
+            # say it trained: refuse, naming the settings that do train on.
+            raise ConfigError(
+                f"--resume {checkpoint.path} is at step {checkpoint.step} already, so "
+                f"train_steps={config.train_steps} leaves nothing to train: pass --set "
+                f"train_steps=N with N > {checkpoint.step} to train on (rimppl eval "
+                "--checkpoint evaluates it as it is)"
+            )
         return config
 
     def load(self, checkpoint: TrainingCheckpoint | str | Path) -> None:
