@@ -132,7 +132,11 @@ def _verified(task, split, answers) -> dict:
 def _particle_rows(args, ctx, split, kind: str, setting: dict) -> list[dict]:
     """SMC, or K independent runs (weight none, never resampled), with every decoder."""
     model, task = ctx["model"], ctx["task"]
-    fixed = {"weight": "none", "resample": "never"} if kind == "independent" else {}
+    # Independent runs weigh and resample nothing: the base's weight and resampling settings
+    # are SMC's (ParticleConfig refuses them where they would do nothing).
+    unweighted = {"weight": "none", "resample": "never"}
+    unweighted |= {f: FIELDS[f].default for f in ("lam", "form", "ess_threshold", "resampler")}
+    fixed = unweighted if kind == "independent" else {}
     cfg = ParticleConfig(**{**args.base_settings, "particles": args.particles, **setting,
                             **fixed})  # fmt: skip
     runs: dict = {}

@@ -99,3 +99,25 @@ def test_options_that_would_do_nothing_are_refused():
     ]:
         with pytest.raises(P.ParticleError, match=match):
             P.ParticleConfig(**bad).validate(TASK)
+
+
+def test_resampling_and_weight_options_that_would_do_nothing_are_refused():
+    # rimppl eval --interpreter smc --resample always --ess-threshold 0.3 (and the others) ran
+    # and wrote results as though the option had acted.
+    for bad, match in [
+        (dict(ess_threshold=0.3, resample="always"), "ess_threshold"),
+        (dict(ess_threshold=0.3, resample="never"), "ess_threshold"),
+        (dict(resampler="residual", resample="never"), "resampler"),
+        (dict(lam=2.0, weight="qhalt"), "lam"),
+        (dict(lam=2.0, weight="none"), "lam"),
+        (dict(form="potential", weight="none"), "form"),
+    ]:
+        with pytest.raises(P.ParticleError, match=match):
+            P.ParticleConfig(**bad).validate(TASK)
+    for good in [  # where they act
+        dict(ess_threshold=0.3),
+        dict(resampler="residual", resample="always"),
+        dict(lam=2.0, weight="both"),
+        dict(form="potential", weight="qhalt"),
+    ]:
+        P.ParticleConfig(**good).validate(TASK)

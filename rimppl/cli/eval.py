@@ -430,8 +430,8 @@ def _run_particles(args, trained, split, kinds, sup_steps, device, out, cfg) -> 
 
     print(
         f"  particles: K={cfg.particles}, weight {cfg.weight} ({cfg.form}), noise "
-        f"{cfg.noise} on {cfg.noise_on} (z0 {cfg.sigma0}), resample {cfg.resample} at ESS < "
-        f"{cfg.ess_threshold} K"
+        f"{cfg.noise} on {cfg.noise_on} (z0 {cfg.sigma0}), resample {cfg.resample}"
+        + (f" at ESS < {cfg.ess_threshold} K" if cfg.resample == "adaptive" else "")
     )
     line = _noise_line(args, config, cfg)
     if line:

@@ -207,6 +207,19 @@ class ParticleConfig:
                                 "init_noise > 0 (e.g. 0.3), or drop --init-on")  # fmt: skip
         if self.soft > 0 and self.resample == "never":
             raise ParticleError("soft: resample never draws nothing: drop --soft")
+        default = ParticleConfig()
+        if self.ess_threshold != default.ess_threshold and self.resample != "adaptive":
+            raise ParticleError(f"ess_threshold: acts only with resample adaptive, and resample "
+                                f"is {self.resample}: drop --ess-threshold, or set resample "
+                                "adaptive")  # fmt: skip
+        if self.resampler != default.resampler and self.resample == "never":
+            raise ParticleError("resampler: resample never draws nothing: drop --resampler")
+        if self.lam != default.lam and self.weight not in ("verifier", "both"):
+            raise ParticleError(f"lam: the verifier's inverse temperature, and weight "
+                                f"{self.weight} does not weigh by the verifier: drop --lam, or "
+                                "set weight verifier or both")  # fmt: skip
+        if self.form != default.form and self.weight == "none":
+            raise ParticleError("form: weight none weighs nothing: drop --form")
         if self.move_steps and (self.resample == "never" or self.noise == 0):
             raise ParticleError(
                 "move_steps: moves part the copies a resampling makes, with noise: needs "
