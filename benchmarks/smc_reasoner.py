@@ -148,7 +148,10 @@ def main() -> None:
     for K in args.particles:
         for weight in args.weights:
             t = time.perf_counter()
-            cfg = ParticleConfig(particles=K, weight=weight, noise=args.noise, lam=args.lam,
+            # --lam is the verifier's: a weight without it takes the default (ParticleConfig
+            # refuses a lambda that would do nothing)
+            lam = args.lam if weight in ("verifier", "both") else ParticleConfig().lam
+            cfg = ParticleConfig(particles=K, weight=weight, noise=args.noise, lam=lam,
                                  form=args.form)  # fmt: skip
             rows = compare(model, task, split, cfg, sup_steps=S, batch_size=args.problems_per_batch,
                            baselines=weight == args.weights[0])  # fmt: skip
