@@ -195,6 +195,8 @@ def _fail_if_loaded(monkeypatch):
         (["--seeds", "0"], "--seeds: must be an integer >= 1, got 0"),
         (["--seeds", "two"], "--seeds: 'two' is not an integer"),
         (["--chains", "0"], "--chains: must be an integer >= 1"),
+        # the folded form has no weights: --resample used to run and be recorded, doing nothing
+        (["--resample", "always"], "--resample: 'always' acts only on the weighted form"),
         (["--backend-options", "{'model': 1}"], "--backend-options: malformed JSON"),
         (["--backend-options", "[1, 2]"], "--backend-options: must be a dict (JSON object)"),
         (["--backend", "xgb"], "--backend: 'xgb' is not one of pfn, sklearn, tabpfn"),

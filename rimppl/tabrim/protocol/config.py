@@ -112,6 +112,12 @@ def check_config(cfg: Config) -> None:
             raise FieldError("levels", why)
     if cfg.rate not in ("protocol", "em") and (not _real(cfg.rate) or not 0.0 < cfg.rate < 1.0):
         raise FieldError("rate", f"{_show(cfg.rate)} is outside (0, 1) (or 'protocol', 'em')")
+    if cfg.resample != "never" and cfg.form != "weighted":
+        raise FieldError(
+            "resample",
+            f"{cfg.resample!r} acts only on the weighted form's chains (the {cfg.form} form has "
+            "no weights to resample by): add --form weighted, or drop --resample",
+        )
     unknown = sorted(set(cfg.baselines) - set(baselines.BASELINES))
     if unknown:
         raise FieldError(
