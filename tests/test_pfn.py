@@ -304,3 +304,8 @@ def test_pretrain_pfn_subcommand(tmp_path, capsys):
     assert "argument --tables: must be an integer >= 1, got 0" in capsys.readouterr().err
     assert main([*args, "--min-rows", "41"]) == 2  # above --max-rows 40: the config refuses it
     assert "error: --min-rows: must be <= max_rows (40), got 41" in capsys.readouterr().err
+    # a width the heads do not divide: was torch's AssertionError, a traceback with status 1
+    assert main([*args, "--d-model", "15", "--overwrite"]) == 2
+    err = capsys.readouterr().err
+    assert "error: --d-model: must be a multiple of n_heads (2), got 15" in err
+    assert "Traceback" not in err and err.count("\n") == 1

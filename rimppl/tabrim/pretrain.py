@@ -110,6 +110,10 @@ class PretrainConfig:
             raise PretrainFieldError(
                 "min_rows", f"must be <= max_rows ({self.max_rows}), got {self.min_rows}"
             )
+        if self.d_model % self.n_heads:  # attention splits the width among the heads
+            raise PretrainFieldError(
+                "d_model", f"must be a multiple of n_heads ({self.n_heads}), got {self.d_model}"
+            )
 
 
 class PretrainError(RunFolderError):
