@@ -84,6 +84,15 @@ class TRMConfig:
             raise ValueError("pos_encoding='rope' rotates attention queries: use mixer='attention'")
         if self.mixer == "attention" and self.dim % self.heads:
             raise ValueError(f"dim {self.dim} is not divisible by heads {self.heads}")
+        if swiglu_width(self.dim, self.expansion) == 0:
+            raise ValueError(
+                f"expansion {self.expansion:g} x dim {self.dim} rounds the MLP's inner width to "
+                "0: raise expansion"
+            )
+        if self.pos_encoding == "rope" and (self.dim // self.heads) % 2:  # as RotaryEmbedding
+            raise ValueError(
+                f"RoPE rotates channel pairs: head_dim must be even, got {self.dim // self.heads}"
+            )
         if self.puzzle_emb_len < 1:
             raise ValueError("puzzle_emb_len must be >= 1: the halting head reads position 0")
 

@@ -98,6 +98,13 @@ def test_configuration_mistakes(tmp_path, capsys):
     # the network's own rules are one line too (RoPE rotates attention queries)
     _fails(capsys, ["train", *out, "--preset", "arc-cpu", "--set", "mixer=mlp_t"],
            "pos_encoding='rope'", "use mixer='attention'")  # fmt: skip
+    # these two were tracebacks from building the network (status 1)
+    _fails(capsys, ["train", *out, "--preset", "arc-cpu", "--set", "dim=18", "heads=2"],
+           "dim=18, heads=2", "head_dim must be even, got 9")  # fmt: skip
+    _fails(capsys, ["train", *out, "--preset", "tiny", "--set", "expansion=0"],
+           "expansion: must be a finite number > 0, got 0")  # fmt: skip
+    _fails(capsys, ["train", *out, "--preset", "tiny", "--set", "expansion=0.01"],
+           "expansion 0.01 x dim 16 rounds the MLP's inner width to 0")  # fmt: skip
     if not torch.cuda.is_available():
         _fails(capsys, ["train", *out, "--preset", "tiny", "--device", "cuda"], "no CUDA")
     _fails(capsys, ["train", *out, "--preset", "tiny", "--device", "gpu"], "not a device")

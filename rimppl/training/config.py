@@ -76,7 +76,7 @@ class TrainConfig:
     dim: int = _int(512, 1, "width")
     layers: int = _int(2, 1, "blocks of the reasoning net")
     heads: int = _int(8, 1, "attention heads")
-    expansion: float = setting(4.0, help="MLP expansion factor")
+    expansion: float = setting(4.0, low=0.0, low_open=True, help="MLP expansion factor")
     mixer: str = setting("mlp_t", help="mlp_t | attention")
     pos_encoding: str = setting("none", help="none | rope")
     puzzle_emb_len: int = _int(16, 1, "puzzle-embedding positions")
