@@ -114,6 +114,10 @@ def test_configuration_mistakes(tmp_path, capsys):
     bad.write_text(json.dumps({"grid": "4x4"}))
     _fails(capsys, ["train", *out, "--config", str(bad)], "unknown config key")
     _fails(capsys, ["train", *out, "--config", str(tmp_path / "none.json")], "no such file")
+    # a folder: was "no such file" for a folder that exists; one without a config.json
+    (tmp_path / "empty").mkdir()
+    _fails(capsys, ["train", *out, "--config", str(tmp_path / "empty")],
+           "is a folder without a config.json")  # fmt: skip
     assert not (tmp_path / "r" / "config.json").exists()  # nothing was started
 
 
@@ -251,3 +255,11 @@ def test_a_puzzle_file_without_puzzles_is_one_line(run_dir, tmp_path, capsys):
         sd.read_tdoku(comments, sd.SUDOKU_4)
     with pytest.raises(sd.SudokuFormatError, match="comments.txt: no puzzles"):
         sd.read_tdoku_tests(comments, sd.SUDOKU_4)
+
+
+def test_config_takes_a_run_folder_for_its_config_json(run_dir, capsys):
+    capsys.readouterr()
+    assert main(["train", "--config", str(run_dir / "config.json"), "--show-config"]) == 0
+    from_file = capsys.readouterr().out
+    assert main(["train", "--config", str(run_dir), "--show-config"]) == 0
+    assert capsys.readouterr().out == from_file and '"train_steps": 2' in from_file

@@ -143,6 +143,13 @@ def build_config(args, checkpoint=None):
         config = (checkpoint or _read(args.resume)).config
     elif args.config:
         path = Path(args.config)
+        if path.is_dir():  # a run folder stands for its config.json (as for --resume)
+            if not (path / "config.json").is_file():
+                raise UsageError(
+                    f"--config {path} is a folder without a config.json: pass a run's "
+                    "config.json (or the run folder that holds it)"
+                )
+            path = path / "config.json"
         if not path.is_file():
             raise UsageError(f"--config {path}: no such file (pass a run's config.json)")
         try:
