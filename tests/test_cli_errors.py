@@ -98,6 +98,13 @@ def test_configuration_mistakes(tmp_path, capsys):
     # the network's own rules are one line too (RoPE rotates attention queries)
     _fails(capsys, ["train", *out, "--preset", "arc-cpu", "--set", "mixer=mlp_t"],
            "pos_encoding='rope'", "use mixer='attention'")  # fmt: skip
+    # these two were tracebacks from building the network (status 1)
+    _fails(capsys, ["train", *out, "--preset", "arc-cpu", "--set", "dim=18", "heads=2"],
+           "dim=18, heads=2", "head_dim must be even, got 9")  # fmt: skip
+    _fails(capsys, ["train", *out, "--preset", "tiny", "--set", "expansion=0"],
+           "expansion: must be a finite number > 0, got 0")  # fmt: skip
+    _fails(capsys, ["train", *out, "--preset", "tiny", "--set", "expansion=0.01"],
+           "expansion 0.01 x dim 16 rounds the MLP's inner width to 0")  # fmt: skip
     if not torch.cuda.is_available():
         _fails(capsys, ["train", *out, "--preset", "tiny", "--device", "cuda"], "no CUDA")
     _fails(capsys, ["train", *out, "--preset", "tiny", "--device", "gpu"], "not a device")
@@ -107,6 +114,10 @@ def test_configuration_mistakes(tmp_path, capsys):
     bad.write_text(json.dumps({"grid": "4x4"}))
     _fails(capsys, ["train", *out, "--config", str(bad)], "unknown config key")
     _fails(capsys, ["train", *out, "--config", str(tmp_path / "none.json")], "no such file")
+    # a folder: was "no such file" for a folder that exists; one without a config.json
+    (tmp_path / "empty").mkdir()
+    _fails(capsys, ["train", *out, "--config", str(tmp_path / "empty")],
+           "is a folder without a config.json")  # fmt: skip
     assert not (tmp_path / "r" / "config.json").exists()  # nothing was started
 
 
@@ -155,6 +166,18 @@ def test_resume_refuses_changes_to_what_it_trains(run_dir, capsys):
     _fails(capsys, ["train", "--resume", ckpt, "--set", "lr=0.5"], "cannot change", "lr")
     _fails(capsys, ["train", "--resume", ckpt, "--program", "hrm"], "program")
     _fails(capsys, ["train", "--resume", ckpt, "--set", "task.num_blanks=5"], "task_options")
+
+
+def test_resume_with_nothing_left_to_train_is_refused_and_writes_nothing(run_dir, capsys):
+    # The run is at step 2 of train_steps=2: resuming it as it is, or to fewer steps, used to
+    # print "step 2/1", append a second evaluation of step 2 to eval.csv and metrics.jsonl
+    # and end 0, as though it had trained.
+    ckpt = str(run_dir / "checkpoint.safetensors")
+    before = {p.name: p.read_bytes() for p in run_dir.iterdir() if p.is_file()}
+    for argv in ([], ["--set", "train_steps=1"]):
+        _fails(capsys, ["train", "--resume", ckpt, *argv], "at step 2 already",
+               "train_steps=N with N > 2")  # fmt: skip
+    assert {p.name: p.read_bytes() for p in run_dir.iterdir() if p.is_file()} == before
 
 
 def test_a_non_finite_loss_stops_and_keeps_the_last_good_checkpoint(tmp_path, capsys, monkeypatch):
@@ -232,3 +255,11 @@ def test_a_puzzle_file_without_puzzles_is_one_line(run_dir, tmp_path, capsys):
         sd.read_tdoku(comments, sd.SUDOKU_4)
     with pytest.raises(sd.SudokuFormatError, match="comments.txt: no puzzles"):
         sd.read_tdoku_tests(comments, sd.SUDOKU_4)
+
+
+def test_config_takes_a_run_folder_for_its_config_json(run_dir, capsys):
+    capsys.readouterr()
+    assert main(["train", "--config", str(run_dir / "config.json"), "--show-config"]) == 0
+    from_file = capsys.readouterr().out
+    assert main(["train", "--config", str(run_dir), "--show-config"]) == 0
+    assert capsys.readouterr().out == from_file and '"train_steps": 2' in from_file
