@@ -90,6 +90,13 @@ def test_the_header_names_what_the_run_trains(tmp_path, capsys):
     assert main(["train", "--resume", ckpt, "--set", "train_steps=3"]) == 0
     header = capsys.readouterr().out.split("\nstep ")[0]
     assert f"the checkpoint {ckpt}" in header and "3 of batch 8, from step 2" in header
+    # A setting that is the whole reason is said once ('off (bf16=off) (bf16=off)' before).
+    sets = ["--set", "bf16=off", "compile=off"]
+    assert main(["train", "--out", str(tmp_path / "off"), *TINY, *sets]) == 0
+    header = capsys.readouterr().out.split("\nstep ")[0]
+    rows = dict(line.strip().split(None, 1) for line in header.splitlines()[1:])
+    assert rows["precision"] == "float32, bf16 off (bf16=off)"
+    assert rows["compile"] == "off (compile=off)"
 
 
 def test_off_a_terminal_each_log_interval_and_eval_is_one_plain_line(tmp_path, capsys):

@@ -41,9 +41,9 @@ def header_rows(trainer, origin: str | None = None) -> list[tuple[str, str]]:
                   f"T={cfg.cycles} n={cfg.latent_steps}, N_sup={cfg.max_sup_steps}"),
         ("parameters", f"{params:,} ({emb:,} in the puzzle embedding)"),
         ("device", f"{device}, {_n(torch.get_num_threads(), 'thread')}"),
-        ("precision", f"bf16 autocast, {trainer.bf16} (bf16={cfg.bf16})" if bf16 else
-                      f"float32, bf16 {trainer.bf16} (bf16={cfg.bf16})"),
-        ("compile", f"{trainer.compile} (compile={cfg.compile})"),
+        ("precision", ("bf16 autocast, " if bf16 else "float32, bf16 ")
+                      + _decided(trainer.bf16, "bf16", cfg.bf16)),
+        ("compile", _decided(trainer.compile, "compile", cfg.compile)),
         ("noise", noise_text(cfg)),
         ("steps", f"{cfg.train_steps:,} of batch {cfg.batch_size}, {start}; eval every "
                   f"{cfg.eval_every}, checkpoint every {cfg.checkpoint_every}"),
@@ -70,3 +70,17 @@ def noise_text(cfg) -> str:
 
 def _n(count: int, noun: str) -> str:
     return f"{count:,} {noun}{'' if count == 1 else 's'}"
+
+
+def _decided(decision, key: str, choice) -> str:
+    """A Decision and the setting it came from, said once: 'off (bf16=off)', not
+    'off (bf16=off) (bf16=off)' when the setting is the whole reason.
+
+    >>> from rimppl.training.compiling import Decision
+    >>> _decided(Decision(False, "bf16=off"), "bf16", "off")
+    'off (bf16=off)'
+    >>> _decided(Decision(False, "auto: fp32 on cpu"), "bf16", "auto")
+    'off (auto: fp32 on cpu) (bf16=auto)'
+    """
+    given = f"{key}={choice}"
+    return str(decision) if decision.reason == given else f"{decision} ({given})"
