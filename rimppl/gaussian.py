@@ -6,8 +6,9 @@ interpreter only needs ``loc`` and ``scale``. ``Gaussian`` is those two numbers 
 class. Every interpreter understands it: Unroll and Gibbs' generate sites take its mean
 ``loc``; SMC samples it (one fused ``torch.normal`` for a number scale, ``loc + scale * eps``
 otherwise and when ``grad=True``, so gradients reach both); Gibbs' solve sites sample it.
-``scale`` is not checked (it must be positive); ``to_distribution()`` gives the validated
-``Normal``.
+A number ``scale`` below 0 (or NaN) is refused when the Gaussian is made; a tensor ``scale`` is
+not checked (that would sync the device at every site); ``to_distribution()`` gives the
+validated ``Normal``.
 
 >>> import torch, rimppl as rim
 >>> g = rim.Gaussian(torch.zeros(3), 2.0)
@@ -32,6 +33,9 @@ class Gaussian:
     __slots__ = ("loc", "scale")
 
     def __init__(self, loc: torch.Tensor | float, scale: torch.Tensor | float):
+        if not isinstance(scale, torch.Tensor) and not scale >= 0:  # NaN fails this too
+            # A number is checked for free; a tensor scale would cost a device sync per site.
+            raise ValueError(f"rim.Gaussian: scale must be a number >= 0, got {scale!r}")
         self.loc = loc
         self.scale = scale
 

@@ -207,6 +207,15 @@ def test_gaussian_matches_normal():
     assert isinstance(g.to_distribution(), Normal) and "Gaussian(loc: tensor(5,)" in repr(g)
 
 
+@pytest.mark.parametrize("scale", [-1.0, float("nan"), -1])
+def test_a_number_scale_below_zero_or_nan_is_refused_when_the_gaussian_is_made(scale):
+    # It failed at the first draw deep in an interpreter (torch: 'normal expects std >= 0.0'),
+    # and a NaN scale drew NaNs without a word.
+    with pytest.raises(ValueError, match=r"rim.Gaussian: scale must be a number >= 0, got"):
+        rim.Gaussian(torch.zeros(3), scale)
+    assert rim.Gaussian(torch.zeros(3), 0.0).sample().eq(0).all()  # 0: the mean, legal
+
+
 def test_gaussian_proposals_under_smc_grad_reach_their_parameters():
     loc = torch.nn.Parameter(torch.tensor(0.5))
 
