@@ -80,6 +80,18 @@ class CastedLinear(nn.Module):
         return f"{in_features}, {out_features}, bias={self.bias is not None}"
 
 
+def fp32_block(t: torch.Tensor):
+    """A block that autocast does not reach on ``t``'s device: the heads whose outputs are
+    halting decisions and log-weights (q_halt, the value, the noise scale) compute in fp32
+    there, where bf16's 8-bit mantissa would round a logit of -300 by up to 1.
+
+    >>> with torch.autocast("cpu", dtype=torch.bfloat16), fp32_block(torch.ones(1)):
+    ...     (torch.ones(2, 3) @ torch.ones(3)).dtype
+    torch.float32
+    """
+    return torch.autocast(t.device.type, enabled=False)
+
+
 def rms_norm(x: torch.Tensor, eps: float = 1e-5, dim: int = -1) -> torch.Tensor:
     """RMSNorm without a gain over axis ``dim``, computed in fp32 and cast back.
 

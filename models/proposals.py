@@ -34,6 +34,8 @@ from torch import nn
 
 import rimppl as rim
 
+from .layers import fp32_block
+
 NOISE_PLACES = ("both", "latent", "solution")  # where Gaussian noise goes: z and y, z, or y
 
 
@@ -121,8 +123,9 @@ class LearnedScale(nn.Module):
         self.last: torch.Tensor | None = None  # the mean multiplier of the last call
 
     def forward(self, out: torch.Tensor) -> torch.Tensor:  # (N, P + L, D) -> (N, 1, 1)
-        raw = out[:, 0].float() @ self.weight + self.bias  # (N,)
-        factor = torch.exp(self.bound * torch.tanh(raw / self.bound))
+        with fp32_block(out):  # under autocast too: sigma's factor, and its gradient
+            raw = out[:, 0].float() @ self.weight + self.bias  # (N,)
+            factor = torch.exp(self.bound * torch.tanh(raw / self.bound))
         self.last = factor.detach().mean()
         return factor.to(out.dtype)[:, None, None]
 

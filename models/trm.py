@@ -36,6 +36,7 @@ from .layers import (
     CastedLinear,
     RotaryEmbedding,
     SwiGLU,
+    fp32_block,
     rms_norm,
     swiglu_width,
     trunc_normal_,
@@ -255,7 +256,8 @@ class ValueHead(nn.Module):
         self.bias = nn.Parameter(torch.zeros(()))
 
     def forward(self, h: torch.Tensor) -> torch.Tensor:  # (B, D) -> (B,)
-        return h.float() @ self.weight + self.bias
+        with fp32_block(h):  # under autocast too: the logit weighs SMC's particles
+            return h.float() @ self.weight + self.bias
 
 
 class TRM(nn.Module):
@@ -266,8 +268,10 @@ class TRM(nn.Module):
     - ``initial_state``: y0 and z0, one fixed trunc-normal (std 1) vector each, a buffer (saved,
       never trained), broadcast over positions.
     - ``logits``: LM head on y at the token positions; ``q_logits``: halting head on y at
-      position 0, in fp32, as (q_halt, q_continue). The halting head starts at weight 0 and
-      bias -5, so q_halt = -5 (keep going) for every input until it learns otherwise.
+      position 0, as (q_halt, q_continue), computed in fp32 also under autocast (the reference
+      rounds it to bf16: a halting decision and SMC's log-weights read it). The halting head
+      starts at weight 0 and bias -5, so q_halt = -5 (keep going) for every input until it
+      learns otherwise.
 
     >>> trm = TRM(TRMConfig(seq_len=4, dim=32, puzzle_emb_len=2))
     >>> y, z = trm.initial_state(batch_size=2)
@@ -312,7 +316,8 @@ class TRM(nn.Module):
         return self.lm_head(y[:, self.config.puzzle_emb_len :])
 
     def q_logits(self, y: torch.Tensor) -> torch.Tensor:  # (B, P + L, D) -> (B, 2)
-        return self.q_head(y[:, 0]).float()
+        with fp32_block(y):  # under autocast too: it decides halting and weighs particles
+            return self.q_head(y[:, 0].float())
 
     def value_logits(self, y: torch.Tensor) -> torch.Tensor:  # (B, P + L, D) -> (B,)
         """The value head's logit on y at position 0: its belief that this trajectory's final

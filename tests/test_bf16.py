@@ -1,0 +1,103 @@
+"""bf16 end to end: what autocast may round (the networks) and what it must not (the heads'
+logits, the log-weights and log-evidence, the losses, the checkpoint's master weights).
+
+Every test forces bf16 (``bf16=on`` or an explicit autocast): a CPU without bf16 units
+emulates it, slower but the same numbers, so these run on any machine.
+"""
+
+from __future__ import annotations
+
+from dataclasses import replace
+
+import torch
+import torch.nn.functional as F
+
+from rimppl.models.proposals import LearnedScale
+from rimppl.models.trm import TRM, TRMConfig
+
+BF16 = dict(device_type="cpu", dtype=torch.bfloat16)
+NET = TRMConfig(vocab_size=5, seq_len=16, dim=32, layers=1, heads=2, puzzle_emb_len=2,
+                value_head=True)  # fmt: skip
+
+
+def _loud_heads(trm: TRM, scale: float = 3.0, bias: float = -300.0) -> TRM:
+    """Halting and value heads whose logits lie near -300: bf16 (8 bits of mantissa) rounds
+    such a number by up to 1, fp32 by 2e-5."""
+    with torch.no_grad():
+        trm.q_head.weight.normal_(0, scale)
+        trm.q_head.bias.fill_(bias)
+        trm.value_head.weight.normal_(0, scale)
+        trm.value_head.bias.fill_(bias)
+    return trm
+
+
+def test_halting_value_and_noise_scale_heads_compute_in_fp32_under_bf16_autocast():
+    # Oracle: the heads' affine maps in float64 on the same (fp32) state.
+    trm = _loud_heads(TRM(NET))
+    y = torch.randn(6, NET.total_len, NET.dim)
+    h = y[:, 0].double()
+    q_ref = h @ trm.q_head.weight.double().T + trm.q_head.bias.double()
+    v_ref = h @ trm.value_head.weight.double() + trm.value_head.bias.double()
+    scale = LearnedScale(NET.dim)
+    with torch.no_grad():
+        scale.weight.normal_(0, 0.3)
+        scale.bias.fill_(0.7)
+    raw = h @ scale.weight.double() + scale.bias.double()
+    s_ref = torch.exp(3.0 * torch.tanh(raw / 3.0))
+    for grad in (False, True):  # the trainer's forward keeps the graph, evaluation does not
+        with torch.set_grad_enabled(grad), torch.autocast(**BF16):
+            q, v, s = trm.q_logits(y), trm.value_logits(y), scale(y)
+        assert q.dtype == v.dtype == s.dtype == torch.float32
+        torch.testing.assert_close(q.double(), q_ref, rtol=1e-6, atol=1e-4)
+        torch.testing.assert_close(v.double(), v_ref, rtol=1e-6, atol=1e-4)
+        torch.testing.assert_close(s.flatten().double(), s_ref, rtol=1e-5, atol=1e-6)
+
+
+def _episode(weight: str, sup_steps: int = 4, particles: int = 8):
+    """SMC over a small reasoner with loud heads under bf16 autocast, and every state its
+    weighing head saw (a forward hook on the head: the oracle's input)."""
+    from rimppl.evaluation.particles import ParticleConfig, episode_machine
+    from rimppl.programs import PROGRAMS
+    from rimppl.seeding import seeded
+    from rimppl.tasks import TASKS
+    from rimppl.training.reasoner import Reasoner
+
+    task = TASKS.build("sudoku", grid="4x4", num_blanks=6, test_size=3)
+    net = replace(NET, vocab_size=task.meta.vocab_size, seq_len=task.meta.seq_len)
+    r = Reasoner("trm", net, cycles=1, steps=1).eval()
+    _loud_heads(r.trm, scale=0.5, bias=-40.0)  # logits about -40 +- 10 each step
+    head = r.trm.q_head if weight == "qhalt" else r.trm.value_head
+    seen = []
+    hook = head.register_forward_hook(lambda m, args, out: seen.append(args[0].detach()))
+    cfg = ParticleConfig(particles=particles, weight=weight, form="potential", noise=0.3,
+                         resample="never")  # fmt: skip
+    split = task.test_split()
+    with torch.no_grad(), seeded(0), torch.autocast(**BF16):
+        x = r.trm.embed(split.inputs, split.puzzle_ids)
+        y0, z0 = r.initial_carry(len(split))
+        res = episode_machine(r, task, cfg, weighted_steps=sup_steps).run(
+            cfg.interpreter(), x, y0, z0, split.inputs, inner=PROGRAMS.build("trm").program,
+            sup_steps=sup_steps, cycles=1, steps=1,
+        )  # fmt: skip
+    hook.remove()
+    h = torch.stack(seen).double()  # (S, b*K, D): the fp32 states, one call per step
+    w, b = head.weight.double(), head.bias.double()
+    logits = h @ w.T + b if weight == "qhalt" else h @ w + b
+    logits = logits[..., 0] if weight == "qhalt" else logits
+    total = F.logsigmoid(logits).sum(0).view(len(split), particles)  # sum over steps
+    return res, total
+
+
+def test_smc_log_weights_and_evidence_under_bf16_autocast_are_fp32_on_the_path_taken():
+    # Oracle: the potentials of the states this run visited, in float64, summed over steps.
+    # The networks ran in bf16 (so the path is bf16's), the weighing must not round: bf16
+    # logits near -40 round by up to 0.125 a step, and that adds up over the steps.
+    import math
+
+    for weight in ("qhalt", "value"):
+        res, total = _episode(weight)
+        assert res.log_weights.dtype == res.log_evidence.dtype == torch.float32
+        log_z = torch.logsumexp(total, -1) - math.log(total.shape[-1])
+        torch.testing.assert_close(res.log_evidence.double(), log_z, rtol=0, atol=2e-4)
+        norm = total - torch.logsumexp(total, -1, keepdim=True)
+        torch.testing.assert_close(res.log_weights.double(), norm, rtol=0, atol=2e-4)
