@@ -9,6 +9,7 @@ from __future__ import annotations
 
 from dataclasses import replace
 
+import pytest
 import torch
 import torch.nn.functional as F
 
@@ -101,3 +102,69 @@ def test_smc_log_weights_and_evidence_under_bf16_autocast_are_fp32_on_the_path_t
         torch.testing.assert_close(res.log_evidence.double(), log_z, rtol=0, atol=2e-4)
         norm = total - torch.logsumexp(total, -1, keepdim=True)
         torch.testing.assert_close(res.log_weights.double(), norm, rtol=0, atol=2e-4)
+
+
+def _tiny(**kw):
+    from rimppl.training.presets import PRESETS
+
+    base = replace(PRESETS.build("tiny"), compile="off", device="cpu", eval_every=0,
+                   checkpoint_every=0)  # fmt: skip
+    return replace(base, **kw)
+
+
+def _floats(tree, where=""):
+    """(path, dtype) of every floating tensor in a nested state."""
+    if isinstance(tree, torch.Tensor):
+        return [(where, tree.dtype)] if tree.is_floating_point() else []
+    if not isinstance(tree, (dict, list, tuple)):
+        return []
+    items = tree.items() if isinstance(tree, dict) else enumerate(tree)
+    return [f for k, v in items for f in _floats(v, f"{where}.{k}")]
+
+
+@pytest.mark.parametrize(
+    "options",
+    [dict(program="trm", value=True), dict(program="hrm", noise=0.3, noise_schedule="learned")],
+    ids=["trm-value-ema", "hrm-learned-noise"],
+)
+def test_a_bf16_auto_run_resumes_in_bf16_exactly_wherever_it_resumes(tmp_path, monkeypatch,
+                                                                       options):  # fmt: skip
+    # Oracle: the same run without the interruption. The resumed session measures fp32
+    # faster (another machine, or timing noise near the threshold): it must still continue
+    # in the run's own precision, and its checkpoint holds fp32 master weights only.
+    from rimppl.checkpoint import load_checkpoint
+    from rimppl.training import trainer as trainer_module
+    from rimppl.training.compiling import Decision
+
+    measured = {"bf16": True}
+    monkeypatch.setattr(trainer_module, "decide_bf16",
+                        lambda *a, **k: Decision(measured["bf16"], "auto: measured"))  # fmt: skip
+    cfg = _tiny(bf16="auto", **options)
+    straight = trainer_module.Trainer(replace(cfg, train_steps=4), None)
+    losses = [straight.train_step()["loss"] for _ in range(4)]
+    first = trainer_module.Trainer(replace(cfg, train_steps=2), None)
+    split = [first.train_step()["loss"] for _ in range(2)]
+    path = first.save(tmp_path / "c.safetensors")
+    state, _ = load_checkpoint(path)
+    assert {d for _, d in _floats(state)} == {torch.float32} and state["bf16"] is True
+    measured["bf16"] = False
+    resumed = trainer_module.Trainer(replace(cfg, train_steps=4), None, resume=path)
+    assert resumed.bf16.enabled and "kept from the checkpoint" in resumed.header()
+    split += [resumed.train_step()["loss"] for _ in range(2)]
+    assert split == losses
+    for a, b in zip(straight.state_dict()["model"].values(), resumed.state_dict()["model"].values(),
+                    strict=True):  # fmt: skip
+        assert torch.equal(a, b)
+
+
+def test_ranks_that_measure_bf16_differently_all_train_in_fp32(monkeypatch):
+    from rimppl.training import trainer as trainer_module
+    from rimppl.training.compiling import Decision
+
+    monkeypatch.setattr(trainer_module, "decide_bf16", lambda *a, **k: Decision(True, "auto: x"))
+    half = lambda t, ctx: torch.as_tensor(t, dtype=torch.float64) * 0 + 0.5  # noqa: E731
+    monkeypatch.setattr(trainer_module.dist, "all_reduce_mean", half)
+    tr = trainer_module.Trainer(_tiny(bf16="auto"), None)
+    assert not tr.bf16.enabled and "50% of the ranks" in tr.bf16.reason
+    on = trainer_module.Trainer(_tiny(bf16="on"), None)  # an explicit choice is obeyed
+    assert on.bf16.enabled

@@ -85,7 +85,7 @@ from rimppl.models.layers import swiglu_width
 from rimppl.seeding import seeded, stream_seed
 from rimppl.training import distributed as dist
 from rimppl.training.act import ACT, ACTCarry
-from rimppl.training.compiling import compile_reasoner, decide_compile
+from rimppl.training.compiling import Decision, compile_reasoner, decide_compile, parse_choice
 from rimppl.training.config import ConfigError, TrainConfig, resume_changes
 from rimppl.training.ema import EMA
 from rimppl.training.header import format_header, header_rows
@@ -210,7 +210,7 @@ class Trainer:
         self._t0 = time.perf_counter()
         rows = self.local_batch * self.meta.seq_len
         width = swiglu_width(config.dim, config.expansion)
-        self.bf16 = decide_bf16(config.bf16, self.device, shape=(rows, config.dim, width))
+        self.bf16 = self._precision(checkpoint, shape=(rows, config.dim, width))
         self.autocast = lambda: torch.autocast(
             self.device.type, dtype=torch.bfloat16, enabled=self.bf16.enabled
         )
@@ -224,6 +224,28 @@ class Trainer:
             config.compile, steps=config.train_steps - self.step, device=self.device
         )
         self.compiled = [compile_reasoner(m) for m in self._models() if self.compile.enabled]
+
+    def _precision(self, checkpoint: TrainingCheckpoint | None, shape) -> Decision:
+        """The bf16 decision (:mod:`rimppl.training.precision`), made once per run: ``auto``
+        resumes in the precision the checkpoint trained in (a new measurement, or another
+        machine, could pick the other one, and the resumed run would then not continue the
+        uninterrupted one), and every rank takes the one precision (each times its own
+        matmul; where they disagree, fp32)."""
+        cfg = self.config
+        measured = decide_bf16(cfg.bf16, self.device, shape=shape)
+        if parse_choice(cfg.bf16, "bf16") != "auto":
+            return measured
+        kept = None if checkpoint is None else checkpoint.state.get("bf16")
+        if isinstance(kept, bool):  # older checkpoints did not record it: measure
+            here = measured.reason.removeprefix("auto: ")
+            what = "bf16" if kept else "fp32"
+            return Decision(kept, f"auto: {what} kept from the checkpoint, as the run trained "
+                                  f"(this machine alone: {here})")  # fmt: skip
+        agreed = dist.all_reduce_mean(torch.tensor(float(measured.enabled)), self.ctx).item()
+        if 0.0 < agreed < 1.0:
+            return Decision(False, f"auto: {agreed:.0%} of the ranks measured bf16 faster: "
+                                   "fp32 on every rank")  # fmt: skip
+        return measured
 
     def _models(self) -> list[Reasoner]:
         return [self.model] + ([self.ema.module] if self.ema is not None else [])
@@ -392,6 +414,7 @@ class Trainer:
             "stream": {"seed": self.config.seed, "step": self.step},
             "elapsed_s": self.elapsed(),
             "rng": rng_state(),
+            "bf16": self.bf16.enabled,  # a resume under bf16=auto keeps it (_precision)
             **self._value_state(),
         }
 
