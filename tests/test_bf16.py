@@ -168,3 +168,29 @@ def test_ranks_that_measure_bf16_differently_all_train_in_fp32(monkeypatch):
     assert not tr.bf16.enabled and "50% of the ranks" in tr.bf16.reason
     on = trainer_module.Trainer(_tiny(bf16="on"), None)  # an explicit choice is obeyed
     assert on.bf16.enabled
+
+
+def test_a_bf16_run_loads_and_evaluates_in_fp32_through_the_cli_and_load_trained(tmp_path):
+    # Oracle: the plain fp32 unroll of the checkpoint's EMA weights; `rimppl eval` (which
+    # never autocasts, on any machine) must report exactly it, and the weights are fp32.
+    import json
+
+    from rimppl.cli import main
+    from rimppl.evaluation.unroll import evaluate
+    from rimppl.training.trained import load_trained
+
+    out = tmp_path / "run"
+    sets = ["--set", "bf16=on", "compile=off", "train_steps=3", "eval_every=0"]
+    assert main(["train", "--preset", "tiny", "--out", str(out), "--no-progress", *sets]) == 0
+    assert main(["eval", "--checkpoint", str(out), "--no-progress", "--out",
+                 str(tmp_path / "ev")]) == 0  # fmt: skip
+    reported = json.loads((tmp_path / "ev" / "results.json").read_text())["results"]["ema"]
+    trained = load_trained(out)
+    model = trained.reasoner("ema")
+    assert trained.checkpoint.state["bf16"] is True
+    assert {p.dtype for p in model.state_dict().values() if p.is_floating_point()} == {
+        torch.float32
+    }
+    sup = trained.config.test_time()[0]
+    mine = evaluate(model, trained.task, trained.task.test_split(), sup_steps=sup)
+    assert reported["exact"] == mine["exact"] and reported["cell"] == mine["cell"]
