@@ -29,16 +29,21 @@ from __future__ import annotations
 import argparse
 import json
 import math
+import sys
 import time
 from dataclasses import replace
 from pathlib import Path
 
 import torch
 
-from rimppl.evaluation.decoders import NEEDS_VERIFIER
-from rimppl.training.config import apply_overrides
-from rimppl.training.presets import PRESETS
-from rimppl.training.trained import CHECKPOINT_NAME, read_checkpoint
+sys.path.insert(0, str(Path(__file__).parent))
+from _paired_stats import paired  # noqa: E402
+
+from rimppl.evaluation.decoders import NEEDS_VERIFIER  # noqa: E402
+from rimppl.files import atomic_write_text  # noqa: E402
+from rimppl.training.config import apply_overrides  # noqa: E402
+from rimppl.training.presets import PRESETS  # noqa: E402
+from rimppl.training.trained import CHECKPOINT_NAME, read_checkpoint  # noqa: E402
 
 HERE = Path(__file__).parent
 VARIANTS = {
@@ -187,7 +192,7 @@ def eval_phase(args) -> None:
             t = time.perf_counter()
             result = eval_one(args, variant, seed)
             result["eval_s"] = time.perf_counter() - t
-            path.write_text(json.dumps(result, indent=1) + "\n")
+            atomic_write_text(path, json.dumps(result, indent=1) + "\n")  # a kill: no torn file
             print(f"{path.name}: unroll {result['unroll_exact_per_step'][-1]:.4f} "
                   f"({result['eval_s']:.0f} s)", flush=True)  # fmt: skip
 
@@ -266,13 +271,15 @@ def report_phase(args) -> None:
              f"seeds {seeds} (one seed: no s.e.); per seed in eval/*.json.", ""]  # fmt: skip
     keys = list(runs[0]["tuned"])
     # a row's key is "method | weight | decoder": three columns
+    both = len(variants) == 2  # plain and noisy: their paired difference, seed by seed
     head = ("| method | weight | decoder | verifier? | calls | " + " | ".join(variants)
+            + (" | Δ noisy − plain (paired, p)" if both else "")
             + " | σ chosen (per seed) |")  # fmt: skip
-    lines += [head, "|" + "---|" * (len(variants) + 6)]
-    unroll = {v: [by[(v, s)]["unroll_exact_per_step"][-1] for s in seeds if (v, s) in by]
-              for v in variants}  # fmt: skip
+    lines += [head, "|" + "---|" * (len(variants) + 6 + both)]
     lines.append("| unroll (deterministic) | - | - | no | - | "
-                 + " | ".join(_fmt(unroll[v]) for v in variants)
+                 + " | ".join(_fmt(_unroll(by, v, seeds)) for v in variants)
+                 + (f" | {_delta(by, seeds, lambda r: r['unroll_exact_per_step'][-1])}"
+                    if both else "")
                  + " | - |")  # fmt: skip
     for key in keys:
         cells, chosen = [], []
@@ -280,6 +287,8 @@ def report_phase(args) -> None:
             rows = [by[(v, s)]["tuned"][key] for s in seeds if (v, s) in by]
             cells.append(_fmt([r["exact"] for r in rows]))
             chosen.append(f"{v}: " + ",".join(f"{r['sigma']:g}" for r in rows))
+        if both:
+            cells.append(_delta(by, seeds, lambda r, key=key: r["tuned"][key]["exact"]))
         row = runs[0]["tuned"][key]
         verifier = row["weight"] in ("verifier", "both") or row["decoder"] in NEEDS_VERIFIER
         # the independent runs come from the verifier-weighted compare(): they rank
@@ -298,6 +307,7 @@ def report_phase(args) -> None:
                    for i in range(runs[0]["sup_steps"])]  # fmt: skip
             cells = [_auroc_cell(x) for x in per]
             lines.append(f"| {v} | {sig[:-6]} | " + " | ".join(cells) + " |")
+    lines += targets(by, variants, seeds)
     speed = Path(args.results) / "speed.json"
     if speed.exists():
         sp = json.loads(speed.read_text())
@@ -311,8 +321,104 @@ def report_phase(args) -> None:
     print("\n".join(lines))
 
 
+def _unroll(by: dict, variant: str, seeds: list[int]) -> list[float]:
+    return [by[(variant, s)]["unroll_exact_per_step"][-1] for s in seeds if (variant, s) in by]
+
+
+def _delta(by: dict, seeds: list[int], value, a: str = "noisy", b: str = "plain") -> str:
+    """value(a's run) - value(b's run) in points, paired over the seeds both have."""
+    have = [s for s in seeds if (a, s) in by and (b, s) in by]
+    if not have:
+        return "-"
+    d = paired([100 * value(by[(a, s)]) for s in have], [100 * value(by[(b, s)]) for s in have])
+    return _paired_text(d)
+
+
+def _paired_text(d) -> str:
+    if d.n < 2:
+        return f"{d.mean:+.1f} (n=1: no s.e.)"
+    return f"{d.mean:+.1f} ± {d.se:.1f} (n={d.n}, p {d.p:.3f})"
+
+
+def chosen_on_validation(run: dict, method: str, weight: str, allowed) -> dict:
+    """The test row of (method, weight) at the sigma and decoder whose validation exact was
+    best among the decoders ``allowed`` takes (ties: the first listed), so a decoder is
+    chosen as honestly as sigma is (never on the test rows)."""
+    val = run["all"].get("validation") or run["all"]["test"]  # none: the test (targets says)
+    best = None
+    for sigma in run["sigmas"]:
+        test_rows = {row_key(r): r for r in run["all"]["test"][str(float(sigma))]}
+        for r in val[str(float(sigma))]:
+            if r["method"] == method and r["weight"] == weight and allowed(r["decoder"]):
+                if best is None or r["exact"] > best[0]:
+                    best = (r["exact"], test_rows[row_key(r)])
+    if best is None:
+        raise KeyError(f"no {method} row weighed by {weight}")
+    return best[1]
+
+
+def targets(by: dict, variants: list[str], seeds: list[int]) -> list[str]:
+    """Issue 15's Sudoku targets, each as the paired difference over seeds (points)."""
+    if "noisy" not in variants:
+        return []
+    noisy = [s for s in seeds if ("noisy", s) in by]
+    tuned_on = (
+        "validation"
+        if all(by[k]["validation_rows"] for k in by)
+        else "THE TEST ROWS (a run without a validation split: not an honest choice)"
+    )
+    out = ["", "Issue 15's targets on this task (paired over seeds; points; a method's decoder "
+           f"and sigma chosen on {tuned_on}):", ""]  # fmt: skip
+
+    def line(text: str, a: list[float], b: list[float], goal: float) -> str:
+        d = paired(a, b)
+        verdict = "met" if d.mean >= goal else "missed"
+        return f"- {text}: {_paired_text(d)}; goal >= {goal:+g} (the mean): {verdict}"
+
+    one = [100 * by[("noisy", s)]["tuned"]["one noisy run | none | -"]["exact"] for s in noisy]
+    unroll = [100 * x for x in _unroll(by, "noisy", noisy)]
+    out.append(line("noise-trained, one noisy run minus its deterministic unroll", one,
+                    unroll, 0.0))  # fmt: skip
+    if "plain" in variants:
+        have = [s for s in noisy if ("plain", s) in by]
+        out.append(line("noise-trained unroll minus plain unroll",
+                        [100 * x for x in _unroll(by, "noisy", have)],
+                        [100 * x for x in _unroll(by, "plain", have)], -1.0))  # fmt: skip
+    free = lambda d: d not in NEEDS_VERIFIER  # noqa: E731 (a decoder with no verifier)
+    for v in variants:
+        runs = [by[(v, s)] for s in seeds if (v, s) in by]
+        val = [100 * chosen_on_validation(r, "smc", "value", free)["exact"] for r in runs]
+        ver = [100 * chosen_on_validation(r, "smc", "verifier", lambda d: True)["exact"]
+               for r in runs]  # fmt: skip
+        out.append(line(f"{v}: SMC by the value alone (no verifier anywhere) minus SMC by the "
+                        "verifier", val, ver, -3.0))  # fmt: skip
+    for v in variants:
+        runs = [by[(v, s)] for s in seeds if (v, s) in by]
+        steps = len(runs[0]["alignment"]["value_auroc"])
+        gaps = []
+        for i in range(steps):  # a step where every row is right (or wrong) has no AUROC
+            pairs = [(r["alignment"]["value_auroc"][i], r["alignment"]["q_halt_auroc"][i])
+                     for r in runs]  # fmt: skip
+            pairs = [(a, b) for a, b in pairs if _number(a) and _number(b)]
+            if pairs:
+                gaps.append(paired([a for a, _ in pairs], [b for _, b in pairs]))
+        if not gaps:
+            out.append(f"- {v}: no step has an AUROC for both signals")
+            continue
+        worst = min(gaps, key=lambda d: d.mean)
+        verdict = "met" if worst.mean > 0 else "missed"
+        out.append(f"- {v}: value AUROC minus q_halt's at the step where it is smallest "
+                   f"({len(gaps)} steps): {worst.mean:+.4f} ± {worst.se:.4f}; goal > 0 at every "
+                   f"step: {verdict}")  # fmt: skip
+    return out
+
+
+def _number(x) -> bool:
+    return x is not None and not math.isnan(x)
+
+
 def _auroc_cell(xs: list[float]) -> str:
-    xs = [x for x in xs if not math.isnan(x)]
+    xs = [x for x in xs if _number(x)]
     if not xs:
         return "n/a"
     m, se = mean_se(xs)
