@@ -51,7 +51,7 @@ def main(argv: list[str] | None = None) -> None:
     p.add_argument("--backend", default="sklearn")
     p.add_argument("--seeds", type=int, default=10)
     p.add_argument("--data", default=None)
-    p.add_argument("--out", default="results/tabrim-chains")
+    p.add_argument("--out", default=str(Path(__file__).parent / "results" / "tabrim-chains"))
     args = p.parse_args(argv)
     rows = []
     for form, chains, resample in SETTINGS:

@@ -96,7 +96,7 @@ def main(argv: list[str] | None = None) -> None:
     p.add_argument("--tables", default=",".join(SUITE))
     p.add_argument("--models", default=",".join(MODELS))
     p.add_argument("--seeds", type=int, default=3)
-    p.add_argument("--out", default="benchmarks/results/tabrim-conditionals")
+    p.add_argument("--out", default=str(Path(__file__).parent / "results" / "tabrim-conditionals"))
     p.add_argument("--from-results", action="store_true")
     args = p.parse_args(argv)
     torch.set_num_threads(1)

@@ -117,7 +117,7 @@ def main(argv: list[str] | None = None) -> None:
     p.add_argument("--cells", default=None, help="rows x features, e.g. 1000x20,10000x50")
     p.add_argument("--no-select", action="store_true", help="TabRIM always on (no selection)")
     p.add_argument("--threads", type=int, default=1)
-    p.add_argument("--out", default="benchmarks/results/tabrim-scaling")
+    p.add_argument("--out", default=str(Path(__file__).parent / "results" / "tabrim-scaling"))
     p.add_argument("--from-results", action="store_true")
     args = p.parse_args(argv)
     torch.set_num_threads(args.threads)

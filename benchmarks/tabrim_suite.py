@@ -45,7 +45,7 @@ def main(argv: list[str] | None = None) -> None:
     p.add_argument("--fixed", action="store_true", help="also run TabRIM without selection")
     p.add_argument("--no-select", action="store_true", help="run only TabRIM without selection "
                    "(the fixed variant; the select runs cost the inner folds' chains)")  # fmt: skip
-    p.add_argument("--out", default="benchmarks/results/tabrim-suite")
+    p.add_argument("--out", default=str(Path(__file__).parent / "results" / "tabrim-suite"))
     p.add_argument("--from-results", action="store_true", help="only print the runs in --out")
     args = p.parse_args(argv)
     tables = [t for t in args.tables.split(",") if t]

@@ -36,7 +36,7 @@ def main(argv: list[str] | None = None) -> None:
     p.add_argument("--resample", default="adaptive", help="the weighted form's resampling")
     p.add_argument("--backend-options", default="{}", help="JSON, for every backend")
     p.add_argument("--data", default=None)
-    p.add_argument("--out", default="results/tabrim-table")
+    p.add_argument("--out", default=str(Path(__file__).parent / "results" / "tabrim-table"))
     p.add_argument("--from-results", action="store_true", help="only print the runs in --out")
     args = p.parse_args(argv)
     levels = tuple(float(v) for v in args.levels.split(",") if v.strip())
