@@ -73,6 +73,8 @@ def _table_flags(data) -> None:
     data.add_argument("--numeric", default=None, help="CSV numeric columns: a,b,c (not the "
                       "target)")  # fmt: skip
     data.add_argument("--drop", default=None, help="columns to leave out: a,b (not the target)")
+    data.add_argument("--delimiter", default=None, help="CSV field delimiter: ',' (default), "
+                      "';', tab or '|'")  # fmt: skip
     data.add_argument(
         "--missing",
         action="append",
@@ -209,7 +211,19 @@ def _spec(args: argparse.Namespace) -> dict | None:
         if spec is None:
             raise _usage("--drop applies to CSV files (give --target or --spec too)")
         spec["drop"] = spec.get("drop", []) + _names(args.drop)
+    if args.delimiter is not None:
+        if spec is None:
+            raise _usage("--delimiter applies to CSV files (give --target or --spec too)")
+        spec["delimiter"] = _delimiter(args.delimiter)
     return spec
+
+
+def _delimiter(text: str) -> str:
+    """The one character of --delimiter; ``tab`` and ``\\t`` spell a tab."""
+    char = "\t" if text.strip().lower() in ("tab", "\\t") else text
+    if len(char) != 1 or char in ('"', "\n", "\r"):
+        raise _usage(f"--delimiter {text!r}: give one character, e.g. ';' or tab")
+    return char
 
 
 def _value(text: str):

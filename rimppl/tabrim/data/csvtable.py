@@ -41,12 +41,14 @@ from rimppl.tabrim.data.table import (
     DataWarning,
     Table,
     column_warnings,
+    row_warnings,
 )
 from rimppl.tabrim.data.uci import DataFormatError
 from rimppl.tasks.base import TaskError
 
 NA_VALUES = ("?", "", "NA", "NaN", "nan")
 _NEGATE = {"=": "!=", "!=": "=", ">": "<=", ">=": "<", "<": ">=", "<=": ">"}
+_DECIMAL_COMMA = re.compile(r"^[+-]?\d*,\d+$")
 _TARGET = re.compile(r"^\s*([^=!<>]+?)\s*(!=|>=|<=|=|>|<)\s*([^=!<>\s].*?)\s*$")
 
 
@@ -74,6 +76,13 @@ class ColumnSpec:
                 raise TaskError(f"the CSV spec's {key!r} must be a list of column names/strings")
         if not isinstance(self.missing, dict):
             raise TaskError("the CSV spec's 'missing' maps a column to a list of values")
+        if (
+            not isinstance(self.delimiter, str)
+            or len(self.delimiter) != 1
+            or self.delimiter in ('"', "\n", "\r")
+        ):
+            raise TaskError(f"the CSV delimiter {self.delimiter!r} must be one character other "
+                            "than a quote or a line break, e.g. ',' ';' or a tab")  # fmt: skip
         self.missing = {k: list(v) if isinstance(v, list) else [v] for k, v in self.missing.items()}
         self._check_target()
 
@@ -135,7 +144,7 @@ def load_csv(source: str | os.PathLike, spec: ColumnSpec) -> Table:
     except UnicodeDecodeError as e:
         raise DataFormatError(str(path), f"is not UTF-8 text ({e.reason})") from None
     table = parse_csv(text, spec, origin=str(path))
-    for message in column_warnings(table):
+    for message in column_warnings(table) + row_warnings(table):
         warnings.warn(f"{path}: {message}", DataWarning, stacklevel=2)
     return table
 
@@ -148,6 +157,7 @@ def parse_csv(text: str, spec: ColumnSpec, *, origin: str = "<csv>") -> Table:
         raise DataFormatError(origin, "needs a header line and at least one data row")
     (_, header), body = numbered[0], numbered[1:]
     header = [h.strip() for h in header]
+    _check_delimiter(header, spec.delimiter, origin)
     if len(set(header)) != len(header):
         dup = sorted({h for h in header if header.count(h) > 1})
         raise DataFormatError(origin, f"repeats column name(s) {dup} in its header", line=1)
@@ -180,6 +190,23 @@ def parse_csv(text: str, spec: ColumnSpec, *, origin: str = "<csv>") -> Table:
     return Table(
         tuple(features), tuple(kinds), tuple(categories), np.stack(columns, 1), y, target, classes
     )
+
+
+def _check_delimiter(header: list[str], delimiter: str, origin: str) -> None:
+    """A header read as one column that another delimiter would split is the wrong
+    delimiter, said before the rows' field counts (a ';' file with decimal commas would
+    otherwise read as rows longer than their header)."""
+    if len(header) != 1:
+        return
+    for other, flag in ((";", "';'"), ("\t", "tab"), ("|", "'|'"), (",", "','")):
+        if other != delimiter and other in header[0]:
+            raise DataFormatError(
+                origin,
+                f"its header reads as the one column {header[0][:60]!r} with the delimiter "
+                f"{delimiter!r}, and holds {flag}: the file looks {flag}-separated; pass "
+                f'--delimiter {flag} ("delimiter" in --spec)',
+                line=1,
+            )
 
 
 def parse_target(target: str) -> tuple[str, str | None, str | None]:
@@ -298,6 +325,16 @@ def _kind(name: str, values: Sequence, spec: ColumnSpec, na: set, origin: str, l
     others = [(v, line) for v, line in observed if _number(v) is None]
     if not others:
         return NUMERIC if observed else CATEGORICAL
+    if all(_DECIMAL_COMMA.match(v) for v, _ in others):  # the numbers among them: integers
+        (v, line) = others[0]
+        raise DataFormatError(
+            origin,
+            f"{v!r} reads as a number written with a decimal comma, as does every value of "
+            "the column that is not a whole number: write decimal points (1.5), or declare "
+            f"the column categorical (--categorical {name}) if its values are labels",
+            line=line,
+            column=name,
+        )
     if 2 * len(others) < len(observed):
         (v, line), k = others[0], len(observed) - len(others)
         more = f" ({len(others)} such cells)" if len(others) > 1 else ""

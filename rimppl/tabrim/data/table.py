@@ -318,14 +318,65 @@ def column_warnings(table: Table, physiological: Sequence[str] = PHYSIOLOGICAL) 
                     f"{others.min():g}..{others.max():g}: if 0 means missing, declare it "
                     f"(--missing {name}=0)"
                 )
-        if np.unique(col).size == 1:
+        distinct = np.unique(col).size
+        if distinct == 1:
             value = col[0] if table.categories[j] is None else table.categories[j][int(col[0])]
             shown = f"{value:g}" if isinstance(value, float) else repr(value)
             out.append(
                 f"column {name!r}: constant (every observed value is {shown}): it carries "
                 "no information"
             )
+        elif _identifier(col, distinct, table.kinds[j]):
+            what = (f"its own whole number ({col.min():g}..{col.max():g})"
+                    if table.kinds[j] == NUMERIC else "a label of its own")  # fmt: skip
+            out.append(
+                f"column {name!r}: every row has {what}: it looks like a row identifier, "
+                f"which cannot carry over to new rows: leave it out (--drop {name})"
+            )
     return out
+
+
+def _identifier(col: np.ndarray, distinct: int, kind: str) -> bool:
+    """Whether a column's observed values look like row identifiers: at least 20, all
+    distinct, and labels or whole numbers that are consecutive but for a few gaps (a
+    measurement with distinct values, continuous or spread out, is not)."""
+    if col.size < 20 or distinct != col.size:
+        return False
+    if kind != NUMERIC:
+        return True
+    span = col.max() - col.min() + 1  # rows deleted from a numbered file leave a few gaps
+    return bool((col == np.round(col)).all() and span <= 1.05 * col.size + 1)
+
+
+def row_warnings(table: Table) -> list[str]:
+    """Warnings about rows that are legal but suspicious: rows that repeat another row
+    exactly (every feature, missing ones alike, and the class), in a table with a numeric
+    feature (rows of categories alone repeat by chance). A split can put copies on both
+    sides, so held-out scores read higher than on new rows.
+
+    >>> import numpy as np
+    >>> x = np.array([[1.0, np.nan], [1.0, np.nan], [2.0, 3.0], [1.0, np.nan]])
+    >>> t = Table(("a", "b"), ("numeric", "numeric"), (None, None), x, np.array([0, 0, 1, 0]),
+    ...           "y", ("n", "p"))
+    >>> row_warnings(t)
+    ['2 of 4 rows repeat an earlier row exactly (features and class; data rows 2, 4, counting from 1): a split can put copies of a row on both sides, so held-out scores read high; remove them unless they are real repeats']
+    """  # noqa: E501
+    if len(table) < 2 or NUMERIC not in table.kinds:
+        return []  # rows of a few categories repeat by chance (Ljubljana: 14 of 286)
+    # NaN != NaN, so missing cells are compared by a mask beside the filled values
+    keyed = np.concatenate(
+        [np.nan_to_num(table.x, nan=0.0), np.isnan(table.x), table.y[:, None]], axis=1
+    )
+    _, first = np.unique(keyed, axis=0, return_index=True)
+    repeats = np.setdiff1d(np.arange(len(table)), first)
+    if repeats.size == 0:
+        return []
+    shown = ", ".join(str(i + 1) for i in repeats[:10]) + (", ..." if repeats.size > 10 else "")
+    return [
+        f"{repeats.size} of {len(table)} rows repeat an earlier row exactly (features and "
+        f"class; data rows {shown}, counting from 1): a split can put copies of a row on "
+        "both sides, so held-out scores read high; remove them unless they are real repeats"
+    ]
 
 
 def corrupt(

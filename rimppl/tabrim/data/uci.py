@@ -39,6 +39,7 @@ from rimppl.tabrim.data.table import (
     Table,
     column_warnings,
     declare_missing,
+    row_warnings,
 )
 
 UCI_ARCHIVE = "https://archive.ics.uci.edu/ml/machine-learning-databases/"
@@ -152,15 +153,16 @@ def load_heart(
     sha256 of every file whose original's hash is known (Cleveland's data file and the names
     file); a file with no known hash loads with a :class:`DataWarning` saying so. missing:
     per column, values that mean "missing" (e.g. ``{"chol": [0]}``: Switzerland's cholesterol
-    is 0 throughout). Constant columns and zeros in physiological columns are reported as
-    :class:`DataWarning` (:func:`~rimppl.tabrim.data.table.column_warnings`).
+    is 0 throughout). Constant columns, zeros in physiological columns, identifier columns and
+    repeated rows are reported as :class:`DataWarning`
+    (:func:`~rimppl.tabrim.data.table.column_warnings`, ``row_warnings``).
     """
     files = _heart_files(source)
     data, names_text, origin, names_origin = _read_pair(source, names, files, verify)
     table = parse_heart(data, names_text, origin=origin, names_origin=names_origin)
     if missing:
         table = declare_missing(table, missing)
-    for message in column_warnings(table):
+    for message in column_warnings(table) + row_warnings(table):
         warnings.warn(f"{origin}: {message}", DataWarning, stacklevel=2)
     return table
 
