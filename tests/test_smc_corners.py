@@ -6,6 +6,8 @@ from __future__ import annotations
 
 import math
 
+import pyro
+import pyro.distributions as pdist
 import pytest
 import torch
 from oracles import kalman, kalman_1d
@@ -721,3 +723,66 @@ def test_an_impossible_particles_nan_value_does_not_poison_the_estimate():
         reweight=lambda c, p, z: rim.Weighted(c, torch.full_like(z, -math.inf)),
     )
     assert none.run(rim.SMC(particles=4), torch.zeros(2)).estimate().isnan().all()
+
+
+def test_a_log_weight_broadcast_to_rows_by_rows_is_refused_not_summed():
+    """A (rows, 1) state scored against a (rows,) observation broadcasts to (rows, rows):
+    its sum over the second dim weighs each particle by every other row's data. It used to be
+    accepted, with log Z off by four orders of magnitude (-22074 against the Kalman filter's
+    -5.88 on a 4-step chain); the right shape matches the filter."""
+    ys = torch.tensor([[0.5, -0.3, 1.2, 0.7], [1.0, 0.0, -1.0, 0.5]])
+
+    @rim.program
+    def chain(x, obs):
+        for t in range(obs.shape[-1]):
+            x = rim.reweight("x", rim.solve("x", x), x, obs[..., t])
+        return x
+
+    def run(weight, interpreter=None):
+        m = rim.Machine(chain, solve=lambda x: Normal(x, 1.0), reweight={"x": weight})
+        return m.run(interpreter or rim.SMC(particles=4000), torch.zeros(2, 1), ys)
+
+    slip = lambda c, p, o: rim.Weighted(c, Normal(c, 1.0).log_prob(o))  # noqa: E731
+    for interpreter in (rim.SMC(particles=8), rim.Gibbs(chains=8, burn_in=0, samples=1)):
+        with pytest.raises(rim.SiteShapeError, match=r"reweight site 'x': a log-weight of shape "
+                           r"\((16|8), \1\) where \(\1,\) was expected.*broadcast"):  # fmt: skip
+            run(slip, interpreter)
+    res = run(lambda c, p, o: rim.Weighted(c, Normal(c.squeeze(-1), 1.0).log_prob(o)))
+    exact, _, _ = kalman_1d(ys, a=1.0, q=1.0, r=1.0, m0=0.0, p0=0.0)
+    assert torch.allclose(res.log_evidence.double(), exact, atol=0.1)
+    kept = run(lambda c, p, o: rim.Weighted(c, Normal(c, 1.0).log_prob(o[:, None])))  # (rows, 1)
+    assert torch.allclose(kept.log_evidence.double(), exact, atol=0.1)
+
+
+def test_an_observed_sample_sites_log_prob_may_keep_event_dims_but_not_broadcast_rows():
+    o = torch.tensor([0.3, -0.4])
+
+    def run(model, x, particles=4000):
+        return rim.Machine(rim.program(model), solve=lambda x: Normal(x, 1.0)).run(
+            rim.SMC(particles=particles), x, o
+        )
+
+    def per_dim(x, o):  # (rows, 3) against an observation (rows, 3): three event dims, summed
+        x = rim.solve("x", x)
+        pyro.sample("o", pdist.Normal(x, 1.0), obs=o[:, None].expand(-1, 3))
+        return x
+
+    res = run(per_dim, torch.zeros(2, 3))
+    exact = 3 * Normal(0.0, math.sqrt(2.0)).log_prob(o)
+    assert torch.allclose(res.log_evidence, exact, atol=0.1)
+
+    def shared(x, o):  # one observation shared by every row: the batch shape is the rows'
+        x = rim.solve("x", x)
+        pyro.sample("o", pdist.Normal(x, 1.0), obs=torch.tensor([0.3, 0.3, 0.3]))
+        return x
+
+    assert run(shared, torch.zeros(2, 3)).log_evidence.isfinite().all()
+
+    def slip(x, o):  # a (rows, 1) location against the (rows,) observation
+        x = rim.solve("x", x)
+        pyro.sample("o", pdist.Normal(x, 1.0), obs=o)
+        return x
+
+    with pytest.raises(rim.SiteShapeError, match=r"sample site 'o': a log-weight of shape "
+                       r"\(16, 16\) where the distribution's batch shape \(16, 1\)"):  # fmt: skip
+        run(slip, torch.zeros(2, 1), particles=8)

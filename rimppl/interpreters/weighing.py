@@ -130,6 +130,7 @@ def site_log_weight(msg: dict, lw: Any, n_rows: int, who: str, row_kind: str) ->
             f"{msg['type']} site {msg['name']!r}: {who} needs one log-weight per {row_kind} "
             f"row, shape ({n_rows},); got {got}"
         )
+    _check_trailing(msg, lw, n_rows)
     if lw.dtype == torch.bool:  # True / False would read as log-weights 1 / 0
         raise SiteShapeError(
             f"{msg['type']} site {msg['name']!r}: a bool log-weight is ambiguous (True would "
@@ -147,6 +148,31 @@ def site_log_weight(msg: dict, lw: Any, n_rows: int, who: str, row_kind: str) ->
     if lw.dim() > 1:
         lw = lw.reshape(n_rows, -1).sum(-1)  # event dims of an observed sample site
     return lw
+
+
+def _check_trailing(msg: dict, lw: torch.Tensor, n_rows: int) -> None:
+    """Dims after the rows: a reweight handler's log-weight has none (size-1 dims aside); an
+    observed sample site's log-probability has its distribution's batch shape or the value's
+    leading dims (the extra dims are summed as event dims), never more. A (rows, rows)
+    log-weight is the broadcasting slip of a (rows, 1) against a (rows,) tensor; summed, it
+    would weigh every row by every other row's data."""
+    if lw.dim() == 1:
+        return
+    if msg["type"] == "sample":
+        value, batch = msg["value"], tuple(getattr(msg["fn"], "batch_shape", ()))
+        shape = tuple(value.shape) if isinstance(value, torch.Tensor) else ()
+        if tuple(lw.shape) in (batch, shape[: lw.dim()]):
+            return
+        expected = f"the distribution's batch shape {batch}"
+    else:
+        if all(d == 1 for d in lw.shape[1:]):
+            return
+        expected = f"({n_rows},)"
+    raise SiteShapeError(
+        f"{msg['type']} site {msg['name']!r}: a log-weight of shape {tuple(lw.shape)} where "
+        f"{expected} was expected: was a ({n_rows}, 1) tensor broadcast against a ({n_rows},) "
+        "one? Give one log-weight per row (sum the other dims yourself)"
+    )
 
 
 def _align(factor: Any, lw: torch.Tensor, msg: dict, what: str) -> Any:
