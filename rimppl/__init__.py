@@ -41,7 +41,7 @@ from rimppl.interpreters import (
     WeightedResult,
     interpreter,
 )
-from rimppl.machine import Machine
+from rimppl.machine import Machine, UnusedHandlerWarning
 from rimppl.primitives import generate, reweight, solve
 from rimppl.program import Program, program
 from rimppl.trace import Site, trace
@@ -71,6 +71,7 @@ __all__ = [
     "UnknownInterpreterError",
     "Unroll",
     "UnsupportedSiteError",
+    "UnusedHandlerWarning",
     "Weighted",
     "WeightedResult",
     "fold",

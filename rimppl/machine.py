@@ -24,6 +24,9 @@ serialised by one process-wide lock, because Pyro's handler stack is shared by a
 
 from __future__ import annotations
 
+import os
+import sys
+import warnings
 from collections.abc import Callable, Mapping
 from typing import Any
 
@@ -32,6 +35,10 @@ from torch import nn
 from rimppl import _runtime
 from rimppl.errors import MissingHandlerError
 from rimppl.program import Program, program
+
+
+class UnusedHandlerWarning(UserWarning):
+    """A handler bound to a site name that no site of its kind used in a whole run."""
 
 
 def _identity(candidate: Any, previous: Any, *context: Any) -> Any:
@@ -65,6 +72,7 @@ class Machine(nn.Module):
 
         self.interpreter = as_interpreter(interpreter)
         self._cache: dict[tuple[str, str], Callable] = {}
+        self._unused_said = False
 
     def _bind_kind(self, kind: str, spec: Any) -> None:
         if spec is None:
@@ -128,10 +136,37 @@ class Machine(nn.Module):
         local.counters.append({})
         local.floor = _runtime.pyro_depth()
         try:
-            return self.program(*args, **kwargs)
+            out = self.program(*args, **kwargs)
         finally:
             local.counters.pop()
             local.bindings.pop()
+        if not self._unused_said:
+            self._say_unused()
+        return out
+
+    def _say_unused(self) -> None:
+        """Warn (once per machine) about handlers bound by name that no site of their kind
+        has used after a whole execution: a misspelt name would otherwise leave its site on
+        the default (a reweight site on the identity) without a word."""
+        self._unused_said = True
+        lines = []
+        for kind in ("solve", "generate", "reweight"):
+            spec = self._plain.get(kind)
+            if not isinstance(spec, dict):
+                continue
+            bound = set(spec) | set(getattr(self, f"{kind}_handlers"))
+            ran = {name for k, name in self._cache if k == kind}
+            unused = sorted(bound - ran)
+            if unused:
+                lines.append(f"{kind} handler(s) {unused} (the {kind} sites that ran: "
+                             f"{sorted(ran)})")  # fmt: skip
+        if lines:
+            warnings.warn(
+                f"rim.Machine({self.program!r}): no site used the {'; '.join(lines)}: a "
+                "misspelt site name leaves its site on the default",
+                UnusedHandlerWarning,
+                stacklevel=_caller_level(),
+            )
 
     def run(self, interpreter: Any, *args: Any, **kwargs: Any) -> Any:
         """Run the program under ``interpreter`` (a name such as ``"smc"`` or an object)."""
@@ -147,3 +182,19 @@ class Machine(nn.Module):
 
     def extra_repr(self) -> str:
         return f"program={self.program!r}, interpreter={self.interpreter!r}"
+
+
+def _caller_level() -> int:
+    """The ``stacklevel`` (seen from a function of this module calling ``warnings.warn``)
+    of the first frame outside rimppl, torch and pyro: the user's line, whatever the
+    interpreter's depth."""
+    import pyro
+    import torch
+
+    roots = tuple(os.path.dirname(m.__file__) for m in (pyro, torch)) + (
+        os.path.dirname(os.path.abspath(__file__)),
+    )
+    frame, level = sys._getframe(2), 2  # level 1: the function that warns
+    while frame is not None and frame.f_code.co_filename.startswith(roots):
+        frame, level = frame.f_back, level + 1
+    return level

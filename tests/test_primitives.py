@@ -2,6 +2,8 @@
 
 from __future__ import annotations
 
+import warnings
+
 import pytest
 import torch
 from torch import nn
@@ -64,6 +66,28 @@ def test_missing_handler_names_the_site_and_the_fix():
     m = rim.Machine(loop, solve={"y": lambda x, z: x})
     with pytest.raises(rim.MissingHandlerError, match=r"bound solve sites: \['y'\]"):
         m(torch.ones(1), torch.zeros(1))
+
+
+def test_a_handler_bound_to_a_name_no_site_uses_is_warned_about_once():
+    """reweight={"zz": ema} (a typo for "z") used to run TRM's identity Reweighter in silence:
+    RIMA's results under TRM's name."""
+    ema = lambda c, p: 0.5 * c + 0.5 * p  # noqa: E731
+    m = rim.Machine(loop, solve=lambda x, z: x + z, reweight={"zz": ema, "z": ema},
+                    generate={"y": lambda y: y})  # fmt: skip
+    with pytest.warns(rim.UnusedHandlerWarning) as caught:
+        m(torch.ones(1), torch.zeros(1))
+    (w,) = caught
+    assert "no site used the generate handler(s) ['y'] (the generate sites that ran: [])" in (
+        str(w.message)
+    )
+    assert "reweight handler(s) ['zz'] (the reweight sites that ran: ['z'])" in str(w.message)
+    with warnings.catch_warnings():
+        warnings.simplefilter("error")
+        m(torch.ones(1), torch.zeros(1))  # once per machine
+        m.run(rim.SMC(particles=2), torch.ones(1), torch.zeros(1))
+        used = rim.Machine(loop, solve=lambda x, z: x + z, reweight={"z": ema})
+        used(torch.ones(1), torch.zeros(1))  # every name used: nothing to say
+        assert torch.allclose(used(torch.ones(1), torch.zeros(1), steps=1), torch.tensor([0.5]))
 
 
 def test_primitive_outside_a_machine_is_an_error():

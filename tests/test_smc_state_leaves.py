@@ -174,6 +174,7 @@ def test_particle_rows_inside_a_plain_object_are_refused_not_left_behind():
     assert m.run(rim.SMC(particles=K), torch.zeros(2)).values.shape == (2, K)
 
 
+@pytest.mark.filterwarnings("ignore::rimppl.UnusedHandlerWarning")  # 'keep' ran in 1 case
 @pytest.mark.parametrize(
     "start, keep_site, where",
     [
