@@ -385,3 +385,41 @@ def test_estimate_refuses_generate_values_without_one_row_per_chain():
     res = m.run(rim.Gibbs(chains=3, burn_in=0, samples=3), torch.zeros(2))
     with pytest.raises(rim.SiteShapeError, match=r"estimate\('g'\).*shape \(3,\).*\(3, 2, 3\)"):
         res.estimate("g")
+
+
+def test_an_input_updated_in_place_follows_the_resampled_chains():
+    """A sweep that keeps per-chain memory in an input it updates in place (mem.add_(z)) used
+    to keep that memory on the old chains when the chains were resampled: the state moved,
+    the memory did not. Oracle: the same sweep with the memory carried in the state (which is
+    re-indexed), on the same random stream; the caller's tensor is never touched."""
+
+    @rim.program
+    def memory_in_input(z, mem):
+        z = rim.solve("z", mem)
+        mem.add_(z)
+        rim.reweight("w", z, z)
+        rim.generate("m", mem)
+        return z
+
+    @rim.program
+    def memory_in_state(s, _unused):
+        z, mem = s
+        z = rim.solve("z", mem)
+        mem = mem + z
+        rim.reweight("w", z, z)
+        rim.generate("m", mem)
+        return z, mem
+
+    handlers = dict(solve=lambda m: rim.Gaussian(0.3 * m, 1.0),
+                    reweight=lambda c, p: rim.Weighted(c, -2.0 * (c[:, 0] - 1.5) ** 2),
+                    generate=lambda m: m.clone())  # fmt: skip
+    gibbs = rim.Gibbs(chains=16, burn_in=0, samples=6, resample="always")
+    start, mem = torch.zeros(3, 1), torch.zeros(3, 1)
+    torch.manual_seed(5)
+    got = rim.Machine(memory_in_input, **handlers).run(gibbs, start, mem)
+    torch.manual_seed(5)
+    want = rim.Machine(memory_in_state, **handlers).run(gibbs, (start, mem.clone()), mem)
+    assert got.resampled.all()
+    assert torch.equal(got.samples["m"], want.samples["m"])
+    assert torch.equal(got.log_evidence, want.log_evidence)
+    assert torch.equal(mem, torch.zeros(3, 1))  # the run's copy was updated, not the caller's

@@ -5,7 +5,8 @@ pytree of tensors, or dataclass instances holding them, of one structure; an obj
 class holding chain rows is refused, in the state or at a site, as Gibbs could not repeat, copy
 or resample its tensors); it may update the state in place (the interpreter hands it memory of
 its own and copies what it keeps). Each tensor input is repeated ``chains`` times along dim 0
-(problem-major: row b*C + c). In a sweep, solve sites *sample* the full conditionals their
+(problem-major: row b*C + c), into the run's own copy; one the program updates in place holds
+per-chain values from then on and is re-indexed with the state at resampling. In a sweep, solve sites *sample* the full conditionals their
 handlers return; reweight sites give importance log-weights of the sweep's state (summed within
 a sweep, not accumulated across sweeps); generate sites give the estimand, a distribution
 contributing its mean (e.g. the predictive probabilities of a Bernoulli or OneHotCategorical).
@@ -310,6 +311,7 @@ class Gibbs(Interpreter):
         state, args, kwargs = expand_inputs((state, args, kwargs), c)
         # The chain state is the program's to update: give it memory of its own.
         state = map_tensors(torch.clone, state)
+        inputs = _Inputs((args, kwargs), n)
         spec = _structure(state)
         chain = _Chains(self, batch, device, dtype)
         kept: dict[str, list[torch.Tensor]] = {}
@@ -336,6 +338,7 @@ class Gibbs(Interpreter):
                     anc = chain.keep(messenger.rel, messenger.off)
                     if anc is not None:
                         state = _reindex(state, anc, n)
+                        inputs.reindex(anc)
         samples = {
             name: torch.stack([unflatten(v, batch, c) for v in vals]) for name, vals in kept.items()
         }
@@ -457,6 +460,30 @@ def _structure(state: Any) -> list:
     return [
         tuple(t.shape) if isinstance(t, torch.Tensor) else type(t).__name__ for t in leaves(state)
     ]
+
+
+class _Inputs:
+    """The run's (N, ...) input tensors. They are the same across a problem's chains, so
+    resampling skips them, unless the program updated one in place (its version counter
+    moved): from then on it holds per-chain values and is re-indexed with the state, in
+    place (it is the run's copy, not the caller's)."""
+
+    def __init__(self, inputs: Any, n: int):
+        found = {id(t): t for t in leaves(inputs) if isinstance(t, torch.Tensor) and t.dim() > 0
+                 and t.shape[0] == n}  # fmt: skip
+        self.watched = [(t, t._version) for t in found.values()]
+        self.mutated: list[torch.Tensor] = []
+
+    def reindex(self, rows: torch.Tensor) -> None:
+        still = []
+        for t, version in self.watched:
+            if t._version != version:
+                self.mutated.append(t)
+            else:
+                still.append((t, version))
+        self.watched = still
+        for t in self.mutated:
+            t.copy_(t.index_select(0, rows.to(t.device)))
 
 
 def _reindex(state: Any, rows: torch.Tensor, n: int) -> Any:
