@@ -1,24 +1,28 @@
-"""Plain vs noise-trained reasoners (issue 15): train sudoku6-cpu with and without training
-noise (both with a value head) at several seeds, then score each checkpoint the same way.
+"""Plain vs noise-trained reasoners (issue 15): train sudoku6-cpu (or maze-cpu, ``--preset``)
+with and without training noise (both with a value head) at several seeds, then score each
+checkpoint the same way.
 
 Phases (``--phase``; each keeps what it finished and skips it on a restart, so an interrupted
 run resumes and slices run apart merge):
 
 - ``train``: ``rimppl train --preset sudoku6-cpu --set seed=S train_steps=600 threads=1
-  value=true [noise=0.3 noise_on=both]`` per (variant, seed), one at a time, into
-  ``--runs/<variant>-s<seed>`` (a partial run is resumed from its checkpoint).
+  value=true [noise=0.3 noise_on=both]`` (Maze: ``--preset maze-cpu``, its 3000 steps) per
+  (variant, seed), one at a time, into ``--runs/<variant>-s<seed>`` (a partial run is
+  resumed from its checkpoint).
 - ``eval``: per checkpoint, on the 24-blank test (``task.num_blanks=24``, ``--test-size``
-  rows): the deterministic unroll, the AUROC per step of the value and of q_halt against
-  the final answer's exactness, one noisy run, best-of-K and SMC (K = ``--particles``) by
-  the verifier, q_halt and the value, every particle method at its own sigma chosen among
-  ``--sigmas`` on a validation split (``--validation`` rows drawn apart from the test),
-  written to ``--results/eval/<variant>-s<seed>.json``.
+  rows; Maze: ``--test-size`` of the preset's test mazes): the deterministic unroll, the
+  AUROC per step of the value and of q_halt against the final answer's exactness, one noisy
+  run, best-of-K and SMC (K = ``--particles``) by the verifier, q_halt and the value, every
+  particle method at its own sigma chosen among ``--sigmas`` on a validation split
+  (``--validation`` rows drawn apart from the test), written to
+  ``--results/eval/<variant>-s<seed>.json``.
 - ``speed``: training steps per second with and without noise, both trainers in one
   process, alternating blocks of steps (``--results/speed.json``).
 - ``report``: the per-seed table and mean +- standard error over seeds
   (``--results/report.md``).
 
     nice -n 5 python benchmarks/noise_training.py --phase train
+    nice -n 5 python benchmarks/noise_training.py --preset maze-cpu --phase train  # 3000 steps
     nice -n 5 python benchmarks/noise_training.py --phase eval
     python benchmarks/noise_training.py --phase speed
     python benchmarks/noise_training.py --phase report
@@ -52,12 +56,15 @@ VARIANTS = {
 }
 
 
-def run_config(variant: str, seed: int, steps: int):
+PRESETS_HERE = {"sudoku6-cpu": 600, "maze-cpu": None}  # default steps (None: the preset's)
+
+
+def run_config(variant: str, seed: int, steps: int, preset: str = "sudoku6-cpu"):
     # fp32 on every machine: bf16=auto would pick bf16 where the CPU has bf16 units, and
     # seeds trained on two machines would then differ in precision, not only in seed
     sets = [f"seed={seed}", f"train_steps={steps}", "threads=1", "progress=false", "bf16=off",
             *VARIANTS[variant]]  # fmt: skip
-    return apply_overrides(PRESETS.build("sudoku6-cpu"), sets).validate()
+    return apply_overrides(PRESETS.build(preset), sets).validate()
 
 
 def run_dir(args, variant: str, seed: int) -> Path:
@@ -79,11 +86,11 @@ def train_phase(args) -> None:
             if done >= args.steps:
                 print(f"{out.name}: trained ({done} steps), skipped", flush=True)
                 continue
-            config = run_config(variant, seed, args.steps)
+            config = run_config(variant, seed, args.steps, args.preset)
             t = time.perf_counter()
             summary = train(config, out, resume=ckpt if done else None)
             print(f"{out.name}: {summary['step']} steps in {time.perf_counter() - t:.0f} s, "
-                  f"18-blank exact {summary['eval']['exact'][-1]:.4f}", flush=True)  # fmt: skip
+                  f"held-out exact {summary['eval']['exact'][-1]:.4f}", flush=True)  # fmt: skip
 
 
 # ---- eval ---------------------------------------------------------------------------------
@@ -140,7 +147,9 @@ def eval_one(args, variant: str, seed: int) -> dict:
     from rimppl.training.trained import load_trained
 
     ckpt = run_dir(args, variant, seed) / CHECKPOINT_NAME
-    sets = [f"task.num_blanks={args.blanks}", f"task.test_size={args.test_size}"]
+    sets = [f"task.test_size={args.test_size}"]
+    if args.preset.startswith("sudoku"):
+        sets.append(f"task.num_blanks={args.blanks}")
     trained = load_trained(ckpt, sets)
     task, model = trained.task, trained.reasoner("ema")
     sup = trained.config.test_time()[0]
@@ -161,8 +170,10 @@ def eval_one(args, variant: str, seed: int) -> dict:
         }
     return {
         "variant": variant, "seed": seed, "checkpoint": str(ckpt), "step": trained.step,
+        "preset": args.preset,
         "config": {k: getattr(trained.config, k) for k in ("noise", "noise_on", "value")},
-        "blanks": args.blanks, "test_rows": len(test),
+        "blanks": args.blanks if args.preset.startswith("sudoku") else None,
+        "test_rows": len(test),
         "validation_rows": len(val) if val is not None else 0,
         "sup_steps": sup,
         "sigmas": sigmas, "particles": args.particles,
@@ -210,7 +221,8 @@ def speed_phase(args) -> None:
         print(f"{path}: measured, skipped")
         return
     blocks, steps = args.speed_blocks, args.speed_steps
-    trainers = {v: Trainer(run_config(v, args.seeds[0], args.steps)) for v in VARIANTS}
+    trainers = {v: Trainer(run_config(v, args.seeds[0], args.steps, args.preset))
+                for v in VARIANTS}  # fmt: skip
     for t in trainers.values():
         for _ in range(5):
             t.train_step()
@@ -261,12 +273,15 @@ def report_phase(args) -> None:
     variants = [v for v in VARIANTS if any(k[0] == v for k in by)]
     seeds = sorted({k[1] for k in by})
     if runs[0]["validation_rows"]:
-        how = (f"validation {runs[0]['validation_rows']} puzzles apart from it; sigma of every "
+        how = (f"validation {runs[0]['validation_rows']} rows apart from it; sigma of every "
                f"particle method chosen on validation among {runs[0]['sigmas']}")  # fmt: skip
     else:
         how = f"every particle method at sigma {runs[0]['sigmas'][0]} (not tuned)"
-    lines = ["# Plain vs noise-trained sudoku6-cpu (issue 15)", "",
-             f"Test: {runs[0]['blanks']} blanks, {runs[0]['test_rows']} puzzles; {how}; "
+    preset = runs[0].get("preset", "sudoku6-cpu")  # records before --preset: Sudoku
+    test = (f"{runs[0]['blanks']} blanks, {runs[0]['test_rows']} puzzles"
+            if preset.startswith("sudoku") else f"{runs[0]['test_rows']} mazes")  # fmt: skip
+    lines = [f"# Plain vs noise-trained {preset} (issue 15)", "",
+             f"Test: {test}; {how}; "
              f"K = {runs[0]['particles']}; noise on both y and z. Exact %, mean ± s.e. over "
              f"seeds {seeds} (one seed: no s.e.); per seed in eval/*.json.", ""]  # fmt: skip
     keys = list(runs[0]["tuned"])
@@ -307,7 +322,7 @@ def report_phase(args) -> None:
                    for i in range(runs[0]["sup_steps"])]  # fmt: skip
             cells = [_auroc_cell(x) for x in per]
             lines.append(f"| {v} | {sig[:-6]} | " + " | ".join(cells) + " |")
-    lines += targets(by, variants, seeds)
+    lines += targets(by, variants, seeds, maze=not preset.startswith("sudoku"))
     speed = Path(args.results) / "speed.json"
     if speed.exists():
         sp = json.loads(speed.read_text())
@@ -357,8 +372,10 @@ def chosen_on_validation(run: dict, method: str, weight: str, allowed) -> dict:
     return best[1]
 
 
-def targets(by: dict, variants: list[str], seeds: list[int]) -> list[str]:
-    """Issue 15's Sudoku targets, each as the paired difference over seeds (points)."""
+def targets(by: dict, variants: list[str], seeds: list[int], maze: bool = False) -> list[str]:
+    """Issue 15's targets, each as the paired difference over seeds (points). The value's
+    SMC is held to verifier SMC (within 3 points) on Sudoku, to the unroll given K times the
+    steps (above it) on Maze."""
     if "noisy" not in variants:
         return []
     noisy = [s for s in seeds if ("noisy", s) in by]
@@ -370,10 +387,11 @@ def targets(by: dict, variants: list[str], seeds: list[int]) -> list[str]:
     out = ["", "Issue 15's targets on this task (paired over seeds; points; a method's decoder "
            f"and sigma chosen on {tuned_on}):", ""]  # fmt: skip
 
-    def line(text: str, a: list[float], b: list[float], goal: float) -> str:
+    def line(text: str, a: list[float], b: list[float], goal: float, above=False) -> str:
         d = paired(a, b)
-        verdict = "met" if d.mean >= goal else "missed"
-        return f"- {text}: {_paired_text(d)}; goal >= {goal:+g} (the mean): {verdict}"
+        verdict = "met" if (d.mean > goal if above else d.mean >= goal) else "missed"
+        sign = ">" if above else ">="
+        return f"- {text}: {_paired_text(d)}; goal {sign} {goal:+g} (the mean): {verdict}"
 
     one = [100 * by[("noisy", s)]["tuned"]["one noisy run | none | -"]["exact"] for s in noisy]
     unroll = [100 * x for x in _unroll(by, "noisy", noisy)]
@@ -388,6 +406,13 @@ def targets(by: dict, variants: list[str], seeds: list[int]) -> list[str]:
     for v in variants:
         runs = [by[(v, s)] for s in seeds if (v, s) in by]
         val = [100 * chosen_on_validation(r, "smc", "value", free)["exact"] for r in runs]
+        if maze:  # above the unroll with K times the steps (the most calls of the unrolls)
+            longest = [max((r for r in run["tuned"].values() if r["method"] == "unroll"),
+                           key=lambda r: r["calls"]) for run in runs]  # fmt: skip
+            out.append(line(f"{v}: SMC by the value alone (no verifier anywhere) minus the "
+                            f"unroll of {longest[0]['decoder']}", val,
+                            [100 * r["exact"] for r in longest], 0.0, above=True))  # fmt: skip
+            continue
         ver = [100 * chosen_on_validation(r, "smc", "verifier", lambda d: True)["exact"]
                for r in runs]  # fmt: skip
         out.append(line(f"{v}: SMC by the value alone (no verifier anywhere) minus SMC by the "
@@ -430,9 +455,20 @@ def main(argv=None) -> None:
     p.add_argument("--phase", choices=["train", "eval", "speed", "report"], required=True)
     p.add_argument("--seeds", type=int, nargs="+", default=[7, 8, 9])
     p.add_argument("--variants", nargs="+", choices=list(VARIANTS), default=list(VARIANTS))
-    p.add_argument("--steps", type=int, default=600)
-    p.add_argument("--runs", default=str(HERE / "results" / "noise_training" / "runs"))
-    p.add_argument("--results", default=str(HERE / "results" / "noise_training"))
+    p.add_argument("--preset", choices=list(PRESETS_HERE), default="sudoku6-cpu")
+    p.add_argument(
+        "--steps",
+        type=int,
+        default=None,
+        help="optimizer steps (default: 600 on sudoku6-cpu, the preset's on Maze)",
+    )
+    p.add_argument("--runs", default=None, help="checkpoints (default: <results>/runs)")
+    p.add_argument(
+        "--results",
+        default=None,
+        help="default: benchmarks/results/"
+        "noise_training (sudoku6-cpu), .../noise_training/maze-cpu (Maze)",
+    )
     p.add_argument("--test-size", type=int, default=256)
     p.add_argument("--blanks", type=int, default=24, help="blanks of the test puzzles")
     p.add_argument("--validation", type=int, default=128, help="0: no tuning (one sigma)")
@@ -443,6 +479,12 @@ def main(argv=None) -> None:
     p.add_argument("--fixed-sigma", type=float, default=None,
                    help="report: every run's test rows at this sigma (no tuning)")  # fmt: skip
     args = p.parse_args(argv)
+    if args.steps is None:
+        args.steps = PRESETS_HERE[args.preset] or PRESETS.build(args.preset).train_steps
+    if args.results is None:
+        args.results = str(HERE / "results" / "noise_training"
+                           / ("" if args.preset == "sudoku6-cpu" else args.preset))  # fmt: skip
+    args.runs = args.runs or str(Path(args.results) / "runs")
     torch.set_num_threads(1)
     phases = {"train": train_phase, "eval": eval_phase, "speed": speed_phase,
               "report": report_phase}  # fmt: skip

@@ -73,3 +73,30 @@ def test_the_report_pairs_seeds_and_chooses_decoders_on_validation(tmp_path):
         in out
     )
     assert "chosen on validation" in out
+
+
+def test_the_maze_report_holds_the_value_smc_to_the_longest_unroll(tmp_path):
+    """On Maze the value's SMC must beat the unroll given K times the steps (issue 15): the
+    line reads the unroll row with the most calls, per seed, and "above" is strict."""
+    folder = tmp_path / "eval"
+    folder.mkdir()
+    for seed, long_unroll in enumerate([0.60, 0.70]):
+        for variant in ("plain", "noisy"):
+            run = _run(variant, seed, 0.5, {"smc | value | vote": 0.65 + seed / 10}, {}, (0.6, 0.6))
+            run.update(preset="maze-cpu", blanks=None)
+            for steps, calls, exact in ((2, 12, 0.5), (32, 192, long_unroll)):
+                row = dict(method="unroll", weight="-", decoder=f"{steps} steps", calls=calls,
+                           exact=exact, sigma=0.3)  # fmt: skip
+                run["tuned"][f"unroll | - | {steps} steps"] = row
+                for split in run["all"].values():
+                    split["0.3"].append(row)
+            (folder / f"{variant}-s{seed}.json").write_text(json.dumps(run))
+    argv = [sys.executable, str(BENCH), "--phase", "report", "--results", str(tmp_path)]
+    out = subprocess.run(argv, capture_output=True, text=True, check=True).stdout
+    assert out.startswith("# Plain vs noise-trained maze-cpu (issue 15)")
+    assert "Test: 10 mazes; validation 5 rows apart from it" in out
+    # value SMC (vote, chosen on validation: every decoder 0.5 there, vote listed first):
+    # 65, 75 against the 32-step unroll's 60, 70: +5.0 +- 0.0 points, strictly above 0
+    assert ("noisy: SMC by the value alone (no verifier anywhere) minus the unroll of 32 steps: "
+            "+5.0 ± 0.0 (n=2, p ") in out  # fmt: skip
+    assert "goal > +0 (the mean): met" in out
