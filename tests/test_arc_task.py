@@ -235,6 +235,8 @@ def test_score_and_report(small, tmp_path):
         "pass@10",
         "all_pass@1",
         "all_pass@2",
+        "output_pass@1",
+        "output_pass@2",
         "cell",
     }
     assert all(v == 1.0 for v in scores.values()) and small.headline == "pass@2"

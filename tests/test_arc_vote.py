@@ -132,6 +132,7 @@ def test_both_aggregations_by_hand():
     solve = {0: a, 1: WRONG, 2: c}
     _, s = _scores(split, _predict(split, lambda r: solve[int(info["group"][r])]))
     assert s["pass@1"] == pytest.approx(0.75) and s["all_pass@1"] == pytest.approx(0.5)
+    assert s["output_pass@1"] == pytest.approx(2 / 3)  # the Kaggle rule: 2 of 3 test inputs
     assert s["pass@10"] == pytest.approx(0.75)
 
 
@@ -176,6 +177,7 @@ def oracle_vote(split, predictions, q, ks=(1, 2, 5, 10)):
             per_task.setdefault(int(t), []).append(solved[K][g])
         out[f"pass@{K}"] = float(np.mean([np.mean(v) for v in per_task.values()]))
         out[f"all_pass@{K}"] = float(np.mean([all(v) for v in per_task.values()]))
+        out[f"output_pass@{K}"] = float(np.mean([x for v in per_task.values() for x in v]))
     return out
 
 
@@ -231,6 +233,7 @@ def test_submission_scores_like_the_vote():
     got = score_submission(json.loads(json.dumps(sub)), solutions)
     assert got["pass@2"] == pytest.approx(s["pass@2"])
     assert got["all_pass@2"] == pytest.approx(s["all_pass@2"])
+    assert got["output_pass@2"] == pytest.approx(s["output_pass@2"])
     assert got["tasks"] == 10
     assert 0 < s["pass@2"] < 1  # a test that can fail both ways
     # a single candidate is repeated as the second attempt
@@ -245,7 +248,9 @@ def test_score_submission_by_hand_and_its_errors(tmp_path):
         "a": [{"attempt_1": [[0]], "attempt_2": [[1]]}, {"attempt_1": [[2]], "attempt_2": [[2]]}],
         "b": [{"attempt_1": [[3]], "attempt_2": [[0]]}],
     }
-    assert score_submission(sub, solutions) == {"pass@2": 0.75, "all_pass@2": 0.5, "tasks": 2}
+    # per task (1/2 + 1) / 2, all of a task 1 of 2, per output 2 of 3 inputs
+    assert score_submission(sub, solutions) == {
+        "pass@2": 0.75, "all_pass@2": 0.5, "output_pass@2": 2 / 3, "tasks": 2}  # fmt: skip
     assert score_submission({"b": sub["b"]}, solutions)["pass@2"] == 0.5  # "a" missing: 0
     path = tmp_path / "submission.json"
     path.write_text(json.dumps(sub))

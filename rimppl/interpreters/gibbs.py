@@ -6,13 +6,13 @@ class holding chain rows is refused, in the state or at a site, as Gibbs could n
 or resample its tensors); it may update the state in place (the interpreter hands it memory of
 its own and copies what it keeps). Each tensor input is repeated ``chains`` times along dim 0
 (problem-major: row b*C + c), into the run's own copy; one the program updates in place holds
-per-chain values from then on and is re-indexed with the state at resampling. In a sweep, solve sites *sample* the full conditionals their
-handlers return; reweight sites give importance log-weights of the sweep's state (summed within
-a sweep, not accumulated across sweeps); generate sites give the estimand, a distribution
-contributing its mean (e.g. the predictive probabilities of a Bernoulli or OneHotCategorical).
-The last value of each generate site in each kept sweep is copied into ``samples`` (each
-generate site runs in every kept sweep, so that its samples line up with the sweeps' weights; a
-run that skips one raises).
+per-chain values from then on and is re-indexed with the state at resampling. In a sweep, solve
+sites *sample* the full conditionals their handlers return; reweight sites give importance log-
+weights of the sweep's state (summed within a sweep, not accumulated across sweeps); generate
+sites give the estimand, a distribution contributing its mean (e.g. the predictive
+probabilities of a Bernoulli or OneHotCategorical). The last value of each generate site in
+each kept sweep is copied into ``samples`` (each generate site runs in every kept sweep, so
+that its samples line up with the sweeps' weights; a run that skips one raises).
 
 This is TabRIM's semantics: chains over P(X), each kept state reweighted by w(x) = P(e | x),
 and the self-normalised estimate of E[g(X) | e]. Folding the emission into the conditionals

@@ -6,13 +6,14 @@ repeats it; where it has none (every crop empty), both attempts are ``[[0]]``.
 
 The score is the ARC Prize rule: a test input is solved when either attempt equals its
 solution; a task scores the fraction of its test inputs solved (``pass@2``, TRM's
-aggregation); ``all_pass@2`` counts the tasks with every input solved. A task missing from
-the submission scores 0; a task that is not in the solutions is an error.
+aggregation); ``all_pass@2`` counts the tasks with every input solved; ``output_pass@2``
+scores each test output separately (the Kaggle rule). A task missing from the submission
+scores 0; a task that is not in the solutions is an error.
 
 >>> sub = {"t": [{"attempt_1": [[1]], "attempt_2": [[2]]},
 ...              {"attempt_1": [[0]], "attempt_2": [[0]]}]}
 >>> score_submission(sub, {"t": [[[2]], [[3]]]})
-{'pass@2': 0.5, 'all_pass@2': 0.0, 'tasks': 1}
+{'pass@2': 0.5, 'all_pass@2': 0.0, 'output_pass@2': 0.5, 'tasks': 1}
 """
 
 from __future__ import annotations
@@ -53,8 +54,9 @@ def _load(value: Any) -> Any:
 
 
 def score_submission(submission: dict | str | Path, solutions: dict | str | Path) -> dict:
-    """``pass@2``, ``all_pass@2`` and the number of ``tasks`` of a submission (a dict or a
-    JSON file) against solutions ``{task_id: [grid per test input]}`` (a dict or a file)."""
+    """``pass@2``, ``all_pass@2``, ``output_pass@2`` and the number of ``tasks`` of a
+    submission (a dict or a JSON file) against solutions ``{task_id: [grid per test input]}``
+    (a dict or a file)."""
     sub, sol = _load(submission), _load(solutions)
     where = str(submission) if isinstance(submission, (str, Path)) else "submission"
     if not isinstance(sub, dict) or not isinstance(sol, dict) or not sol:
@@ -64,13 +66,14 @@ def score_submission(submission: dict | str | Path, solutions: dict | str | Path
         raise ARCFormatError(
             f"{where}: task {unknown[0]}: not in the solutions ({len(unknown)} such tasks)"
         )
-    fractions = []
+    fractions, solved, inputs = [], 0, 0
     for task_id, outputs in sol.items():
         truth = [
             parse_grid(o, f"solutions: task {task_id}: output {i}").tolist()
             for i, o in enumerate(outputs)
         ]
         entries = sub.get(task_id)
+        inputs += len(truth)
         if entries is None:
             fractions.append(0.0)
             continue
@@ -87,8 +90,10 @@ def score_submission(submission: dict | str | Path, solutions: dict | str | Path
                 )
             right += want in (entry["attempt_1"], entry["attempt_2"])
         fractions.append(right / len(truth))
+        solved += right
     return {
         "pass@2": sum(fractions) / len(fractions),
         "all_pass@2": sum(f == 1.0 for f in fractions) / len(fractions),
+        "output_pass@2": solved / inputs,
         "tasks": len(fractions),
     }

@@ -173,7 +173,8 @@ class ARCTask(Task):
         )
 
     def score(self, split: Split, predictions: torch.Tensor, q_halt=None) -> dict[str, float]:
-        """pass@1/2/5/10 and all_pass@1/2 (see :mod:`rimppl.tasks.arc.vote`), and ``cell``:
+        """pass@1/2/5/10, all_pass@1/2 and output_pass@1/2 (see :mod:`rimppl.tasks.arc.vote`),
+        and ``cell``:
         the mean over rows of the fraction of non-PAD label tokens predicted right."""
         info = split.info
         scores = pass_at_k(
@@ -183,7 +184,8 @@ class ARCTask(Task):
         supervised = labels != PAD  # (N, L)
         right = (predictions.to(labels.device) == labels) & supervised
         per_row = right.sum(-1).double() / supervised.sum(-1).clamp(min=1).double()
-        keys = ("pass@1", "pass@2", "pass@5", "pass@10", "all_pass@1", "all_pass@2")
+        keys = ("pass@1", "pass@2", "pass@5", "pass@10", "all_pass@1", "all_pass@2",
+                "output_pass@1", "output_pass@2")  # fmt: skip
         out = {key: scores[key] for key in keys}
         out["cell"] = per_row.mean().item()
         return out

@@ -10,9 +10,11 @@ augmentation comes first), 4. an input is solved at K when its answer is among t
 An empty crop (PAD or EOS at the top-left cell) is no answer: it takes no rank (the reference
 ranks it like any grid; an empty grid is never an ARC answer, so this only frees a slot).
 
-Two aggregations, named: ``pass@K`` (TRM's) scores each task by the fraction of its test
+Three aggregations, named: ``pass@K`` (TRM's) scores each task by the fraction of its test
 inputs solved and averages over tasks; ``all_pass@K`` (HRM's notebook) counts a task only if
-all its test inputs are solved.
+all its test inputs are solved; ``output_pass@K`` scores each test output separately (the
+Kaggle rule: the fraction of all test inputs solved, so a task with three test inputs weighs
+three times one with one).
 
 >>> import numpy as np
 >>> from rimppl.tasks.arc.encoding import encode
@@ -24,8 +26,8 @@ all its test inputs are solved.
 >>> [g.tolist() for g in votes.ranked(0)]       # a 2-2 tie: the more confident answer first
 [[[1, 2]], [[3]]]
 >>> pass_at_k(votes, [b], group_task=np.array([0]), ks=(1, 2))
-{'pass@1': 0.0, 'pass@2': 1.0, 'all_pass@1': 0.0, 'all_pass@2': 1.0}
-"""
+{'pass@1': 0.0, 'pass@2': 1.0, 'all_pass@1': 0.0, 'all_pass@2': 1.0, 'output_pass@1': 0.0, 'output_pass@2': 1.0}
+"""  # noqa: E501
 
 from __future__ import annotations
 
@@ -150,24 +152,28 @@ def solved_ranks(votes: Votes, answers: list[np.ndarray]) -> np.ndarray:
     return best
 
 
-def aggregate(solved: np.ndarray, group_task: np.ndarray) -> tuple[float, float]:
-    """(pass, all_pass) of (groups,) booleans: mean over tasks of the fraction solved, and
-    the fraction of tasks with every input solved."""
+def aggregate(solved: np.ndarray, group_task: np.ndarray) -> tuple[float, float, float]:
+    """(pass, all_pass, output_pass) of (groups,) booleans: mean over tasks of the fraction
+    solved, the fraction of tasks with every input solved, and the fraction of all inputs
+    solved."""
     group_task = np.asarray(group_task, dtype=np.int64)
     tasks = int(group_task.max()) + 1 if len(group_task) else 0
     if tasks == 0:
-        return 0.0, 0.0
+        return 0.0, 0.0, 0.0
     inputs = np.bincount(group_task, minlength=tasks)
     right = np.bincount(group_task, weights=solved.astype(np.float64), minlength=tasks)
-    return float((right / inputs).mean()), float((right == inputs).mean())
+    return (float((right / inputs).mean()), float((right == inputs).mean()),
+            float(right.sum() / inputs.sum()))  # fmt: skip
 
 
 def pass_at_k(
     votes: Votes, answers: list[np.ndarray], group_task: np.ndarray, ks=KS
 ) -> dict[str, float]:
-    """``pass@K`` and ``all_pass@K`` for every K in ``ks`` (see the module docstring)."""
+    """``pass@K``, ``all_pass@K`` and ``output_pass@K`` for every K in ``ks`` (see the
+    module docstring)."""
     ranks = solved_ranks(votes, answers)
-    both = {K: aggregate(ranks < K, group_task) for K in ks}
-    out = {f"pass@{K}": both[K][0] for K in ks}
-    out.update({f"all_pass@{K}": both[K][1] for K in ks})
+    three = {K: aggregate(ranks < K, group_task) for K in ks}
+    out = {f"pass@{K}": three[K][0] for K in ks}
+    out.update({f"all_pass@{K}": three[K][1] for K in ks})
+    out.update({f"output_pass@{K}": three[K][2] for K in ks})
     return out
