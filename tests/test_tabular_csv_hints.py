@@ -155,3 +155,16 @@ def test_load_csv_warns_about_identifiers_and_repeats(tmp_path):
     path.write_text("\n".join(rows[:-1]) + "\n")
     with pytest.warns(DataWarning, match="column 'id': every row has its own whole number"):
         load_csv(path, ColumnSpec(target="num>0"))
+
+
+def test_unnamed_columns_trailing_delimiters_are_left_out_and_a_pandas_index_is_refused():
+    """A delimiter at the end of every line made a feature named '' with no value in any row;
+    pandas' to_csv writes its row index as an unnamed first column, which became a numeric
+    feature (an identifier)."""
+    with pytest.warns(DataWarning, match=r"column\(s\) \[4\] have no name and no value in any "
+                      r"row \(a delimiter at the end of every line\): left out"):  # fmt: skip
+        t = parse_csv("a,b,y,\n1,2,0,\n2,3,1,\n", ColumnSpec(target="y"))
+    assert t.features == ("a", "b") and t.x.tolist() == [[1.0, 2.0], [2.0, 3.0]]
+    with pytest.raises(DataFormatError, match=r"line 1: column 1 of the header has no name but "
+                       r"holds values \(pandas' to_csv .*index=False"):  # fmt: skip
+        parse_csv(",a,b,y\n0,1,2,0\n1,2,3,1\n", ColumnSpec(target="y"))

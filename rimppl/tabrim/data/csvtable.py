@@ -166,6 +166,7 @@ def parse_csv(text: str, spec: ColumnSpec, *, origin: str = "<csv>") -> Table:
             raise DataFormatError(
                 origin, f"expected {len(header)} fields as in the header, found {len(r)}", line=line
             )
+    header, body = _unnamed_out(header, body, origin)
     target, op, value = parse_target(spec.target)
     named = set(spec.categorical) | set(spec.numeric) | set(spec.drop) | set(spec.missing)
     unknown = sorted((named | {target}) - set(header))
@@ -190,6 +191,30 @@ def parse_csv(text: str, spec: ColumnSpec, *, origin: str = "<csv>") -> Table:
     return Table(
         tuple(features), tuple(kinds), tuple(categories), np.stack(columns, 1), y, target, classes
     )
+
+
+def _unnamed_out(header: list[str], body: list, origin: str) -> tuple[list[str], list]:
+    """The header and rows without the columns the header leaves unnamed and no row fills
+    (a trailing delimiter on every line), said; an unnamed column with values is refused
+    (pandas' ``to_csv`` writes its row index so: an identifier, not a feature)."""
+    unnamed = [j for j, h in enumerate(header) if not h]
+    if not unnamed:
+        return header, body
+    filled = [j for j in unnamed if any(r[j].strip() for _, r in body)]
+    if filled:
+        j = filled[0]
+        raise DataFormatError(
+            origin,
+            f"column {j + 1} of the header has no name but holds values (pandas' to_csv "
+            "writes its row index so): name it in the header, or write the file without it "
+            "(to_csv(..., index=False))",
+            line=1,
+        )
+    warnings.warn(f"{origin}: column(s) {[j + 1 for j in unnamed]} have no name and no value "
+                  "in any row (a delimiter at the end of every line): left out",
+                  DataWarning, stacklevel=3)  # fmt: skip
+    keep = [j for j in range(len(header)) if j not in set(unnamed)]
+    return [header[j] for j in keep], [(line, [r[j] for j in keep]) for line, r in body]
 
 
 def _check_delimiter(header: list[str], delimiter: str, origin: str) -> None:
