@@ -88,3 +88,33 @@ def unflatten(value: Any, batch: int, copies: int) -> Any:
         return t
 
     return map_tensors(split, value)
+
+
+class InPlaceInputs:
+    """The run's (N, ...) input tensors, watched. Inputs are the same across a problem's rows
+    (particles, chains), so resampling skips them, unless the program updated one in place
+    (its version counter moved): from then on it holds per-row values and is re-indexed with
+    the rows, in place (it is the run's copy, not the caller's)."""
+
+    def __init__(self) -> None:
+        self.watched: list[tuple[torch.Tensor, int]] = []
+        self.mutated: list[torch.Tensor] = []
+
+    def watch(self, t: torch.Tensor) -> None:
+        if all(t is not w for w, _ in self.watched):  # a tensor given twice moves once
+            self.watched.append((t, t._version))
+
+    def __bool__(self) -> bool:
+        return bool(self.watched or self.mutated)
+
+    def reindex(self, rows: torch.Tensor) -> None:
+        """Re-index the inputs changed so far by the flat ancestor ``rows`` (N,)."""
+        still = []
+        for t, version in self.watched:
+            if t._version != version:
+                self.mutated.append(t)
+            else:
+                still.append((t, version))
+        self.watched = still
+        for t in self.mutated:
+            t.copy_(t.index_select(0, rows.to(t.device)))

@@ -72,7 +72,13 @@ from torch.distributions import Distribution
 
 from rimppl.errors import RimError, SiteShapeError
 from rimppl.gaussian import Gaussian
-from rimppl.interpreters.batching import batch_size, expand_inputs, unflatten, weight_dtype
+from rimppl.interpreters.batching import (
+    InPlaceInputs,
+    batch_size,
+    expand_inputs,
+    unflatten,
+    weight_dtype,
+)
 from rimppl.interpreters.containers import leaves, map_tensors
 from rimppl.interpreters.messenger import Interpreter
 from rimppl.interpreters.options import (
@@ -311,7 +317,10 @@ class Gibbs(Interpreter):
         state, args, kwargs = expand_inputs((state, args, kwargs), c)
         # The chain state is the program's to update: give it memory of its own.
         state = map_tensors(torch.clone, state)
-        inputs = _Inputs((args, kwargs), n)
+        inputs = InPlaceInputs()  # an input the sweep updates in place moves with the chains
+        for t in leaves((args, kwargs)):
+            if isinstance(t, torch.Tensor) and t.dim() > 0 and t.shape[0] == n:
+                inputs.watch(t)
         spec = _structure(state)
         chain = _Chains(self, batch, device, dtype)
         kept: dict[str, list[torch.Tensor]] = {}
@@ -460,30 +469,6 @@ def _structure(state: Any) -> list:
     return [
         tuple(t.shape) if isinstance(t, torch.Tensor) else type(t).__name__ for t in leaves(state)
     ]
-
-
-class _Inputs:
-    """The run's (N, ...) input tensors. They are the same across a problem's chains, so
-    resampling skips them, unless the program updated one in place (its version counter
-    moved): from then on it holds per-chain values and is re-indexed with the state, in
-    place (it is the run's copy, not the caller's)."""
-
-    def __init__(self, inputs: Any, n: int):
-        found = {id(t): t for t in leaves(inputs) if isinstance(t, torch.Tensor) and t.dim() > 0
-                 and t.shape[0] == n}  # fmt: skip
-        self.watched = [(t, t._version) for t in found.values()]
-        self.mutated: list[torch.Tensor] = []
-
-    def reindex(self, rows: torch.Tensor) -> None:
-        still = []
-        for t, version in self.watched:
-            if t._version != version:
-                self.mutated.append(t)
-            else:
-                still.append((t, version))
-        self.watched = still
-        for t in self.mutated:
-            t.copy_(t.index_select(0, rows.to(t.device)))
 
 
 def _reindex(state: Any, rows: torch.Tensor, n: int) -> Any:

@@ -53,7 +53,13 @@ from torch.distributions import Distribution, Normal
 
 from rimppl.errors import RimError, SiteShapeError
 from rimppl.gaussian import Gaussian
-from rimppl.interpreters.batching import batch_size, expand_inputs, unflatten, weight_dtype
+from rimppl.interpreters.batching import (
+    InPlaceInputs,
+    batch_size,
+    expand_inputs,
+    unflatten,
+    weight_dtype,
+)
 from rimppl.interpreters.containers import map_tensors, tensors
 from rimppl.interpreters.memory_tracking import ParticleMemory
 from rimppl.interpreters.messenger import Interpreter
@@ -142,8 +148,7 @@ class _ParticleState:
         self.memory = ParticleMemory(self.N)
         # The run's expanded inputs with their version counters at the start: one that the
         # program updated in place (x.add_(eps)) has become particle state.
-        self.inputs: list[tuple[torch.Tensor, int]] = []
-        self.mutated: list[torch.Tensor] = []
+        self.inputs = InPlaceInputs()
         self.sum_sq: list[torch.Tensor] = []  # sum_k W_k^2 = 1 / ESS per weighted step, (B,)
         self.resampled: list[torch.Tensor] = []
         self.ancestry: list[torch.Tensor] = []
@@ -365,25 +370,10 @@ class SMCMessenger(WeighingMessenger):
         flat = (anc + st.offsets).view(-1) if st.B > 1 else anc.view(-1)
         st.memory.reindex(flat)
         if st.inputs:
-            _reindex_mutated_inputs(st, flat)
+            st.inputs.reindex(flat)
         st.ancestors = st.ancestors.gather(1, anc)
         if self.interp.record_ancestry:
             st.ancestry.append(anc)
-
-
-def _reindex_mutated_inputs(st: _ParticleState, flat: torch.Tensor) -> None:
-    """Inputs are the same across a problem's particles, so resampling skips them, unless the
-    program updated one in place (its version counter moved): from then on it is particle
-    state, re-indexed like the tracked tensors (it is the run's copy, not the caller's)."""
-    still = []
-    for t, version in st.inputs:
-        if t._version != version:
-            st.mutated.append(t)
-        else:
-            still.append((t, version))
-    st.inputs = still
-    for t in st.mutated:
-        t.copy_(t.index_select(0, flat))
 
 
 def _normalise(w: torch.Tensor, safe: bool) -> tuple[torch.Tensor, torch.Tensor, torch.Tensor]:
@@ -474,7 +464,7 @@ class SMC(Interpreter):
         for t in tensors((args, kwargs)):
             state.memory.constant(t)
             if t.dim() and t.shape[0] == batch * k and t.stride(0) and k > 1:
-                state.inputs.append((t, t._version))
+                state.inputs.watch(t)
         # So are the handlers' weights, whatever their shape: a parameter or buffer with B*K
         # rows passed to a site must not be re-indexed as if it were particle state.
         for t in _module_tensors(execute):
