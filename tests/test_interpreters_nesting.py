@@ -151,3 +151,73 @@ def test_an_error_in_an_inner_run_restores_the_outer_run():
         res = m.run(rim.SMC(particles=4), torch.zeros(2), torch.zeros(2, 3))
     assert len(tr.sites) == 7 and res.ess.shape == (3, 2)
     assert _PYRO_STACK == []
+
+
+@rim.program
+def weighted_sweep(x, y):
+    x = rim.reweight("w", rim.solve("x", x), x, y)
+    rim.generate("x", x)
+    return x
+
+
+def test_outer_gibbs_weighed_by_inner_smc_runs_recovers_the_conjugate_posterior():
+    """Prior N(0, 1), likelihood N(y; x, 1) as an inner SMC's log Z: posterior mean y / 2 and
+    evidence N(y; 0, 2), with one inner run per sweep and the outer sites alone traced."""
+    CALLS.clear()
+
+    def weigh(c, p, y):
+        CALLS["inner run"] += 1
+        return rim.Weighted(c, INNER.run(rim.SMC(particles=3), c, y).log_evidence)
+
+    m = rim.Machine(
+        weighted_sweep,
+        solve=lambda x: Normal(torch.zeros_like(x), 1.0),
+        reweight=weigh,
+        generate=lambda x: x,
+    )
+    y = torch.tensor([0.0, 1.0, 2.0])
+    torch.manual_seed(0)
+    with rim.trace() as tr:
+        res = m.run(rim.Gibbs(chains=4000, burn_in=1, samples=3), torch.zeros(3), y)
+    assert CALLS["inner run"] == 4 and len(tr.sites) == 4 * 3  # 4 sweeps of 3 outer sites
+    assert {s.address for s in tr.sites} == {"solve:x#0", "reweight:w#0", "generate:x#0"}
+    lw = res.log_weights.permute(1, 0, 2).reshape(3, -1)  # (B, S*C)
+    xs = res.samples["x"].permute(1, 0, 2).reshape(3, -1)
+    mean = (lw.softmax(-1) * xs).sum(-1)
+    assert torch.allclose(mean, y / 2, atol=0.05)
+    assert torch.allclose(res.log_evidence, Normal(0.0, math.sqrt(2.0)).log_prob(y), atol=0.05)
+    assert _PYRO_STACK == []
+
+
+def test_an_inner_gibbs_run_in_an_smc_proposal_leaves_the_outer_evidence_exact():
+    """The inner chains draw from the same global generator; the outer SMC stays unbiased."""
+    inner = rim.Machine(
+        weighted_sweep,
+        solve=lambda x: Normal(torch.zeros_like(x), 1.0),
+        reweight=lambda c, p, y: rim.Weighted(c, Normal(c, 1.0).log_prob(y)),
+        generate=lambda x: x,
+    )
+
+    def propose(x):
+        res = inner.run(rim.Gibbs(chains=4, burn_in=0, samples=2), x, x)
+        assert res.samples["x"].shape == (2, x.shape[0], 4)
+        return Normal(A * x, math.sqrt(Q))
+
+    m = rim.Machine(
+        lgssm,
+        solve={"init": lambda x0: Normal(x0, 1.0), "x": propose},
+        reweight=lambda c, p, y: rim.Weighted(c, Normal(c, math.sqrt(R)).log_prob(y)),
+    )
+    problems, reps, steps = 2, 32, 6
+    ys = torch.randn(problems, steps, generator=torch.Generator().manual_seed(2))
+    log_z, _, _ = kalman_1d(ys, A, Q, R, 0.0, 1.0)
+    torch.manual_seed(1)
+    with rim.trace() as tr:
+        res = m.run(
+            rim.SMC(particles=300), torch.zeros(problems * reps), ys.repeat_interleave(reps, 0)
+        )
+    assert len(tr.sites) == 1 + 2 * steps  # the inner sweeps' sites are not outer sites
+    est = res.log_evidence.double().view(problems, reps)
+    se = est.std(1) / math.sqrt(reps)
+    assert ((est.mean(1) - log_z).abs() < 4 * se + est.var(1) / 2 + 1e-3).all()
+    assert _PYRO_STACK == []
