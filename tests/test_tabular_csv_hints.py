@@ -168,3 +168,38 @@ def test_unnamed_columns_trailing_delimiters_are_left_out_and_a_pandas_index_is_
     with pytest.raises(DataFormatError, match=r"line 1: column 1 of the header has no name but "
                        r"holds values \(pandas' to_csv .*index=False"):  # fmt: skip
         parse_csv(",a,b,y\n0,1,2,0\n1,2,3,1\n", ColumnSpec(target="y"))
+
+
+def test_target_labels_that_differ_only_in_case_are_refused_not_read_as_two_classes(tmp_path):
+    """y=yes used to count the 'Yes' rows as negatives without a word."""
+    rows = ["x,y"] + [f"{i},{['yes', 'no', 'Yes'][i % 3]}" for i in range(30)]
+    text = "\n".join(rows) + "\n"
+    for target in ("y=yes", "y!=yes", "y"):
+        with pytest.raises(TaskError, match=r"target column 'y' holds labels that differ only "
+                           r"in case \('Yes' in 10 rows, 'yes' in 10 rows\)"):  # fmt: skip
+            parse_csv(text, ColumnSpec(target=target))
+    # variants of the class not compared with do not change the classes: read as asked
+    t = parse_csv(text, ColumnSpec(target="y=no"))
+    assert t.y.tolist() == [int(i % 3 == 1) for i in range(30)]
+    numeric = "x,y\n" + "".join(f"{i},{i % 2}\n" for i in range(6))
+    assert parse_csv(numeric, ColumnSpec(target="y=1")).y.sum() == 3  # numbers have no case
+    path = tmp_path / "t.csv"
+    path.write_text(text)
+    fast = ["--seeds", "1", "--chains", "1", "--samples", "1", "--no-plot", "--no-progress"]
+    assert main(["tabular", "--data", str(path), "--target", "y=yes", *fast,
+                 "--out", str(tmp_path / "o")]) == 2  # fmt: skip
+
+
+def test_categories_that_differ_only_in_case_are_warned_about():
+    t = parse_csv(
+        "c,d,y\n"
+        + "".join(
+            f"{['red', 'Red', 'blue'][i % 3]},{'ab'[i % 2]},{i % 2}\n" for i in range(12)
+        ),  # fmt: skip
+        ColumnSpec(target="y>0"),
+    )
+    assert len(t.categories[0]) == 3  # read as written: two categories, said in one line
+    assert column_warnings(t) == [
+        "column 'c': 'Red' and 'red' differ only in case and are read as different "
+        "categories: if they are one, make them one label in the file"
+    ]

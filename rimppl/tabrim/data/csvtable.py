@@ -40,6 +40,7 @@ from rimppl.tabrim.data.table import (
     NUMERIC,
     DataWarning,
     Table,
+    case_variants,
     column_warnings,
     row_warnings,
 )
@@ -262,6 +263,17 @@ def _target(values, op, value, name, na, origin, lines) -> tuple[np.ndarray, tup
             raise DataFormatError(
                 origin, "the target is missing; rows need a class", line=line, column=name
             )
+    variants = case_variants(set(values)) if op in (None, "=", "!=") else []
+    if op is not None:  # only the class compared with matters: 'No' beside 'no' is negative
+        variants = [g for g in variants if g[0].strip().casefold() == value.strip().casefold()]
+    if variants:
+        # 'Yes' beside 'yes' would be silently negative under y=yes (or a third class)
+        g = variants[0]
+        counts = ", ".join(f"{v!r} in {sum(x == v for x in values)} rows" for v in g)
+        raise TaskError(
+            f"target column {name!r} holds labels that differ only in case ({counts}): they "
+            "would be read as different classes; make them one label in the file"
+        )
     if op is None:
         distinct = _sorted_labels(set(values))
         if len(distinct) == 1:

@@ -326,7 +326,15 @@ def column_warnings(table: Table, physiological: Sequence[str] = PHYSIOLOGICAL) 
                 f"column {name!r}: constant (every observed value is {shown}): it carries "
                 "no information"
             )
-        elif _identifier(col, distinct, table.kinds[j]):
+        elif table.kinds[j] != NUMERIC and (
+            variants := case_variants(table.categories[j][int(v)] for v in np.unique(col))
+        ):
+            shown = "; ".join(" and ".join(repr(v) for v in g) for g in variants)
+            out.append(
+                f"column {name!r}: {shown} differ only in case and are read as different "
+                "categories: if they are one, make them one label in the file"
+            )
+        if distinct > 1 and _identifier(col, distinct, table.kinds[j]):
             what = (f"its own whole number ({col.min():g}..{col.max():g})"
                     if table.kinds[j] == NUMERIC else "a label of its own")  # fmt: skip
             out.append(
@@ -334,6 +342,19 @@ def column_warnings(table: Table, physiological: Sequence[str] = PHYSIOLOGICAL) 
                 f"which cannot carry over to new rows: leave it out (--drop {name})"
             )
     return out
+
+
+def case_variants(labels) -> list[list[str]]:
+    """Groups of two or more labels that differ only in case (and surrounding spaces): in a
+    spreadsheet's export 'Yes' and 'yes' are one answer, to a loader two.
+
+    >>> case_variants(["no", "Yes", "yes", "YES ", "maybe"])
+    [['YES ', 'Yes', 'yes']]
+    """
+    groups: dict[str, set[str]] = {}
+    for v in labels:
+        groups.setdefault(str(v).strip().casefold(), set()).add(str(v))
+    return [sorted(g) for _, g in sorted(groups.items()) if len(g) > 1]
 
 
 def _identifier(col: np.ndarray, distinct: int, kind: str) -> bool:
