@@ -75,19 +75,24 @@ def tuple_or(shape: Any) -> str:
     return str(tuple(shape)) if isinstance(shape, torch.Size) else str(shape)
 
 
-def point_value(value: Distribution | Gaussian, type_: str, name: str) -> torch.Tensor:
+def point_value(
+    value: Distribution | Gaussian, type_: str, name: str, *, sampled_elsewhere: bool = True
+) -> torch.Tensor:
     """The deterministic reading of a distribution a handler returned: its mean.
 
     Categorical has no mean (torch fills it with NaN): return a tensor, a OneHotCategorical or
-    probabilities instead.
+    probabilities instead. ``sampled_elsewhere=False`` where no interpreter samples the site
+    (Gibbs averages its generate sites), so the error does not suggest one.
     """
     if type(value) is Gaussian:
         return value.mean
     if isinstance(value, torch.distributions.Categorical):
+        hint = (" (or run a sampling interpreter such as 'smc' or 'gibbs')" if sampled_elsewhere
+                else "")  # fmt: skip
         raise UnsupportedSiteError(
             f"{type_} site {name!r} returned a Categorical, whose mean is undefined, to an "
             "interpreter that needs a point value; return its probs, a OneHotCategorical, or a "
-            "tensor (or run a sampling interpreter such as 'smc' or 'gibbs')"
+            f"tensor{hint}"
         )
     try:
         return value.mean

@@ -121,8 +121,28 @@ def test_categorical_under_unroll_asks_for_a_point_value():
         return rim.solve("z", z)
 
     m = rim.Machine(pick, solve=lambda z: Categorical(logits=z))
-    with pytest.raises(rim.UnsupportedSiteError, match="Categorical.*mean is undefined"):
+    with pytest.raises(rim.UnsupportedSiteError, match="Categorical.*mean is undefined.*'smc'"):
         m(torch.zeros(2, 3))
+
+
+def test_a_categorical_at_a_gibbs_generate_site_is_refused_without_suggesting_gibbs():
+    """Gibbs averages generate sites (the estimand), so it cannot sample one either."""
+
+    @rim.program
+    def sweep(z):
+        z = rim.solve("z", z)
+        rim.generate("g", z)
+        return z
+
+    m = rim.Machine(
+        sweep,
+        solve=lambda z: Normal(torch.zeros_like(z), 1.0),
+        generate=lambda z: Categorical(logits=torch.stack([z, -z], -1)),
+    )
+    with pytest.raises(rim.UnsupportedSiteError) as err:
+        m.run(rim.Gibbs(chains=2, burn_in=0, samples=1), torch.zeros(3))
+    assert "generate site 'g' returned a Categorical" in str(err.value)
+    assert "OneHotCategorical" in str(err.value) and "gibbs" not in str(err.value)
 
 
 def test_unknown_interpreter_and_bad_options():

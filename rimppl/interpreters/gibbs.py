@@ -244,7 +244,7 @@ class GibbsMessenger(WeighingMessenger):
         if type(value) is Gaussian or (
             not isinstance(value, torch.Tensor) and isinstance(value, Distribution)
         ):
-            value = point_value(value, "generate", msg["name"])
+            value = point_value(value, "generate", msg["name"], sampled_elsewhere=False)
         msg["value"] = self._own(msg, value)
         msg["done"] = True
 
