@@ -6,7 +6,7 @@ builds the folded conditional for the two cases that have a closed form:
 
 - a Categorical (or OneHotCategorical) conditional and a log-likelihood table (..., V) giving
   log P(e_i | x_i = v) for each of the V values;
-- a Normal conditional and a Normal emission e_i ~ N(x_i, r), passed as ``Normal(e_i, r)``
+- a Normal conditional and a Normal emission e_i ~ N(x_i, r^2), passed as ``Normal(e_i, r)``
   (conjugate: the product is Normal).
 
 >>> import torch
@@ -23,7 +23,7 @@ from __future__ import annotations
 import torch
 from torch.distributions import Categorical, Distribution, Normal, OneHotCategorical
 
-from rimppl.errors import SiteShapeError, UnsupportedSiteError
+from rimppl.errors import InvalidWeightError, SiteShapeError, UnsupportedSiteError
 from rimppl.gaussian import Gaussian
 
 
@@ -47,8 +47,21 @@ def fold(conditional: Distribution, likelihood: torch.Tensor | Normal) -> Distri
                 f"fold: the log-likelihood table has {likelihood.shape[-1]} values per row but "
                 f"the conditional has {logits.shape[-1]} categories"
             )
-        return type(conditional)(logits=logits + likelihood)
+        _check_rows(conditional.batch_shape, likelihood.shape[:-1])
+        if torch.isnan(likelihood).any() or (likelihood == float("inf")).any():
+            raise InvalidWeightError("fold: the log-likelihood table holds NaN or +inf")
+        joint = logits + likelihood
+        impossible = (joint == float("-inf")).all(-1)
+        if impossible.any():
+            rows = impossible.nonzero().tolist()
+            raise InvalidWeightError(
+                f"fold: the evidence is impossible in {len(rows)} row(s) (first at index "
+                f"{tuple(rows[0])}): the log-likelihood table is -inf at every value the "
+                "conditional allows"
+            )
+        return type(conditional)(logits=joint)
     if isinstance(conditional, Normal) and isinstance(likelihood, Normal):
+        _check_rows(conditional.batch_shape, likelihood.batch_shape)
         prec = conditional.scale.pow(-2) + likelihood.scale.pow(-2)
         loc = (
             conditional.loc * conditional.scale.pow(-2) + likelihood.loc * likelihood.scale.pow(-2)
@@ -59,3 +72,20 @@ def fold(conditional: Distribution, likelihood: torch.Tensor | Normal) -> Distri
         f"{type(likelihood).__name__} likelihood; supported: Categorical/OneHotCategorical with "
         "a log-likelihood table, Normal with a Normal emission"
     )
+
+
+def _check_rows(conditional: torch.Size, likelihood: torch.Size) -> None:
+    """The likelihood broadcasts up to the conditional's rows, or one shared conditional (a
+    single row) to the likelihood's, never both past the other: a (B, 1) emission against (B,)
+    conditionals would fold every row with every other row's evidence."""
+    try:
+        joint = torch.broadcast_shapes(conditional, likelihood)
+    except RuntimeError:
+        joint = None
+    if joint != conditional and not (joint == likelihood and conditional.numel() == 1):
+        raise SiteShapeError(
+            f"fold: the likelihood's batch shape {tuple(likelihood)} does not fit the "
+            f"conditional's {tuple(conditional)}"
+            + (f" (it would broadcast to {tuple(joint)})" if joint is not None else "")
+            + "; give one likelihood per conditional row"
+        )

@@ -45,3 +45,36 @@ def test_fold_takes_the_lean_gaussian_on_either_side():
     b = rim.fold(rim.Gaussian(torch.tensor([1.0]), 2.0), Normal(3.0, 1.0))
     assert torch.allclose(a.loc, b.loc) and torch.allclose(a.scale, b.scale)
     assert torch.allclose(a.loc, torch.tensor([(1 / 4 + 3) / (1 / 4 + 1)]))
+
+
+def test_fold_refuses_a_likelihood_that_broadcasts_rows_against_rows():
+    """A (B, 1) evidence against (B,) conditionals used to fold to a (B, B) batch silently."""
+    with pytest.raises(rim.SiteShapeError, match=r"\(4, 1\) does not fit .* \(4,\) .*"
+                       r"broadcast to \(4, 4\)"):  # fmt: skip
+        rim.fold(Categorical(logits=torch.zeros(4, 3)), torch.zeros(4, 1, 3))
+    with pytest.raises(rim.SiteShapeError, match=r"broadcast to \(4, 4\)"):
+        rim.fold(Normal(torch.zeros(4), 1.0), Normal(torch.zeros(4, 1), 1.0))
+    with pytest.raises(rim.SiteShapeError, match=r"\(3,\) does not fit .* \(4,\);"):
+        rim.fold(Normal(torch.zeros(4), 1.0), Normal(torch.zeros(3), 1.0))
+    # broadcasting that keeps one evidence per conditional row is fine, both ways
+    assert rim.fold(Categorical(logits=torch.zeros(4, 3)), torch.zeros(3)).batch_shape == (4,)
+    shared = rim.fold(Categorical(probs=torch.tensor([0.5, 0.5])), torch.zeros(5, 2))
+    assert shared.batch_shape == (5,)
+    assert rim.fold(Normal(0.0, 1.0), Normal(torch.zeros(5), 1.0)).batch_shape == (5,)
+
+
+def test_fold_refuses_impossible_evidence_and_invalid_tables():
+    lik = torch.zeros(3, 2)
+    lik[1] = float("-inf")  # row 1's evidence rules out both values
+    with pytest.raises(rim.InvalidWeightError, match=r"impossible in 1 row\(s\) .*index \(1,\)"):
+        rim.fold(Categorical(logits=torch.zeros(3, 2)), lik)
+    prior = torch.tensor([[0.0, float("-inf")]]).expand(3, 2)  # the prior allows only value 0
+    only_one = torch.tensor([[float("-inf"), 0.0]] * 3)
+    with pytest.raises(rim.InvalidWeightError, match="impossible in 3 row"):
+        rim.fold(Categorical(logits=prior), only_one)
+    for bad in (float("nan"), float("inf")):
+        with pytest.raises(rim.InvalidWeightError, match="NaN or \\+inf"):
+            rim.fold(Categorical(logits=torch.zeros(1, 2)), torch.tensor([[0.0, bad]]))
+    partly = torch.tensor([[float("-inf"), 0.0]])  # one value ruled out: fine
+    assert torch.allclose(rim.fold(Categorical(logits=torch.zeros(1, 2)), partly).probs,
+                          torch.tensor([[0.0, 1.0]]))  # fmt: skip
