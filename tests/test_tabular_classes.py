@@ -24,8 +24,11 @@ def test_a_split_with_one_class_in_its_test_rows_is_refused_naming_the_counts():
 
 def test_a_three_class_target_is_refused_naming_the_fix():
     text = "a,c\n1,x\n2,y\n3,z\n4,x\n"
-    with pytest.raises(TaskError, match="has 3 values; define the positive class"):
-        parse_csv(text, ColumnSpec(target="c", numeric=["a"]))
+    with pytest.raises(TaskError, match="has 3 values; define the positive class, e.g. 'c=z' "
+                       r"\(that class against the rest\)$"):  # fmt: skip
+        parse_csv(text, ColumnSpec(target="c", numeric=["a"]))  # labels: no 'c>0' suggested
+    with pytest.raises(TaskError, match="has 4 values; .*e.g. 'a>0' or 'a=4'"):
+        parse_csv(text, ColumnSpec(target="a", categorical=["c"]))  # numbers: either form
 
 
 def test_a_split_with_one_class_in_its_training_rows_is_refused_naming_the_counts(monkeypatch):

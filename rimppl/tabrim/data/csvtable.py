@@ -282,9 +282,11 @@ def _target(values, op, value, name, na, origin, lines) -> tuple[np.ndarray, tup
                 "protocol needs rows of both classes"
             )
         if len(distinct) != 2:
+            numbers = all(_number(v) is not None for v in distinct)  # labels cannot be ordered
+            example = f"'{name}>0' or " if numbers else ""
             raise TaskError(
                 f"target column {name!r} has {len(distinct)} values; define the positive class, "
-                f"e.g. '{name}>0' or '{name}={distinct[-1]}'"
+                f"e.g. {example}'{name}={distinct[-1]}' (that class against the rest)"
             )
         return np.array([distinct.index(v) for v in values]), tuple(distinct)
     positive = np.array(
