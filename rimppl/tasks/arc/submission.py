@@ -6,8 +6,9 @@ repeats it; where it has none (every crop empty), both attempts are ``[[0]]``.
 
 The score is the ARC Prize rule: a test input is solved when either attempt equals its
 solution; a task scores the fraction of its test inputs solved (``pass@2``, TRM's
-aggregation); ``all_pass@2`` counts the tasks with every input solved; ``output_pass@2``
-scores each test output separately (the Kaggle rule). A task missing from the submission
+aggregation and ARC Prize's arc-agi-benchmarking scorer's); ``all_pass@2`` counts the tasks
+with every input solved; ``output_pass@2`` scores each test output separately (the Kaggle
+competition's stated rule: the fraction of all test outputs). A task missing from the submission
 scores 0; a task that is not in the solutions is an error.
 
 >>> sub = {"t": [{"attempt_1": [[1]], "attempt_2": [[2]]},

@@ -10,11 +10,12 @@ augmentation comes first), 4. an input is solved at K when its answer is among t
 An empty crop (PAD or EOS at the top-left cell) is no answer: it takes no rank (the reference
 ranks it like any grid; an empty grid is never an ARC answer, so this only frees a slot).
 
-Three aggregations, named: ``pass@K`` (TRM's) scores each task by the fraction of its test
-inputs solved and averages over tasks; ``all_pass@K`` (HRM's notebook) counts a task only if
-all its test inputs are solved; ``output_pass@K`` scores each test output separately (the
-Kaggle rule: the fraction of all test inputs solved, so a task with three test inputs weighs
-three times one with one).
+Three aggregations, named: ``pass@K`` (TRM's, and the ARC Prize benchmarking harness's
+``scoring.py``) scores each task by the fraction of its test inputs solved and averages over
+tasks; ``all_pass@K`` (HRM's notebook) counts a task only if all its test inputs are solved;
+``output_pass@K`` scores each test output separately (the Kaggle competition's stated rule:
+the fraction of all test outputs solved, so a task with three test inputs weighs three times
+one with one).
 
 >>> import numpy as np
 >>> from rimppl.tasks.arc.encoding import encode
