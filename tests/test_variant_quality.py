@@ -320,3 +320,25 @@ def test_runs_are_fp32_on_every_machine_and_a_bf16_run_is_another_table(tmp_path
     path.write_text(json.dumps(ran_bf16))
     with pytest.raises(RecordError, match=r"configs differ in \['bf16'\]"):
         report(load_records([tmp_path / "a", path]))
+
+
+def test_variant_step_time_times_each_variant_side_by_side_and_refuses_an_existing_out(
+    tmp_path, monkeypatch, capsys
+):
+    import variant_step_time as vst
+
+    times = vst.step_times("tiny", ["trm", "rima"], steps=1, repeats=1, warmup=0, overrides=[])
+    assert set(times) == {"trm", "rima"}
+    assert all(t["wall"] > 0 and t["cpu"] > 0 for t in times.values())
+    table = vst.report("tiny", times, 1, 1)
+    assert "| trm |" in table and table.count("| 1.00 |") >= 2  # TRM against itself
+    out = tmp_path / "t.json"
+    argv = ["variant_step_time.py", "--preset", "tiny", "--variants", "trm", "--steps", "1",
+            "--repeats", "1", "--warmup", "0", "--out", str(out)]  # fmt: skip
+    monkeypatch.setattr(sys, "argv", argv)
+    vst.main()
+    record = json.loads(out.read_text())
+    assert record["preset"] == "tiny" and set(record["seconds_per_step"]) == {"trm"}
+    with pytest.raises(SystemExit):  # a second run never overwrites the first one's figures
+        vst.main()
+    assert "exists: give a new file" in capsys.readouterr().err
