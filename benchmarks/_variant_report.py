@@ -84,12 +84,12 @@ def _fmt(xs: list[float], scale: float = 100.0) -> str:
     return f"{scale * mean:.1f} ± {scale * se:.1f}" if len(xs) > 1 else f"{scale * mean:.1f}"
 
 
-def _paired_cell(runs, variant, metric) -> tuple[str, str, str]:
-    seeds = sorted(s for v, s in runs if v == variant and (BASELINE, s) in runs)
-    if variant == BASELINE or len(seeds) < 1:
+def _paired_cell(runs, variant, metric, base: str = BASELINE) -> tuple[str, str, str]:
+    seeds = sorted(s for v, s in runs if v == variant and (base, s) in runs)
+    if variant == base or len(seeds) < 1:
         return "", "", ""
     a = [runs[variant, s]["final"][metric] for s in seeds]
-    b = [runs[BASELINE, s]["final"][metric] for s in seeds]
+    b = [runs[base, s]["final"][metric] for s in seeds]
     d = paired(a, b)
     p = "" if d.p is None else f"{d.p:.3f}"
     need = seeds_needed(d.mean, d.sd) if d.n >= 2 else None
@@ -119,7 +119,9 @@ def table(records: list[dict]) -> str:
             f"Δ = paired difference to {BASELINE} on the seeds both have, p = two-sided paired "
             "t-test, seeds = seeds for 80% power at 5% for a true difference of the measured Δ "
             "and spread (-: one seed, or Δ = 0); time = seconds in optimizer steps per run "
-            "(no set-up, no evaluations) / TRM's, same seeds")  # fmt: skip
+            "(no set-up, no evaluations) / TRM's, same seeds; the lookback rows below pair "
+            "RIMformer's longer lookback against the shorter on their shared seeds "
+            "(Q3)")  # fmt: skip
     cols = ["variant", "seeds", *metrics]
     for m in tested:
         cols += [f"Δ {m}", "p", "seeds"]
@@ -133,7 +135,31 @@ def table(records: list[dict]) -> str:
             cells += _paired_cell(runs, variant, m)
         cells += [f"{mean_se([r['train_s'] for r in rows])[0]:.0f}", _time_cell(runs, variant)]
         lines.append("| " + " | ".join(cells) + " |")
-    return "\n".join(lines)
+    return "\n".join(lines + _lookback_lines(runs, tested))
+
+
+# Q3 asks whether a longer lookback helps, so RIMformer's lookbacks are also paired with each
+# other (the longer against the shorter), not only each against TRM.
+LOOKBACKS = ("rimformer-k1", "rimformer-k4", "rimformer-kall")
+
+
+def _lookback_lines(runs, tested) -> list[str]:
+    """Rows 'longer - shorter' for every pair of lookbacks run on a shared seed (Q3)."""
+    have = [v for v in LOOKBACKS if any(r == v for r, _ in runs)]
+    pairs = [(long, short) for i, short in enumerate(have) for long in have[i + 1 :]]
+    pairs = [(a, b) for a, b in pairs if _paired_cell(runs, a, tested[0], base=b)[0]]
+    if not pairs:
+        return []
+    cols = ["lookback (Q3)"]
+    for m in tested:
+        cols += [f"Δ {m}", "p", "seeds"]
+    lines = ["", "| " + " | ".join(cols) + " |", "|" + "---|" * len(cols)]
+    for a, b in pairs:
+        cells = [f"{a} − {b}"]
+        for m in tested:
+            cells += _paired_cell(runs, a, m, base=b)
+        lines.append("| " + " | ".join(cells) + " |")
+    return lines
 
 
 def curves(records: list[dict]) -> list[dict]:

@@ -169,6 +169,26 @@ def test_one_seed_shows_no_spread(tmp_path):
     assert curves(load_records([tmp_path]))[0]["exact_se"] == ""
 
 
+def test_lookbacks_are_paired_with_each_other_for_q3(tmp_path):
+    """Q3 compares lookbacks: the longer is paired against the shorter on their shared seeds,
+    beside (not instead of) each against TRM; a lookback without a partner adds no rows."""
+    k1 = [0.60, 0.70, 0.65]
+    kall = [0.55, 0.72, 0.50]
+    runs = [("trm", s, 0.8) for s in range(3)]
+    runs += [("rimformer-k1", s, e) for s, e in enumerate(k1)]
+    _store_all(tmp_path, runs + [("rimformer-kall", s, e) for s, e in enumerate(kall[:2])])
+    text = report(load_records([tmp_path]))
+    row = next(line for line in text.splitlines() if line.startswith("| rimformer-kall − "))
+    d = paired(kall[:2], k1[:2])  # the seeds both have
+    assert row.startswith("| rimformer-kall − rimformer-k1 |")
+    assert f"| {100 * d.mean:+.1f} ± {100 * d.se:.1f} (n=2) | {d.p:.3f} |" in row
+    assert d.p == pytest.approx(stats.ttest_rel(kall[:2], k1[:2]).pvalue)
+    assert "| rimformer-kall | 2 |" in text  # the per-variant rows are unchanged
+    alone = tmp_path / "alone"
+    _store_all(alone, runs)
+    assert "lookback (Q3)" not in report(load_records([alone]))
+
+
 def test_resume_skips_finished_runs_in_seed_major_order(tmp_path):
     _store_all(tmp_path, RUNS[:3])  # seed 0 done, trm of seed 1 done
     args = argparse.Namespace(variants=["trm", "rima"], group="q13", seeds=[0, 1, 2],
