@@ -117,8 +117,10 @@ def test_a_compiled_training_run_matches_eager_and_recompiles_nothing_after_warm
     # after the first steps and the first evaluation (the EMA copy), no graph is compiled
     fast = functools.partial(compile_reasoner, backend="aot_eager")
     monkeypatch.setattr(trainer_module, "compile_reasoner", fast)
+    # bf16 pinned off: under auto each trainer times bf16 on its own, and one that picked it
+    # differs from the other by ~2e-4 in the loss (CI failed so), which is not compiling's doing
     cfg = replace(PRESETS.build("tiny"), program=program, train_steps=6, eval_every=0,
-                  checkpoint_every=0)  # fmt: skip
+                  checkpoint_every=0, bf16="off")  # fmt: skip
     runs = {c: trainer_module.Trainer(replace(cfg, compile=c), None) for c in ("off", "on")}
     assert runs["off"].compiled == [] and len(runs["on"].compiled) == 2  # model and EMA
     records = {c: [] for c in runs}

@@ -49,6 +49,52 @@ def test_on_this_machine_auto_picks_fp32_unless_bf16_is_measured_faster():
         assert not (fast and not d.enabled) and not (slow and d.enabled)
 
 
+def test_a_shape_is_timed_once_per_process_so_two_runs_of_it_agree(monkeypatch):
+    # Two trainers of one shape in one process (resumed vs uninterrupted, compiled vs eager)
+    # timed separately could land on either side of MIN_SPEEDUP and differ in precision.
+    import time as real_time
+
+    from rimppl.training import precision
+
+    reads = []
+
+    class Clock:
+        @staticmethod
+        def perf_counter():
+            reads.append(1)
+            return real_time.perf_counter()
+
+    monkeypatch.setattr(precision, "time", Clock)
+    monkeypatch.setattr(precision, "_MEASURED", {})
+    units = {"avx512_bf16": True}
+    first = decide_bf16("auto", CPU, shape=(64, 8, 32), features=units)
+    timed = len(reads)
+    assert timed > 0
+    assert decide_bf16("auto", CPU, shape=(64, 8, 32), features=units) == first
+    assert len(reads) == timed  # not timed again
+    decide_bf16("auto", CPU, shape=(64, 8, 48), features=units)
+    assert len(reads) > timed  # another shape is
+
+
+def test_a_small_matmul_is_timed_over_a_loop_not_one_call():
+    # one call of a small shape lasts microseconds: a sample loops until _SAMPLE_S has passed
+    from torch.overrides import TorchFunctionMode
+
+    from rimppl.training import precision
+
+    calls = []
+
+    class Count(TorchFunctionMode):
+        def __torch_function__(self, func, types, args=(), kwargs=None):
+            if "matmul" in getattr(func, "__name__", ""):
+                calls.append(1)
+            return func(*args, **(kwargs or {}))
+
+    with Count():
+        per_call = matmul_seconds((16, 8, 8), torch.float32, repeats=2)
+    assert len(calls) > 20 and 0 < per_call < precision._SAMPLE_S
+
+
 def test_on_and_off_are_obeyed_and_an_unknown_choice_names_the_key():
     assert decide_bf16("on", CPU).enabled and not decide_bf16("off", CPU).enabled
     assert decide_bf16("true", CPU).enabled  # the older spellings stay valid

@@ -9,7 +9,8 @@ slower (measured on this project's CPU machines; see benchmarks/preset_throughpu
   reference TRM does;
 - CPU without AVX512-BF16 or AMX: fp32, without timing anything (no bf16 units to find);
 - CPU with them: time a short matmul of the run's shape (rows x dim x SwiGLU width) in both
-  precisions and pick bf16 only if it is at least ``MIN_SPEEDUP`` faster.
+  precisions (once per shape per process: :func:`matmul_seconds`) and pick bf16 only if it is
+  at least ``MIN_SPEEDUP`` faster.
 
 The decision and its reason go into the run's header.
 
@@ -23,6 +24,7 @@ True
 
 from __future__ import annotations
 
+import math
 import time
 from collections.abc import Callable
 from typing import Any
@@ -33,6 +35,8 @@ from rimppl.training.compiling import Decision, parse_choice
 
 MIN_SPEEDUP = 1.2  # bf16 must beat fp32 by this much: below it, fp32's accuracy is free
 _MAX_ROWS = 4096  # the timed matmul's rows: enough to reach the units' rate, a few ms
+_SAMPLE_S = 0.002  # a timed sample lasts at least this long (small shapes: a loop of calls)
+_MAX_CALLS = 2000
 
 
 def cpu_bf16_features() -> dict[str, bool]:
@@ -43,16 +47,27 @@ def cpu_bf16_features() -> dict[str, bool]:
 
 
 def matmul_seconds(shape: tuple[int, int, int], dtype: torch.dtype, repeats: int = 3) -> float:
-    """Median seconds of an (m, k) @ (k, n) matmul in ``dtype`` on the CPU (after a warm-up)."""
+    """Seconds per (m, k) @ (k, n) matmul in ``dtype`` on the CPU: the fastest of ``repeats``
+    samples, each a loop of calls lasting at least ``_SAMPLE_S`` (after a warm-up).
+
+    A single call of a small run's shape takes microseconds, so one call per sample measured
+    the clock and the scheduler: at 128 x 16 x 256 the bf16/fp32 ratio ranged 0.45-1.01x
+    between calls, and a run's bf16=auto could flip with it. The minimum over samples is the
+    estimate least moved by other work on the machine.
+    """
     m, k, n = shape
     a, b = torch.randn(min(m, _MAX_ROWS), k, dtype=dtype), torch.randn(k, n, dtype=dtype)
+    t0 = time.perf_counter()
     a @ b
-    times = []
+    once = time.perf_counter() - t0
+    calls = max(1, min(_MAX_CALLS, math.ceil(_SAMPLE_S / max(once, 1e-9))))
+    best = math.inf
     for _ in range(repeats):
         t0 = time.perf_counter()
-        a @ b
-        times.append(time.perf_counter() - t0)
-    return sorted(times)[len(times) // 2]
+        for _ in range(calls):
+            a @ b
+        best = min(best, (time.perf_counter() - t0) / calls)
+    return best
 
 
 def decide_bf16(
@@ -83,13 +98,28 @@ def decide_bf16(
     units = [k for k, v in features.items() if v]
     if not units:
         return Decision(False, "auto: this CPU has no bf16 matrix units (AVX512-BF16, AMX): fp32")
-    speedup = timer(shape, torch.float32) / max(timer(shape, torch.bfloat16), 1e-12)
+    speedup = _speedup(shape, timer)
     where = "x".join(map(str, shape))
     if speedup >= MIN_SPEEDUP:
         reason = f"auto: bf16 matmul {speedup:.2f}x faster than fp32 at {where}"
         return Decision(True, f"{reason} ({', '.join(units)})")
     return Decision(False, f"auto: bf16 matmul only {speedup:.2f}x fp32's speed at {where} "
                            f"(< {MIN_SPEEDUP}): fp32")  # fmt: skip
+
+
+# The speedup measured per shape in this process: two runs of one shape in one process (a
+# resumed and an uninterrupted run, compiled and eager) get one decision, not two timings'
+# noise; a test's own timer is never cached.
+_MEASURED: dict[tuple[int, int, int], float] = {}
+
+
+def _speedup(shape: tuple[int, int, int], timer: Callable) -> float:
+    if timer is not matmul_seconds:
+        return timer(shape, torch.float32) / max(timer(shape, torch.bfloat16), 1e-12)
+    if shape not in _MEASURED:
+        fp32, bf16 = timer(shape, torch.float32), timer(shape, torch.bfloat16)
+        _MEASURED[shape] = fp32 / max(bf16, 1e-12)
+    return _MEASURED[shape]
 
 
 __all__ = ["MIN_SPEEDUP", "cpu_bf16_features", "decide_bf16", "matmul_seconds"]
