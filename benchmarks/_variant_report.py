@@ -98,6 +98,11 @@ def _paired_cell(runs, variant, metric, base: str = BASELINE) -> tuple[str, str,
     return f"{100 * d.mean:+.1f}{spread} (n={d.n})", p, need_s
 
 
+def _delta_columns(tested) -> list[str]:
+    """The paired test's three columns per tested metric."""
+    return [c for m in tested for c in (f"Δ {m}", "p", "seeds")]
+
+
 def _time_cell(runs, variant) -> str:
     seeds = sorted(s for v, s in runs if v == variant and (BASELINE, s) in runs)
     own = [runs[variant, s]["train_s"] for s in seeds]
@@ -122,10 +127,7 @@ def table(records: list[dict]) -> str:
             "(no set-up, no evaluations) / TRM's, same seeds; the lookback rows below pair "
             "RIMformer's longer lookback against the shorter on their shared seeds "
             "(Q3)")  # fmt: skip
-    cols = ["variant", "seeds", *metrics]
-    for m in tested:
-        cols += [f"Δ {m}", "p", "seeds"]
-    cols += ["step s/run", "time × TRM"]
+    cols = ["variant", "seeds", *metrics, *_delta_columns(tested), "step s/run", "time × TRM"]
     lines = [head, "", "| " + " | ".join(cols) + " |", "|" + "---|" * len(cols)]
     for variant in _order({v for v, _ in runs}):
         rows = [runs[v, s] for v, s in sorted(runs) if v == variant]
@@ -146,13 +148,11 @@ LOOKBACKS = ("rimformer-k1", "rimformer-k4", "rimformer-kall")
 def _lookback_lines(runs, tested) -> list[str]:
     """Rows 'longer - shorter' for every pair of lookbacks run on a shared seed (Q3)."""
     have = [v for v in LOOKBACKS if any(r == v for r, _ in runs)]
-    pairs = [(long, short) for i, short in enumerate(have) for long in have[i + 1 :]]
-    pairs = [(a, b) for a, b in pairs if _paired_cell(runs, a, tested[0], base=b)[0]]
+    pairs = [(long, short) for i, short in enumerate(have) for long in have[i + 1 :]
+             if any(v == long and (short, s) in runs for v, s in runs)]  # fmt: skip
     if not pairs:
         return []
-    cols = ["lookback (Q3)"]
-    for m in tested:
-        cols += [f"Δ {m}", "p", "seeds"]
+    cols = ["lookback (Q3)", *_delta_columns(tested)]
     lines = ["", "| " + " | ".join(cols) + " |", "|" + "---|" * len(cols)]
     for a, b in pairs:
         cells = [f"{a} − {b}"]

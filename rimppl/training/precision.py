@@ -114,12 +114,13 @@ _MEASURED: dict[tuple[int, int, int], float] = {}
 
 
 def _speedup(shape: tuple[int, int, int], timer: Callable) -> float:
-    if timer is not matmul_seconds:
-        return timer(shape, torch.float32) / max(timer(shape, torch.bfloat16), 1e-12)
-    if shape not in _MEASURED:
-        fp32, bf16 = timer(shape, torch.float32), timer(shape, torch.bfloat16)
-        _MEASURED[shape] = fp32 / max(bf16, 1e-12)
-    return _MEASURED[shape]
+    cached = timer is matmul_seconds
+    if cached and shape in _MEASURED:
+        return _MEASURED[shape]
+    speedup = timer(shape, torch.float32) / max(timer(shape, torch.bfloat16), 1e-12)
+    if cached:
+        _MEASURED[shape] = speedup
+    return speedup
 
 
 __all__ = ["MIN_SPEEDUP", "cpu_bf16_features", "decide_bf16", "matmul_seconds"]
